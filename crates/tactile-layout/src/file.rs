@@ -1,0 +1,349 @@
+//! The layout TOML file as written, and its validation into a [`Layout`].
+
+use std::collections::{BTreeMap, HashSet};
+
+use serde::Deserialize;
+
+use crate::{
+    compute_hash, Finger, Joint, Layout, LayoutError, Normalisation, Patch, Preset, Result, Shape,
+};
+
+/// Most cells a hand map may have per channel (keeps a hostile file from allocating much).
+const MAX_MAP_CELLS: usize = 1 << 16;
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LayoutFile {
+    pub name: String,
+    #[serde(default)]
+    pub description: String,
+    pub map: MapFile,
+    pub normalisation: NormalisationFile,
+    pub fingers: Vec<FingerFile>,
+    pub shapes: BTreeMap<String, ShapeFile>,
+    pub patches: Vec<PatchFile>,
+    pub joints: Vec<JointFile>,
+    #[serde(default)]
+    pub presets: Vec<PresetFile>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MapFile {
+    pub rows: u16,
+    pub cols: u16,
+    pub channels: Vec<String>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NormalisationFile {
+    pub taxel_full_scale: f64,
+    #[serde(default)]
+    pub tare: bool,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FingerFile {
+    pub name: String,
+    pub col: u16,
+    pub width: u16,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ShapeFile {
+    pub cells: Vec<String>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PatchFile {
+    pub name: String,
+    pub finger: String,
+    pub shape: String,
+    pub sensor_pos: u8,
+    pub row: u16,
+    /// Defaults to the finger's first column.
+    pub col: Option<u16>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct JointFile {
+    pub finger: String,
+    pub joint: u8,
+    pub lower: f64,
+    pub upper: f64,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PresetFile {
+    pub name: String,
+    #[serde(default)]
+    pub description: String,
+    pub tactile_topic: String,
+    pub joint_topic: String,
+    pub joint_names: Vec<String>,
+}
+
+impl LayoutFile {
+    pub fn validate(self) -> Result<Layout> {
+        let layout = self.name.clone();
+        let bad = |reason: String| LayoutError::Invalid {
+            layout: layout.clone(),
+            reason,
+        };
+        if self.name.trim().is_empty() {
+            return Err(bad("name is empty".into()));
+        }
+        let (rows, cols) = (self.map.rows, self.map.cols);
+        if rows == 0 || cols == 0 || rows as usize * cols as usize > MAX_MAP_CELLS {
+            return Err(bad(format!("map size {rows}x{cols} is not usable")));
+        }
+        if self.map.channels.is_empty() || self.map.channels.len() > 8 {
+            return Err(bad("map.channels must name 1 to 8 channels".into()));
+        }
+        let nf = self.normalisation.taxel_full_scale;
+        if !(nf.is_finite() && nf > 0.0) {
+            return Err(bad(format!(
+                "normalisation.taxel_full_scale {nf} must be finite and positive"
+            )));
+        }
+
+        let mut fingers = Vec::new();
+        for f in &self.fingers {
+            if fingers.iter().any(|g: &Finger| g.name == f.name) {
+                return Err(bad(format!("finger {:?} is listed twice", f.name)));
+            }
+            if f.width == 0 || f.col as u32 + f.width as u32 > cols as u32 {
+                return Err(bad(format!(
+                    "finger {:?} columns {}..{} do not fit the {cols}-column map",
+                    f.name,
+                    f.col,
+                    f.col as u32 + f.width as u32
+                )));
+            }
+            if let Some(g) = fingers
+                .iter()
+                .find(|g: &&Finger| f.col < g.col + g.width && g.col < f.col + f.width)
+            {
+                return Err(bad(format!(
+                    "fingers {:?} and {:?} overlap",
+                    g.name, f.name
+                )));
+            }
+            fingers.push(Finger {
+                name: f.name.clone(),
+                col: f.col,
+                width: f.width,
+            });
+        }
+        let finger_index = |name: &str| fingers.iter().position(|f| f.name == name);
+
+        let mut shapes = Vec::new();
+        for (name, s) in &self.shapes {
+            let srows = s.cells.len();
+            let scols = s.cells.first().map_or(0, |r| r.chars().count());
+            if srows == 0 || scols == 0 || srows > rows as usize || scols > cols as usize {
+                return Err(bad(format!("shape {name:?} has no usable size")));
+            }
+            let mut cells = Vec::new();
+            for (r, line) in s.cells.iter().enumerate() {
+                if line.chars().count() != scols {
+                    return Err(bad(format!(
+                        "shape {name:?} row {r} has {} cells, row 0 has {scols}",
+                        line.chars().count()
+                    )));
+                }
+                for (c, ch) in line.chars().enumerate() {
+                    match ch {
+                        'X' | 'x' => cells.push((r as u16, c as u16)),
+                        '.' => {}
+                        other => {
+                            return Err(bad(format!(
+                                "shape {name:?} row {r} has {other:?}; use 'X' (taxel) or '.' (padding)"
+                            )))
+                        }
+                    }
+                }
+            }
+            if cells.is_empty() {
+                return Err(bad(format!("shape {name:?} has no active cell")));
+            }
+            shapes.push(Shape {
+                name: name.clone(),
+                rows: srows as u16,
+                cols: scols as u16,
+                cells,
+            });
+        }
+
+        let mut patches: Vec<Patch> = Vec::new();
+        let mut by_sensor_pos = [None; 256];
+        let mut occupied = vec![false; rows as usize * cols as usize];
+        if self.patches.len() > u8::MAX as usize {
+            return Err(bad("more than 255 patches".into()));
+        }
+        for p in &self.patches {
+            if patches.iter().any(|q| q.name == p.name) {
+                return Err(bad(format!("patch {:?} is listed twice", p.name)));
+            }
+            let finger = finger_index(&p.finger)
+                .ok_or_else(|| bad(format!("patch {:?}: no finger {:?}", p.name, p.finger)))?;
+            let shape = shapes
+                .iter()
+                .position(|s| s.name == p.shape)
+                .ok_or_else(|| bad(format!("patch {:?}: no shape {:?}", p.name, p.shape)))?;
+            if p.sensor_pos == 0 {
+                return Err(bad(format!(
+                    "patch {:?}: sensor_pos is 1-based, 0 is not valid",
+                    p.name
+                )));
+            }
+            if let Some(q) = by_sensor_pos[p.sensor_pos as usize] {
+                let q: u8 = q;
+                return Err(bad(format!(
+                    "patches {:?} and {:?} share sensor_pos {}",
+                    patches[q as usize].name, p.name, p.sensor_pos
+                )));
+            }
+            let f = &fingers[finger];
+            let s = &shapes[shape];
+            let col = p.col.unwrap_or(f.col);
+            if col < f.col || col as u32 + s.cols as u32 > f.col as u32 + f.width as u32 {
+                return Err(bad(format!(
+                    "patch {:?} columns {}..{} leave finger {:?} ({}..{})",
+                    p.name,
+                    col,
+                    col as u32 + s.cols as u32,
+                    f.name,
+                    f.col,
+                    f.col + f.width
+                )));
+            }
+            if p.row as u32 + s.rows as u32 > rows as u32 {
+                return Err(bad(format!(
+                    "patch {:?} rows {}..{} leave the {rows}-row map",
+                    p.name,
+                    p.row,
+                    p.row as u32 + s.rows as u32
+                )));
+            }
+            for r in p.row..p.row + s.rows {
+                for c in col..col + s.cols {
+                    let cell = r as usize * cols as usize + c as usize;
+                    if occupied[cell] {
+                        return Err(bad(format!(
+                            "patch {:?} overlaps another patch at row {r} col {c}",
+                            p.name
+                        )));
+                    }
+                    occupied[cell] = true;
+                }
+            }
+            let taxel_cells = s
+                .cells
+                .iter()
+                .map(|&(r, c)| (p.row + r) * cols + (col + c))
+                .collect();
+            by_sensor_pos[p.sensor_pos as usize] = Some(patches.len() as u8);
+            patches.push(Patch {
+                name: p.name.clone(),
+                finger,
+                shape,
+                sensor_pos: p.sensor_pos,
+                row: p.row,
+                col,
+                rows: s.rows,
+                cols: s.cols,
+                taxel_cells,
+            });
+        }
+        if patches.is_empty() {
+            return Err(bad("no patches".into()));
+        }
+
+        let mut joints: Vec<Joint> = Vec::new();
+        for j in &self.joints {
+            let finger = finger_index(&j.finger).ok_or_else(|| {
+                bad(format!(
+                    "joint {} {}: no finger {:?}",
+                    j.finger, j.joint, j.finger
+                ))
+            })?;
+            if joints
+                .iter()
+                .any(|k| k.finger == finger && k.joint == j.joint)
+            {
+                return Err(bad(format!(
+                    "joint {} {} is listed twice",
+                    j.finger, j.joint
+                )));
+            }
+            if !(j.lower.is_finite() && j.upper.is_finite() && j.lower < j.upper) {
+                return Err(bad(format!(
+                    "joint {} {}: limits [{}, {}] must be finite with lower < upper",
+                    j.finger, j.joint, j.lower, j.upper
+                )));
+            }
+            joints.push(Joint {
+                finger,
+                joint: j.joint,
+                lower: j.lower,
+                upper: j.upper,
+            });
+        }
+
+        let mut presets: Vec<Preset> = Vec::new();
+        for p in &self.presets {
+            if presets.iter().any(|q| q.name == p.name) {
+                return Err(bad(format!("preset {:?} is listed twice", p.name)));
+            }
+            if p.joint_names.len() != joints.len() {
+                return Err(bad(format!(
+                    "preset {:?} names {} joints, the layout has {}",
+                    p.name,
+                    p.joint_names.len(),
+                    joints.len()
+                )));
+            }
+            let mut seen = HashSet::new();
+            for n in &p.joint_names {
+                if !seen.insert(n.as_str()) {
+                    return Err(bad(format!("preset {:?} names joint {n:?} twice", p.name)));
+                }
+            }
+            presets.push(Preset {
+                name: p.name.clone(),
+                description: p.description.clone(),
+                tactile_topic: p.tactile_topic.clone(),
+                joint_topic: p.joint_topic.clone(),
+                joint_names: p.joint_names.clone(),
+            });
+        }
+
+        let mut layout = Layout {
+            name: self.name,
+            description: self.description,
+            rows,
+            cols,
+            channels: self.map.channels,
+            normalisation: Normalisation {
+                taxel_full_scale: nf,
+                tare: self.normalisation.tare,
+            },
+            shapes,
+            fingers,
+            patches,
+            joints,
+            presets,
+            by_sensor_pos,
+            hash: String::new(),
+        };
+        layout.hash = compute_hash(&layout.canonical_description());
+        Ok(layout)
+    }
+}
