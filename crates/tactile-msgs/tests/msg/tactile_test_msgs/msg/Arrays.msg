@@ -1,0 +1,14 @@
+bool[] bools
+bool[3] bools_fixed
+uint8[] bytes
+uint8[2] bytes_fixed
+int16[<=3] shorts_bounded
+float64[] doubles
+float64[3] doubles_fixed
+string[] strings
+string<=4[<=2] bounded_strings
+string[2] strings_fixed
+std_msgs/Header[] headers
+Empty[2] empties
+AllTypes[<=2] nested
+int8 alignment_check

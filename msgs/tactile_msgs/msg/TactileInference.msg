@@ -1,0 +1,34 @@
+# The full result of one MS-CNN inference on one hand frame.
+
+# stamp: the stamp of the hand frame the inference was made on (not the publish time).
+std_msgs/Header header
+
+# Name of the hand frame layout the models were run with, e.g. "allegro-uskin".
+string layout
+
+# Identifiers of the models in use (from their safetensors metadata); empty when the
+# corresponding model is not loaded.
+string object_model_id
+string properties_model_id
+
+# Object recognition: one probability per object class, in the model's label order
+# (object_probabilities[i] belongs to object_labels[i]; softmax, they sum to 1).
+# Both are empty when no object model is loaded.
+string[] object_labels
+float32[] object_probabilities
+
+# Index into object_labels of the most probable object, -1 when no object model is loaded.
+int32 object_class
+
+# Probability of object_class (0 when no object model is loaded).
+float32 object_confidence
+
+# Object properties, in the fixed order heaviness_low, heaviness_medium, heaviness_high,
+# softness_low, softness_medium, softness_high, slipperiness_low, slipperiness_medium,
+# slipperiness_high. property_probabilities[i] (a sigmoid probability in [0, 1]) belongs
+# to property_labels[i]. Both are empty when no properties model is loaded.
+string[] property_labels
+float32[] property_probabilities
+
+# Measured latency in nanoseconds from receiving the tactile message to publishing this one.
+uint64 receive_to_publish_ns
