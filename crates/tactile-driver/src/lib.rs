@@ -1,0 +1,399 @@
+//! The sans-IO hand driver: raw CDR messages in, hand frames out.
+//!
+//! [`Driver`] takes the bytes of `xela_server_ros2/msg/SensStream` (uSkin) and
+//! `sensor_msgs/msg/JointState` (Allegro) messages together with the time each was received
+//! (live) or logged (bag), and makes one [`HandFrame`] per tactile message, paired with the
+//! newest joint state that is no older than [`DriverConfig::max_joint_age_ns`]. It reads no
+//! clock, no socket and no file: the live node, the bag tools, the fuzzers and the tests all
+//! feed it the same way.
+//!
+//! A bad message is refused with a typed [`DriverError`] naming it and the reason, counted in
+//! [`DriverStats`], and leaves the driver as it was: it never poisons later frames.
+//!
+//! What a frame does when a patch is missing is [`MissingPatchPolicy`]: by default the frame
+//! is dropped and counted (`missing_patches`), because a patch of zeros looks to the network
+//! like a patch pressed with a force far below its baseline; `ZeroFill` makes the frame anyway
+//! and lists the missing patches in [`HandFrame::missing_patches`].
+
+mod error;
+mod stats;
+
+use std::collections::HashMap;
+use std::sync::Arc;
+
+use tactile_layout::{Layout, Preset};
+use tactile_msgs::cdr::Limits;
+use tactile_msgs::sensor_msgs::msg::JointState;
+use tactile_msgs::xela_server_ros2::msg::SensStream;
+use tactile_msgs::RosMessage;
+
+pub use error::{DriverError, Input, Reason, Result};
+pub use stats::DriverStats;
+
+/// Joint states older than this (relative to the tactile message) are not paired.
+pub const DEFAULT_MAX_JOINT_AGE_NS: u64 = 50_000_000;
+
+/// What to do with a tactile message that lacks one or more patches.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MissingPatchPolicy {
+    /// Drop the frame and count it (`missing_patches`).
+    #[default]
+    Drop,
+    /// Make the frame with the missing patches at 0.0, listed in the frame.
+    ZeroFill,
+}
+
+/// What to do with joint names a JointState carries that the preset does not know.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum UnknownJointPolicy {
+    /// Refuse the message (`joint_unknown_name`): the hand is not the one configured.
+    #[default]
+    Reject,
+    /// Ignore the extra joints (a joint_states topic shared with an arm, say).
+    Ignore,
+}
+
+#[derive(Debug, Clone)]
+pub struct DriverConfig {
+    pub max_joint_age_ns: u64,
+    pub missing_patch: MissingPatchPolicy,
+    pub unknown_joints: UnknownJointPolicy,
+    /// Bounds on lengths read from the wire.
+    pub limits: Limits,
+}
+
+impl Default for DriverConfig {
+    fn default() -> Self {
+        DriverConfig {
+            max_joint_age_ns: DEFAULT_MAX_JOINT_AGE_NS,
+            missing_patch: MissingPatchPolicy::default(),
+            unknown_joints: UnknownJointPolicy::default(),
+            limits: Limits::default(),
+        }
+    }
+}
+
+/// One hand frame: the layout's values (880 for the default layout), normalised.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HandFrame {
+    /// Receive time (live) or log time (bag) of the tactile message, in nanoseconds.
+    pub stamp_ns: u64,
+    pub data: Vec<f32>,
+    /// Patches (indices into [`Layout::patches`]) that were absent and are zero; empty unless
+    /// [`MissingPatchPolicy::ZeroFill`].
+    pub missing_patches: Vec<usize>,
+}
+
+impl HandFrame {
+    /// A frame of zeros sized for `layout`.
+    pub fn zeros(layout: &Layout) -> HandFrame {
+        HandFrame {
+            stamp_ns: 0,
+            data: vec![0.0; layout.len()],
+            missing_patches: Vec::new(),
+        }
+    }
+}
+
+/// The newest accepted joint state, normalised.
+#[derive(Debug, Clone)]
+struct JointSample {
+    stamp_ns: u64,
+    values: Vec<f32>,
+}
+
+/// Turns tactile and joint messages into hand frames. See the crate docs.
+#[derive(Debug)]
+pub struct Driver {
+    layout: Arc<Layout>,
+    config: DriverConfig,
+    /// Joint name -> canonical slot.
+    joint_slots: HashMap<String, usize>,
+    joint_names: Vec<String>,
+    joint: Option<JointSample>,
+    /// Per-taxel-axis baseline in raw counts, when the layout asks for a tare.
+    tare: Option<Vec<f32>>,
+    stats: DriverStats,
+    /// Scratch: which patches the current message filled.
+    seen: Vec<bool>,
+    /// Scratch: which joint slots the current message filled.
+    joint_seen: Vec<bool>,
+    joint_scratch: Vec<f32>,
+}
+
+impl Driver {
+    /// A driver for `layout` with the joint names of `preset` (one of the layout's presets).
+    pub fn new(layout: Arc<Layout>, preset: &Preset, config: DriverConfig) -> Result<Driver> {
+        if layout.channels().len() != 3 {
+            return Err(DriverError::UnsupportedLayout {
+                layout: layout.name().to_string(),
+                channels: layout.channels().len(),
+            });
+        }
+        let joint_slots = preset
+            .joint_names
+            .iter()
+            .enumerate()
+            .map(|(i, n)| (n.clone(), i))
+            .collect();
+        let patches = layout.patches().len();
+        let joints = layout.joints().len();
+        Ok(Driver {
+            config,
+            joint_slots,
+            joint_names: preset.joint_names.clone(),
+            joint: None,
+            tare: None,
+            stats: DriverStats::new(&layout),
+            seen: vec![false; patches],
+            joint_seen: vec![false; joints],
+            joint_scratch: vec![0.0; joints],
+            layout,
+        })
+    }
+
+    pub fn layout(&self) -> &Arc<Layout> {
+        &self.layout
+    }
+
+    pub fn config(&self) -> &DriverConfig {
+        &self.config
+    }
+
+    pub fn stats(&self) -> &DriverStats {
+        &self.stats
+    }
+
+    /// Sets the per-taxel baseline (raw counts, one per hand-map value) used when the layout
+    /// asks for a tare. Without one, the first complete tactile message becomes the baseline.
+    pub fn set_tare(&mut self, baseline: Vec<f32>) -> Result<()> {
+        if baseline.len() != self.layout.map_len() {
+            return Err(DriverError::TareLength {
+                expected: self.layout.map_len(),
+                got: baseline.len(),
+            });
+        }
+        self.tare = Some(baseline);
+        Ok(())
+    }
+
+    /// Feeds one message; tactile messages may give a frame.
+    pub fn on_message(
+        &mut self,
+        input: Input,
+        stamp_ns: u64,
+        cdr: &[u8],
+    ) -> Result<Option<HandFrame>> {
+        match input {
+            Input::Tactile => self.on_tactile(stamp_ns, cdr).map(Some),
+            Input::Joints => self.on_joint_state(stamp_ns, cdr).map(|()| None),
+        }
+    }
+
+    /// Feeds one `sensor_msgs/msg/JointState` received or logged at `stamp_ns`.
+    pub fn on_joint_state(&mut self, stamp_ns: u64, cdr: &[u8]) -> Result<()> {
+        self.stats.joint_messages += 1;
+        let result = self.decode_joint_state(stamp_ns, cdr);
+        if let Err(e) = &result {
+            self.stats.count(e);
+        }
+        result
+    }
+
+    /// Feeds one `xela_server_ros2/msg/SensStream` received or logged at `stamp_ns`.
+    pub fn on_tactile(&mut self, stamp_ns: u64, cdr: &[u8]) -> Result<HandFrame> {
+        let mut frame = HandFrame::zeros(&self.layout);
+        self.on_tactile_into(stamp_ns, cdr, &mut frame)?;
+        Ok(frame)
+    }
+
+    /// Like [`Driver::on_tactile`], filling a frame the caller owns (no frame allocation).
+    /// On error `out` holds no meaningful frame.
+    pub fn on_tactile_into(
+        &mut self,
+        stamp_ns: u64,
+        cdr: &[u8],
+        out: &mut HandFrame,
+    ) -> Result<()> {
+        self.stats.tactile_messages += 1;
+        let result = self.make_frame(stamp_ns, cdr, out);
+        match &result {
+            Ok(()) => self.stats.frames += 1,
+            Err(e) => self.stats.count(e),
+        }
+        result
+    }
+
+    fn decode_joint_state(&mut self, stamp_ns: u64, cdr: &[u8]) -> Result<()> {
+        let msg = JointState::decode_cdr_with(cdr, &self.config.limits).map_err(|source| {
+            DriverError::Cdr {
+                input: Input::Joints,
+                source,
+            }
+        })?;
+        if msg.name.len() != msg.position.len() {
+            return Err(DriverError::JointLengths {
+                names: msg.name.len(),
+                positions: msg.position.len(),
+            });
+        }
+        self.joint_seen.fill(false);
+        let mut out_of_range = 0u64;
+        for (name, &q) in msg.name.iter().zip(&msg.position) {
+            let Some(&slot) = self.joint_slots.get(name.as_str()) else {
+                match self.config.unknown_joints {
+                    UnknownJointPolicy::Reject => {
+                        return Err(DriverError::JointUnknown { name: name.clone() })
+                    }
+                    UnknownJointPolicy::Ignore => continue,
+                }
+            };
+            if self.joint_seen[slot] {
+                return Err(DriverError::JointDuplicate { name: name.clone() });
+            }
+            if !q.is_finite() {
+                return Err(DriverError::JointNotFinite {
+                    name: name.clone(),
+                    value: q,
+                });
+            }
+            let joint = &self.layout.joints()[slot];
+            if !joint.in_range(q) {
+                out_of_range += 1;
+            }
+            self.joint_seen[slot] = true;
+            self.joint_scratch[slot] = joint.normalise(q);
+        }
+        if let Some(slot) = self.joint_seen.iter().position(|s| !s) {
+            return Err(DriverError::JointMissing {
+                name: self.joint_names[slot].clone(),
+            });
+        }
+        self.stats.joints_out_of_range += out_of_range;
+        match &mut self.joint {
+            Some(sample) => {
+                sample.stamp_ns = stamp_ns;
+                sample.values.copy_from_slice(&self.joint_scratch);
+            }
+            None => {
+                self.joint = Some(JointSample {
+                    stamp_ns,
+                    values: self.joint_scratch.clone(),
+                })
+            }
+        }
+        self.stats.joint_states_accepted += 1;
+        Ok(())
+    }
+
+    fn make_frame(&mut self, stamp_ns: u64, cdr: &[u8], out: &mut HandFrame) -> Result<()> {
+        let msg = SensStream::decode_cdr_with(cdr, &self.config.limits).map_err(|source| {
+            DriverError::Cdr {
+                input: Input::Tactile,
+                source,
+            }
+        })?;
+        let layout = &*self.layout;
+        if out.data.len() != layout.len() {
+            out.data.resize(layout.len(), 0.0);
+        }
+        out.data[..layout.map_len()].fill(0.0);
+        out.missing_patches.clear();
+        out.stamp_ns = stamp_ns;
+        self.seen.fill(false);
+
+        let full_scale = layout.normalisation().taxel_full_scale as f32;
+        let plane = layout.plane_len();
+        for sensor in &msg.sensors {
+            let Some(p) = layout.patch_for_sensor_pos(sensor.sensor_pos) else {
+                return Err(DriverError::UnknownSensorPos {
+                    sensor_pos: sensor.sensor_pos,
+                });
+            };
+            if self.seen[p] {
+                return Err(DriverError::DuplicateSensorPos {
+                    sensor_pos: sensor.sensor_pos,
+                    patch: layout.patches()[p].name.clone(),
+                });
+            }
+            let patch = &layout.patches()[p];
+            if sensor.taxels.len() != patch.taxels() {
+                return Err(DriverError::TaxelCount {
+                    sensor_pos: sensor.sensor_pos,
+                    patch: patch.name.clone(),
+                    expected: patch.taxels(),
+                    got: sensor.taxels.len(),
+                });
+            }
+            self.seen[p] = true;
+            for (taxel, &cell) in sensor.taxels.iter().zip(&patch.taxel_cells) {
+                let cell = cell as usize;
+                out.data[cell] = f32::from(taxel.x);
+                out.data[plane + cell] = f32::from(taxel.y);
+                out.data[2 * plane + cell] = f32::from(taxel.z);
+            }
+        }
+
+        let missing = self.seen.iter().filter(|s| !**s).count();
+        if missing > 0 {
+            let first = self.seen.iter().position(|s| !s).unwrap_or(0);
+            if self.config.missing_patch == MissingPatchPolicy::Drop {
+                return Err(DriverError::MissingPatches {
+                    missing,
+                    first: layout.patches()[first].name.clone(),
+                });
+            }
+            out.missing_patches.extend(
+                self.seen
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, s)| !**s)
+                    .map(|(i, _)| i),
+            );
+            for &p in &out.missing_patches {
+                self.stats.patch_missing[p] += 1;
+            }
+        }
+
+        let joint = match &self.joint {
+            None => return Err(DriverError::NoJointState),
+            Some(j) => j,
+        };
+        let age = stamp_ns.abs_diff(joint.stamp_ns);
+        if age > self.config.max_joint_age_ns {
+            return Err(DriverError::StaleJointState {
+                age_ns: age,
+                limit_ns: self.config.max_joint_age_ns,
+            });
+        }
+
+        if layout.normalisation().tare {
+            if self.tare.is_none() && missing == 0 {
+                self.tare = Some(out.data[..layout.map_len()].to_vec());
+            }
+            if let Some(tare) = &self.tare {
+                for (p, patch) in layout.patches().iter().enumerate() {
+                    if !self.seen[p] {
+                        continue;
+                    }
+                    for c in 0..layout.channels().len() {
+                        for &cell in &patch.taxel_cells {
+                            let i = c * plane + cell as usize;
+                            out.data[i] -= tare[i];
+                        }
+                    }
+                }
+            }
+        }
+        for v in &mut out.data[..layout.map_len()] {
+            *v /= full_scale;
+        }
+        out.data[layout.map_len()..].copy_from_slice(&joint.values);
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,467 @@
+use super::*;
+use tactile_msgs::cdr::Endian;
+use tactile_msgs::sensor_msgs::msg::JointState;
+use tactile_msgs::xela_server_ros2::msg::{SensStream, SensorFull, Taxel};
+
+const MS: u64 = 1_000_000;
+
+fn layout() -> Arc<Layout> {
+    Arc::new(Layout::default_layout().unwrap())
+}
+
+fn driver_with(config: DriverConfig) -> Driver {
+    let l = layout();
+    let preset = l.preset(tactile_layout::DEFAULT_PRESET).unwrap().clone();
+    Driver::new(l, &preset, config).unwrap()
+}
+
+fn driver() -> Driver {
+    driver_with(DriverConfig::default())
+}
+
+/// Raw counts that say where they came from: sensor_pos, taxel, axis.
+fn raw(pos: u8, taxel: usize, axis: usize) -> u16 {
+    20_000 + pos as u16 * 1000 + taxel as u16 * 10 + axis as u16
+}
+
+fn sensor(pos: u8, taxels: usize) -> SensorFull {
+    SensorFull {
+        message: 7,
+        time: 1.5,
+        model: "uSPa46".into(),
+        sensor_pos: pos,
+        taxels: (0..taxels)
+            .map(|k| Taxel {
+                x: raw(pos, k, 0),
+                y: raw(pos, k, 1),
+                z: raw(pos, k, 2),
+            })
+            .collect(),
+        forces: Vec::new(),
+    }
+}
+
+fn stream(positions: impl IntoIterator<Item = u8>) -> SensStream {
+    SensStream {
+        sensors: positions.into_iter().map(|p| sensor(p, 16)).collect(),
+    }
+}
+
+fn full_stream() -> Vec<u8> {
+    stream(1..=15).encode_cdr(Endian::Little)
+}
+
+fn joints(names: &[String], q: impl Fn(usize) -> f64) -> JointState {
+    JointState {
+        name: names.to_vec(),
+        position: (0..names.len()).map(q).collect(),
+        ..JointState::default()
+    }
+}
+
+fn ros2_names() -> Vec<String> {
+    layout().preset("allegro-ros2").unwrap().joint_names.clone()
+}
+
+fn good_joints() -> Vec<u8> {
+    joints(&ros2_names(), |i| 0.1 + i as f64 * 0.01).encode_cdr(Endian::Little)
+}
+
+#[test]
+fn a_frame_holds_every_taxel_and_joint_where_the_layout_says() {
+    let mut d = driver();
+    let l = d.layout().clone();
+    d.on_joint_state(100 * MS, &good_joints()).unwrap();
+    let f = d.on_tactile(110 * MS, &full_stream()).unwrap();
+    assert_eq!(f.stamp_ns, 110 * MS);
+    assert_eq!(f.data.len(), 880);
+    assert!(f.missing_patches.is_empty());
+    let mut filled = vec![false; 880];
+    for pos in 1..=15u8 {
+        let p = l.patch_for_sensor_pos(pos).unwrap();
+        for k in 0..16 {
+            for axis in 0..3 {
+                let i = l.taxel_index(p, k, axis);
+                assert_eq!(f.data[i], raw(pos, k, axis) as f32 / 65535.0);
+                filled[i] = true;
+            }
+        }
+    }
+    for (i, v) in f.data[..864].iter().enumerate() {
+        if !filled[i] {
+            assert_eq!(*v, 0.0, "pad {i}");
+        }
+    }
+    for slot in 0..16 {
+        let j = &l.joints()[slot];
+        let q = 0.1 + slot as f64 * 0.01;
+        assert_eq!(
+            f.data[864 + slot],
+            ((q - j.lower) / (j.upper - j.lower)) as f32
+        );
+    }
+    assert_eq!(d.stats().frames, 1);
+    assert_eq!(d.stats().rejected_total() + d.stats().dropped_total(), 0);
+}
+
+#[test]
+fn big_endian_messages_give_the_same_frame() {
+    let mut a = driver();
+    let mut b = driver();
+    a.on_joint_state(0, &good_joints()).unwrap();
+    b.on_joint_state(
+        0,
+        &joints(&ros2_names(), |i| 0.1 + i as f64 * 0.01).encode_cdr(Endian::Big),
+    )
+    .unwrap();
+    let fa = a.on_tactile(MS, &full_stream()).unwrap();
+    let fb = b
+        .on_tactile(MS, &stream(1..=15).encode_cdr(Endian::Big))
+        .unwrap();
+    assert_eq!(fa, fb);
+}
+
+#[test]
+fn joints_are_matched_by_name_not_position() {
+    let mut names = ros2_names();
+    names.reverse();
+    let q = |name: &str| name.bytes().map(|b| b as f64).sum::<f64>() / 1000.0;
+    let msg = JointState {
+        position: names.iter().map(|n| q(n)).collect(),
+        name: names,
+        ..JointState::default()
+    };
+    let mut d = driver();
+    d.on_joint_state(0, &msg.encode_cdr(Endian::Little))
+        .unwrap();
+    let f = d.on_tactile(0, &full_stream()).unwrap();
+    let l = d.layout().clone();
+    for (slot, name) in ros2_names().iter().enumerate() {
+        assert_eq!(f.data[864 + slot], l.joints()[slot].normalise(q(name)));
+    }
+}
+
+#[test]
+fn pairing_uses_the_newest_joint_state_within_the_age_limit() {
+    let mut d = driver();
+    assert_eq!(
+        d.on_tactile(0, &full_stream()).unwrap_err(),
+        DriverError::NoJointState
+    );
+    d.on_joint_state(1000 * MS, &good_joints()).unwrap();
+    let later = joints(&ros2_names(), |_| 0.2).encode_cdr(Endian::Little);
+    d.on_joint_state(1020 * MS, &later).unwrap();
+    let f = d.on_tactile(1060 * MS, &full_stream()).unwrap();
+    assert_eq!(f.data[864], d.layout().joints()[0].normalise(0.2));
+    // 50 ms is the default limit: 51 ms after the newest joint state is stale.
+    let err = d.on_tactile(1071 * MS, &full_stream()).unwrap_err();
+    assert_eq!(
+        err,
+        DriverError::StaleJointState {
+            age_ns: 51 * MS,
+            limit_ns: 50 * MS
+        }
+    );
+    assert_eq!(d.stats().dropped().get("stale_joint_state"), Some(&1));
+    assert_eq!(d.stats().dropped().get("no_joint_state"), Some(&1));
+    // Recovery is automatic when joints come back.
+    d.on_joint_state(1080 * MS, &later).unwrap();
+    assert!(d.on_tactile(1081 * MS, &full_stream()).is_ok());
+}
+
+#[test]
+fn truncated_and_garbage_cdr_are_rejected_without_poisoning() {
+    let mut d = driver();
+    d.on_joint_state(0, &good_joints()).unwrap();
+    let good = full_stream();
+    for cut in [0, 3, 4, 5, 8, 100, good.len() / 2, good.len() - 1] {
+        let err = d.on_tactile(MS, &good[..cut]).unwrap_err();
+        assert_eq!(err.reason(), Reason::TactileCdr, "cut at {cut}: {err}");
+    }
+    let garbage: Vec<u8> = (0..300u32)
+        .map(|i| (i.wrapping_mul(2654435761) >> 24) as u8)
+        .collect();
+    assert!(d.on_tactile(MS, &garbage).is_err());
+    let j = good_joints();
+    assert_eq!(
+        d.on_joint_state(MS, &j[..j.len() - 3])
+            .unwrap_err()
+            .reason(),
+        Reason::JointCdr
+    );
+    // A claimed sequence of 10^9 sensors is refused, not allocated.
+    let mut huge = vec![0u8, 1, 0, 0];
+    huge.extend_from_slice(&1_000_000_000u32.to_le_bytes());
+    assert_eq!(
+        d.on_tactile(MS, &huge).unwrap_err().reason(),
+        Reason::TactileCdr
+    );
+    // Good messages still make good frames.
+    let f = d.on_tactile(2 * MS, &good).unwrap();
+    let mut fresh = driver();
+    fresh.on_joint_state(0, &good_joints()).unwrap();
+    assert_eq!(f, fresh.on_tactile(2 * MS, &good).unwrap());
+    assert!(d.stats().count_of(Reason::TactileCdr) >= 10);
+    assert_eq!(d.stats().count_of(Reason::JointCdr), 1);
+}
+
+#[test]
+fn unknown_sensor_pos_is_rejected() {
+    let mut d = driver();
+    d.on_joint_state(0, &good_joints()).unwrap();
+    let mut s = stream(1..=15);
+    s.sensors[3].sensor_pos = 16;
+    let err = d.on_tactile(0, &s.encode_cdr(Endian::Little)).unwrap_err();
+    assert_eq!(err, DriverError::UnknownSensorPos { sensor_pos: 16 });
+    s.sensors[3].sensor_pos = 0;
+    assert_eq!(
+        d.on_tactile(0, &s.encode_cdr(Endian::Little)).unwrap_err(),
+        DriverError::UnknownSensorPos { sensor_pos: 0 }
+    );
+    assert_eq!(d.stats().rejected().get("unknown_sensor_pos"), Some(&2));
+}
+
+#[test]
+fn duplicated_sensor_pos_is_rejected() {
+    let mut d = driver();
+    d.on_joint_state(0, &good_joints()).unwrap();
+    let s = stream([1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 7]);
+    let err = d.on_tactile(0, &s.encode_cdr(Endian::Little)).unwrap_err();
+    assert_eq!(
+        err,
+        DriverError::DuplicateSensorPos {
+            sensor_pos: 7,
+            patch: "middle.p2".into()
+        }
+    );
+    assert!(err.to_string().contains("middle.p2"));
+}
+
+#[test]
+fn wrong_taxel_count_is_rejected() {
+    let mut d = driver();
+    d.on_joint_state(0, &good_joints()).unwrap();
+    let mut s = stream(1..=15);
+    s.sensors[12] = sensor(13, 24);
+    let err = d.on_tactile(0, &s.encode_cdr(Endian::Little)).unwrap_err();
+    assert_eq!(
+        err,
+        DriverError::TaxelCount {
+            sensor_pos: 13,
+            patch: "thumb.tip".into(),
+            expected: 16,
+            got: 24
+        }
+    );
+    assert_eq!(
+        err.to_string(),
+        "SensStream: sensor_pos 13 (thumb.tip) has 24 taxels, the layout has 16"
+    );
+}
+
+#[test]
+fn missing_patches_drop_the_frame_by_default() {
+    let mut d = driver();
+    d.on_joint_state(0, &good_joints()).unwrap();
+    let s = stream((1..=15).filter(|p| *p != 6));
+    let err = d.on_tactile(0, &s.encode_cdr(Endian::Little)).unwrap_err();
+    assert_eq!(
+        err,
+        DriverError::MissingPatches {
+            missing: 1,
+            first: "middle.p1".into()
+        }
+    );
+    // An all-zero payload decodes as a SensStream with no sensors: every patch missing.
+    let err = d.on_tactile(0, &[0, 1, 0, 0, 0, 0, 0, 0]).unwrap_err();
+    assert_eq!(
+        err,
+        DriverError::MissingPatches {
+            missing: 15,
+            first: "index.tip".into()
+        }
+    );
+    assert_eq!(d.stats().dropped().get("missing_patches"), Some(&2));
+}
+
+#[test]
+fn missing_patches_can_be_zero_filled_and_flagged() {
+    let mut d = driver_with(DriverConfig {
+        missing_patch: MissingPatchPolicy::ZeroFill,
+        ..DriverConfig::default()
+    });
+    d.on_joint_state(0, &good_joints()).unwrap();
+    let s = stream((1..=15).filter(|p| *p != 6 && *p != 14));
+    let f = d.on_tactile(0, &s.encode_cdr(Endian::Little)).unwrap();
+    let l = d.layout().clone();
+    let p6 = l.patch_for_sensor_pos(6).unwrap();
+    let p14 = l.patch_for_sensor_pos(14).unwrap();
+    assert_eq!(f.missing_patches, vec![p6, p14]);
+    for k in 0..16 {
+        assert_eq!(f.data[l.taxel_index(p6, k, 2)], 0.0);
+    }
+    assert!(f.data[l.taxel_index(l.patch_for_sensor_pos(5).unwrap(), 0, 2)] > 0.0);
+    assert_eq!(d.stats().patch_missing[p6], 1);
+    assert_eq!(d.stats().frames, 1);
+}
+
+#[test]
+fn bad_joint_states_are_rejected_and_the_previous_one_kept() {
+    let names = ros2_names();
+    let mut d = driver();
+    d.on_joint_state(0, &good_joints()).unwrap();
+
+    let mut unknown = joints(&names, |_| 0.1);
+    unknown.name[3] = "ah_joint99".into();
+    assert_eq!(
+        d.on_joint_state(MS, &unknown.encode_cdr(Endian::Little))
+            .unwrap_err(),
+        DriverError::JointUnknown {
+            name: "ah_joint99".into()
+        }
+    );
+
+    let missing = joints(&names[..15], |_| 0.1);
+    assert_eq!(
+        d.on_joint_state(MS, &missing.encode_cdr(Endian::Little))
+            .unwrap_err(),
+        DriverError::JointMissing {
+            name: "ah_joint03".into()
+        }
+    );
+
+    let mut dup = joints(&names, |_| 0.1);
+    dup.name[5] = dup.name[4].clone();
+    assert_eq!(
+        d.on_joint_state(MS, &dup.encode_cdr(Endian::Little))
+            .unwrap_err(),
+        DriverError::JointDuplicate {
+            name: "ah_joint20".into()
+        }
+    );
+
+    for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+        let msg = joints(&names, |i| if i == 9 { bad } else { 0.1 });
+        let err = d
+            .on_joint_state(MS, &msg.encode_cdr(Endian::Little))
+            .unwrap_err();
+        assert_eq!(err.reason(), Reason::JointNotFinite);
+        assert!(err.to_string().contains("ah_joint31"), "{err}");
+    }
+
+    let mut lengths = joints(&names, |_| 0.1);
+    lengths.position.pop();
+    assert_eq!(
+        d.on_joint_state(MS, &lengths.encode_cdr(Endian::Little))
+            .unwrap_err(),
+        DriverError::JointLengths {
+            names: 16,
+            positions: 15
+        }
+    );
+
+    // The last good joint state (at 0 ns) is still the one paired.
+    let f = d.on_tactile(10 * MS, &full_stream()).unwrap();
+    assert_eq!(f.data[864], d.layout().joints()[0].normalise(0.1));
+    let rejected = d.stats().rejected();
+    for reason in [
+        "joint_unknown_name",
+        "joint_missing_name",
+        "joint_duplicate_name",
+        "joint_length_mismatch",
+    ] {
+        assert_eq!(rejected.get(reason), Some(&1), "{reason}");
+    }
+    assert_eq!(rejected.get("joint_not_finite"), Some(&3));
+    assert_eq!(d.stats().joint_states_accepted, 1);
+}
+
+#[test]
+fn unknown_joints_can_be_ignored() {
+    let mut names = ros2_names();
+    names.push("arm_joint_1".into());
+    let mut d = driver_with(DriverConfig {
+        unknown_joints: UnknownJointPolicy::Ignore,
+        ..DriverConfig::default()
+    });
+    d.on_joint_state(0, &joints(&names, |_| 0.3).encode_cdr(Endian::Little))
+        .unwrap();
+    assert!(d.on_tactile(0, &full_stream()).is_ok());
+}
+
+#[test]
+fn out_of_range_joints_are_kept_and_counted() {
+    let mut d = driver();
+    let msg = joints(&ros2_names(), |i| if i == 0 { 2.0 } else { 0.3 });
+    d.on_joint_state(0, &msg.encode_cdr(Endian::Little))
+        .unwrap();
+    let f = d.on_tactile(0, &full_stream()).unwrap();
+    assert!(f.data[864] > 1.0);
+    assert_eq!(d.stats().joints_out_of_range, 1);
+}
+
+#[test]
+fn legacy_preset_names_work() {
+    let l = layout();
+    let preset = l.preset("allegro-legacy").unwrap().clone();
+    let mut d = Driver::new(l, &preset, DriverConfig::default()).unwrap();
+    let msg = joints(&preset.joint_names, |_| 0.3);
+    d.on_joint_state(0, &msg.encode_cdr(Endian::Little))
+        .unwrap();
+    assert!(d.on_tactile(0, &full_stream()).is_ok());
+    // The ROS 2 names are unknown to the legacy preset.
+    assert_eq!(
+        d.on_joint_state(0, &good_joints()).unwrap_err().reason(),
+        Reason::JointUnknown
+    );
+}
+
+#[test]
+fn tare_subtracts_the_first_complete_frame_when_the_layout_asks() {
+    let text = tactile_layout::builtin_text("allegro-uskin")
+        .unwrap()
+        .replace("tare = false", "tare = true");
+    let l = Arc::new(Layout::from_toml_str(&text, "tared").unwrap());
+    let preset = l.preset("allegro-ros2").unwrap().clone();
+    let mut d = Driver::new(l.clone(), &preset, DriverConfig::default()).unwrap();
+    d.on_joint_state(0, &good_joints()).unwrap();
+    let first = d.on_tactile(0, &full_stream()).unwrap();
+    assert!(first.data[..864].iter().all(|v| *v == 0.0));
+    let mut pressed = stream(1..=15);
+    pressed.sensors[0].taxels[0].z += 655;
+    let f = d
+        .on_tactile(MS, &pressed.encode_cdr(Endian::Little))
+        .unwrap();
+    let i = l.taxel_index(l.patch_for_sensor_pos(1).unwrap(), 0, 2);
+    assert!((f.data[i] - 655.0 / 65535.0).abs() < 1e-7);
+    assert_eq!(f.data.iter().take(864).filter(|v| **v != 0.0).count(), 1);
+}
+
+#[test]
+fn frames_can_be_filled_in_place() {
+    let mut d = driver();
+    d.on_joint_state(0, &good_joints()).unwrap();
+    let mut frame = HandFrame::zeros(d.layout());
+    d.on_tactile_into(5, &full_stream(), &mut frame).unwrap();
+    let again = d.on_tactile(5, &full_stream()).unwrap();
+    assert_eq!(frame, again);
+}
+
+#[test]
+fn every_error_message_is_one_line() {
+    let errors = [
+        DriverError::NoJointState,
+        DriverError::StaleJointState {
+            age_ns: 1,
+            limit_ns: 0,
+        },
+        DriverError::JointLengths {
+            names: 1,
+            positions: 2,
+        },
+    ];
+    for e in errors {
+        assert!(!e.to_string().contains('\n'));
+        assert!(!e.reason().as_str().is_empty());
+    }
+}
