@@ -1,0 +1,210 @@
+use std::io::{BufWriter, Write};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use tactile_bag::Bag;
+use tactile_driver::{
+    Driver, DriverConfig, DriverStats, HandFrame, Input, MissingPatchPolicy, UnknownJointPolicy,
+};
+
+use super::LayoutArgs;
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// A bag folder (with metadata.yaml) or a single .mcap / .db3 file.
+    bag: PathBuf,
+    #[command(flatten)]
+    layout: LayoutArgs,
+    /// Tactile topic (default: the preset's, /xServTopic).
+    #[arg(long)]
+    tactile_topic: Option<String>,
+    /// Joint-state topic (default: the preset's).
+    #[arg(long)]
+    joint_topic: Option<String>,
+    /// Pair a tactile message only with a joint state at most this far away in time.
+    #[arg(long, default_value_t = 50.0)]
+    max_joint_age_ms: f64,
+    /// What a frame with a missing patch does: drop it, or zero-fill the patch.
+    #[arg(long, value_enum, default_value = "drop")]
+    missing_patch: MissingPatchArg,
+    /// What a joint state with joints the preset lacks does: reject it, or ignore them.
+    #[arg(long, value_enum, default_value = "reject")]
+    unknown_joints: UnknownJointsArg,
+    /// Decode and count only; print no frames (for timing the decoder).
+    #[arg(long)]
+    count_only: bool,
+}
+
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum MissingPatchArg {
+    Drop,
+    ZeroFill,
+}
+
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum UnknownJointsArg {
+    Reject,
+    Ignore,
+}
+
+pub fn run(args: Args) -> Result<ExitCode> {
+    let (layout, preset) = args.layout.load()?;
+    let tactile_topic = args
+        .tactile_topic
+        .clone()
+        .unwrap_or_else(|| preset.tactile_topic.clone());
+    let joint_topic = args
+        .joint_topic
+        .clone()
+        .unwrap_or_else(|| preset.joint_topic.clone());
+    let bag = Bag::open(&args.bag).with_context(|| format!("bag {}", args.bag.display()))?;
+    let topic_names = || {
+        bag.topics()
+            .iter()
+            .map(|t| t.name.as_str())
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let Some(tactile) = bag.topic_index(&tactile_topic) else {
+        bail!(
+            "bag {} has no topic {tactile_topic} (it has: {}); choose one with --tactile-topic",
+            args.bag.display(),
+            topic_names()
+        );
+    };
+    let joints = bag.topic_index(&joint_topic);
+    if joints.is_none() {
+        tracing::warn!(
+            "bag {} has no topic {joint_topic}: every frame will be dropped (no joint state)",
+            args.bag.display()
+        );
+    }
+    if !(args.max_joint_age_ms.is_finite() && args.max_joint_age_ms >= 0.0) {
+        bail!("--max-joint-age-ms must be a non-negative number");
+    }
+    let config = DriverConfig {
+        max_joint_age_ns: (args.max_joint_age_ms * 1e6) as u64,
+        missing_patch: match args.missing_patch {
+            MissingPatchArg::Drop => MissingPatchPolicy::Drop,
+            MissingPatchArg::ZeroFill => MissingPatchPolicy::ZeroFill,
+        },
+        unknown_joints: match args.unknown_joints {
+            UnknownJointsArg::Reject => UnknownJointPolicy::Reject,
+            UnknownJointsArg::Ignore => UnknownJointPolicy::Ignore,
+        },
+        ..DriverConfig::default()
+    };
+    let mut driver = Driver::new(layout.clone(), &preset, config)?;
+
+    let wanted: Vec<usize> = std::iter::once(tactile).chain(joints).collect();
+    let started = Instant::now();
+    let mut out = BufWriter::with_capacity(1 << 16, std::io::stdout().lock());
+    let mut frame = HandFrame::zeros(&layout);
+    let mut line = Vec::with_capacity(16 * 1024);
+    let mut read_error = None;
+    for msg in bag.messages_filtered(&wanted)? {
+        let msg = match msg {
+            Ok(m) => m,
+            Err(e) => {
+                read_error = Some(e);
+                break;
+            }
+        };
+        if msg.topic == tactile {
+            match driver.on_tactile_into(msg.log_time_ns, &msg.data, &mut frame) {
+                Ok(()) if !args.count_only => {
+                    write_frame_json(&mut line, &frame);
+                    if let Err(e) = out.write_all(&line) {
+                        return broken_pipe_or(e);
+                    }
+                }
+                Ok(()) => {}
+                Err(e) => tracing::debug!(stamp_ns = msg.log_time_ns, "{e}"),
+            }
+        } else if let Err(e) = driver.on_joint_state(msg.log_time_ns, &msg.data) {
+            tracing::debug!(stamp_ns = msg.log_time_ns, "{e}");
+        }
+    }
+    if let Err(e) = out.flush() {
+        return broken_pipe_or(e);
+    }
+    let elapsed = started.elapsed().as_secs_f64();
+    eprint!("{}", summary(driver.stats(), elapsed));
+    if let Some(e) = read_error {
+        return Err(anyhow::Error::new(e).context(format!("bag {}", args.bag.display())));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn broken_pipe_or(e: std::io::Error) -> Result<ExitCode> {
+    if e.kind() == std::io::ErrorKind::BrokenPipe {
+        Ok(ExitCode::SUCCESS)
+    } else {
+        Err(e.into())
+    }
+}
+
+/// `{"stamp_ns": N, "frame": [v0, v1, ...]}` and a newline, into `line`.
+fn write_frame_json(line: &mut Vec<u8>, frame: &HandFrame) {
+    let mut num = ryu::Buffer::new();
+    line.clear();
+    line.extend_from_slice(b"{\"stamp_ns\":");
+    line.extend_from_slice(itoa_u64(frame.stamp_ns).as_bytes());
+    line.extend_from_slice(b",\"frame\":[");
+    for (i, v) in frame.data.iter().enumerate() {
+        if i > 0 {
+            line.push(b',');
+        }
+        if *v == 0.0 {
+            line.push(b'0');
+        } else if v.is_finite() {
+            line.extend_from_slice(num.format_finite(*v).as_bytes());
+        } else {
+            line.extend_from_slice(b"null");
+        }
+    }
+    line.extend_from_slice(b"]}\n");
+}
+
+fn itoa_u64(v: u64) -> String {
+    v.to_string()
+}
+
+/// The stderr summary: frames made, messages rejected by reason, frames dropped by reason.
+pub fn summary(stats: &DriverStats, elapsed_s: f64) -> String {
+    let fmt = |m: std::collections::BTreeMap<&'static str, u64>| {
+        if m.is_empty() {
+            "none".to_string()
+        } else {
+            m.iter()
+                .map(|(k, v)| format!("{k} {v}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        }
+    };
+    let rate = if elapsed_s > 0.0 {
+        stats.frames as f64 / elapsed_s
+    } else {
+        0.0
+    };
+    format!(
+        "frames: {} made from {} {} and {} {} messages in {:.3} s ({:.0} frames/s)\n\
+         rejected: {} ({})\n\
+         dropped: {} ({})\n\
+         joints out of range: {}\n",
+        stats.frames,
+        stats.tactile_messages,
+        Input::Tactile,
+        stats.joint_messages,
+        Input::Joints,
+        elapsed_s,
+        rate,
+        stats.rejected_total(),
+        fmt(stats.rejected()),
+        stats.dropped_total(),
+        fmt(stats.dropped()),
+        stats.joints_out_of_range,
+    )
+}

@@ -1,0 +1,56 @@
+//! `tactile`: the command-line entry point. It parses arguments and wires the pure crates
+//! (layout, driver, bag, ...) together; the work happens in those crates.
+
+mod cmd;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "tactile",
+    version,
+    about = "Real-time tactile inference for multi-fingered robot hands over ROS 2",
+    long_about = None
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Print the hand frame layout: what each of the frame's values holds.
+    Layout(cmd::layout::Args),
+    /// Inspect rosbag2 bags.
+    #[command(subcommand)]
+    Bag(cmd::bag::BagCommand),
+    /// Decode a bag's tactile and joint messages into hand frames (JSON lines on stdout).
+    Frames(cmd::frames::Args),
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_env("TACTILE_LOG")
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Layout(args) => cmd::layout::run(args),
+        Command::Bag(c) => cmd::bag::run(c),
+        Command::Frames(args) => cmd::frames::run(args),
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            // One line: the chain of causes, outermost first.
+            let chain: Vec<String> = e.chain().map(ToString::to_string).collect();
+            eprintln!("tactile: error: {}", chain.join(": "));
+            ExitCode::FAILURE
+        }
+    }
+}
