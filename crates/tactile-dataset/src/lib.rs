@@ -1,0 +1,467 @@
+//! From labelled trial bags to training sets.
+//!
+//! A corpus is a folder of rosbag2 bags, one per trial, with a label manifest `trials.csv`
+//! beside them (see [`manifest`]). [`build`] decodes every bag through the same driver the
+//! daemon uses and samples frames as the paper did; the result is a [`Dataset`], saved as one
+//! safetensors file (see [`Dataset::save`] for the tensors and metadata it holds).
+
+pub mod build;
+pub mod manifest;
+pub mod st;
+
+use std::collections::BTreeMap;
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+pub use build::{build, BuildOptions, BuildReport};
+pub use manifest::{Manifest, Trial, TrialLabel};
+
+/// Version of the dataset file format, in its metadata as `format`.
+pub const FORMAT: &str = "tactile-dataset/1";
+
+/// The three property groups, in order.
+pub const PROPERTY_GROUPS: [&str; 3] = ["heaviness", "softness", "slipperiness"];
+/// The three levels of each group, in order.
+pub const PROPERTY_LEVELS: [&str; 3] = ["low", "medium", "high"];
+/// The nine property outputs in the design's fixed order (`heaviness_low` ...).
+pub const PROPERTY_LABELS: [&str; 9] = [
+    "heaviness_low",
+    "heaviness_medium",
+    "heaviness_high",
+    "softness_low",
+    "softness_medium",
+    "softness_high",
+    "slipperiness_low",
+    "slipperiness_medium",
+    "slipperiness_high",
+];
+
+/// Which network a dataset trains.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Task {
+    /// Recognise one of N objects (softmax).
+    Object,
+    /// Nine property labels, low/medium/high of heaviness, softness, slipperiness (sigmoid).
+    Properties,
+}
+
+impl Task {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Task::Object => "object",
+            Task::Properties => "properties",
+        }
+    }
+    pub fn parse(s: &str) -> Option<Task> {
+        match s {
+            "object" => Some(Task::Object),
+            "properties" => Some(Task::Properties),
+            _ => None,
+        }
+    }
+}
+
+impl fmt::Display for Task {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum DatasetError {
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}: not a dataset file: {reason}")]
+    Format { path: PathBuf, reason: String },
+    #[error("{path} line {line}: {reason}")]
+    Manifest {
+        path: PathBuf,
+        line: usize,
+        reason: String,
+    },
+    #[error("bag {bag}: {source}")]
+    Bag {
+        bag: PathBuf,
+        #[source]
+        source: tactile_bag::BagError,
+    },
+    #[error("bag {bag}: {reason}")]
+    Trial { bag: PathBuf, reason: String },
+    #[error("{0}")]
+    Driver(#[from] tactile_driver::DriverError),
+    #[error("{0}")]
+    Layout(#[from] tactile_layout::LayoutError),
+}
+
+pub type Result<T> = std::result::Result<T, DatasetError>;
+
+/// Named sample subsets. Object datasets have `train` and `test` (by trial, 25/5 per object
+/// in the paper); property datasets have `train` and `test` (random 90/10 by sample) and
+/// `transfer_train` and `transfer_test` (random half/half).
+pub const SPLITS: [&str; 4] = ["train", "test", "transfer_train", "transfer_test"];
+
+/// Where the samples came from and how they were drawn.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Provenance {
+    /// The corpus folder the bags were read from.
+    pub source: String,
+    pub seed: u64,
+    /// The sampling rule, in words.
+    pub sampling: String,
+    /// Whether the corpus is synthetic (simulator output) rather than recorded on a hand.
+    pub synthetic: bool,
+}
+
+/// A dataset: frames, labels, trial ids, split masks and metadata.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Dataset {
+    pub task: Task,
+    pub layout_name: String,
+    pub layout_hash: String,
+    /// Values per frame (880 for the default layout).
+    pub frame_len: usize,
+    /// `len() * frame_len` values, sample-major.
+    pub frames: Vec<f32>,
+    /// Object task: the class index of each sample, into `label_names`.
+    /// Properties task: empty.
+    pub classes: Vec<u32>,
+    /// Properties task: per sample the level (0 low, 1 medium, 2 high) of each of the three
+    /// groups. Object task: empty.
+    pub property_levels: Vec<[u8; 3]>,
+    /// Object task: the class labels. Properties task: [`PROPERTY_LABELS`].
+    pub label_names: Vec<String>,
+    /// Trial (index into `trials`) and time step within the trial of each sample.
+    pub trial: Vec<u32>,
+    pub step: Vec<u32>,
+    /// Bag of each trial, relative to the corpus folder.
+    pub trials: Vec<String>,
+    /// Split name -> membership of each sample.
+    pub splits: BTreeMap<String, Vec<bool>>,
+    pub provenance: Provenance,
+}
+
+impl Dataset {
+    pub fn len(&self) -> usize {
+        self.trial.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.trial.is_empty()
+    }
+
+    /// The values of sample `i`.
+    pub fn frame(&self, i: usize) -> &[f32] {
+        &self.frames[i * self.frame_len..(i + 1) * self.frame_len]
+    }
+
+    /// Indices of the samples in split `name` (empty when there is no such split).
+    pub fn split(&self, name: &str) -> Vec<usize> {
+        self.splits
+            .get(name)
+            .map(|m| (0..m.len()).filter(|&i| m[i]).collect())
+            .unwrap_or_default()
+    }
+
+    /// The nine 0/1 property targets of sample `i` (properties task).
+    pub fn property_targets(&self, i: usize) -> [f32; 9] {
+        let mut t = [0.0; 9];
+        if let Some(levels) = self.property_levels.get(i) {
+            for (g, &l) in levels.iter().enumerate() {
+                t[g * 3 + l as usize] = 1.0;
+            }
+        }
+        t
+    }
+
+    /// Number of outputs a network for this dataset has.
+    pub fn outputs(&self) -> usize {
+        match self.task {
+            Task::Object => self.label_names.len(),
+            Task::Properties => PROPERTY_LABELS.len(),
+        }
+    }
+
+    /// Writes the dataset as a safetensors file. Tensors: `frames` F32 `[N, frame_len]`,
+    /// `classes` U32 `[N]` (object) or `property_levels` U8 `[N, 3]` (properties), `trial`
+    /// U32 `[N]`, `step` U32 `[N]`, and one U8 `[N]` mask per split named `split.<name>`.
+    /// Metadata: `format`, `task`, `layout`, `layout_hash`, `frame_len`, `labels` (JSON
+    /// array), `trials` (JSON array of bags), `source`, `seed`, `sampling`, `synthetic`.
+    pub fn save(&self, path: &Path) -> Result<()> {
+        use st::TensorOut;
+        let n = self.len();
+        let mut tensors = vec![TensorOut::f32(
+            "frames",
+            vec![n, self.frame_len],
+            &self.frames,
+        )];
+        let levels: Vec<u8> = self.property_levels.iter().flatten().copied().collect();
+        match self.task {
+            Task::Object => tensors.push(TensorOut::u32("classes", vec![n], &self.classes)),
+            Task::Properties => tensors.push(TensorOut::u8("property_levels", vec![n, 3], &levels)),
+        }
+        tensors.push(TensorOut::u32("trial", vec![n], &self.trial));
+        tensors.push(TensorOut::u32("step", vec![n], &self.step));
+        let masks: Vec<(String, Vec<u8>)> = self
+            .splits
+            .iter()
+            .map(|(k, m)| (format!("split.{k}"), m.iter().map(|&b| b as u8).collect()))
+            .collect();
+        for (k, m) in &masks {
+            tensors.push(TensorOut::u8(k.clone(), vec![n], m));
+        }
+        let mut meta = BTreeMap::new();
+        meta.insert("format".to_string(), FORMAT.to_string());
+        meta.insert("task".into(), self.task.to_string());
+        meta.insert("layout".into(), self.layout_name.clone());
+        meta.insert("layout_hash".into(), self.layout_hash.clone());
+        meta.insert("frame_len".into(), self.frame_len.to_string());
+        meta.insert("labels".into(), json(&self.label_names));
+        meta.insert("trials".into(), json(&self.trials));
+        meta.insert("source".into(), self.provenance.source.clone());
+        meta.insert("seed".into(), self.provenance.seed.to_string());
+        meta.insert("sampling".into(), self.provenance.sampling.clone());
+        meta.insert("synthetic".into(), self.provenance.synthetic.to_string());
+        st::write_file(path, &tensors, &meta).map_err(|source| DatasetError::Io {
+            path: path.to_path_buf(),
+            source,
+        })
+    }
+
+    /// Reads a dataset file written by [`Dataset::save`], checking every tensor's type and
+    /// shape against the metadata.
+    pub fn load(path: &Path) -> Result<Dataset> {
+        let bytes = std::fs::read(path).map_err(|source| DatasetError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Dataset::from_bytes(&bytes, path)
+    }
+
+    /// Parses dataset bytes; `path` names the file in errors.
+    pub fn from_bytes(bytes: &[u8], path: &Path) -> Result<Dataset> {
+        let bad = |reason: String| DatasetError::Format {
+            path: path.to_path_buf(),
+            reason,
+        };
+        let st = safetensors::SafeTensors::deserialize(bytes)
+            .map_err(|e| bad(format!("invalid safetensors: {e}")))?;
+        let (_, header) = safetensors::SafeTensors::read_metadata(bytes)
+            .map_err(|e| bad(format!("invalid safetensors: {e}")))?;
+        let meta = header
+            .metadata()
+            .clone()
+            .ok_or_else(|| bad("no __metadata__".into()))?;
+        let get = |k: &str| {
+            meta.get(k)
+                .cloned()
+                .ok_or_else(|| bad(format!("metadata has no {k:?}")))
+        };
+        let format = get("format")?;
+        if format != FORMAT {
+            return Err(bad(format!(
+                "format {format:?}, this build reads {FORMAT:?}"
+            )));
+        }
+        let task_s = get("task")?;
+        let task = Task::parse(&task_s).ok_or_else(|| bad(format!("unknown task {task_s:?}")))?;
+        let frame_len: usize = get("frame_len")?
+            .parse()
+            .map_err(|_| bad("frame_len is not a number".into()))?;
+        let label_names: Vec<String> =
+            serde_json::from_str(&get("labels")?).map_err(|e| bad(format!("labels: {e}")))?;
+        let trials: Vec<String> =
+            serde_json::from_str(&get("trials")?).map_err(|e| bad(format!("trials: {e}")))?;
+        let seed = get("seed")?
+            .parse()
+            .map_err(|_| bad("seed is not a number".into()))?;
+
+        let tensor = |name: &str, dtype: safetensors::Dtype, shape: &[usize]| {
+            let t = st
+                .tensor(name)
+                .map_err(|_| bad(format!("no tensor {name:?}")))?;
+            if t.dtype() != dtype || t.shape() != shape {
+                return Err(bad(format!(
+                    "tensor {name:?} is {:?} {:?}, expected {dtype:?} {shape:?}",
+                    t.dtype(),
+                    t.shape()
+                )));
+            }
+            Ok(t.data())
+        };
+        let n = st
+            .tensor("trial")
+            .map_err(|_| bad("no tensor \"trial\"".into()))?
+            .shape()
+            .first()
+            .copied()
+            .unwrap_or(0);
+        let frames = f32s(tensor("frames", safetensors::Dtype::F32, &[n, frame_len])?);
+        let trial = u32s(tensor("trial", safetensors::Dtype::U32, &[n])?);
+        let step = u32s(tensor("step", safetensors::Dtype::U32, &[n])?);
+        if let Some(t) = trial.iter().find(|&&t| t as usize >= trials.len()) {
+            return Err(bad(format!(
+                "trial id {t} out of range ({} trials)",
+                trials.len()
+            )));
+        }
+        let (classes, property_levels) = match task {
+            Task::Object => {
+                let c = u32s(tensor("classes", safetensors::Dtype::U32, &[n])?);
+                if let Some(k) = c.iter().find(|&&k| k as usize >= label_names.len()) {
+                    return Err(bad(format!(
+                        "class {k} out of range ({} labels)",
+                        label_names.len()
+                    )));
+                }
+                (c, Vec::new())
+            }
+            Task::Properties => {
+                let raw = tensor("property_levels", safetensors::Dtype::U8, &[n, 3])?;
+                if raw.iter().any(|&l| l > 2) {
+                    return Err(bad("property level above 2".into()));
+                }
+                let levels = raw.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+                (Vec::new(), levels)
+            }
+        };
+        let mut splits = BTreeMap::new();
+        for (name, view) in st.tensors() {
+            if let Some(split) = name.strip_prefix("split.") {
+                if view.dtype() != safetensors::Dtype::U8 || view.shape() != [n] {
+                    return Err(bad(format!("split {split:?} is not U8 [{n}]")));
+                }
+                splits.insert(
+                    split.to_string(),
+                    view.data().iter().map(|&b| b != 0).collect(),
+                );
+            }
+        }
+        Ok(Dataset {
+            task,
+            layout_name: get("layout")?,
+            layout_hash: get("layout_hash")?,
+            frame_len,
+            frames,
+            classes,
+            property_levels,
+            label_names,
+            trial,
+            step,
+            trials,
+            splits,
+            provenance: Provenance {
+                source: get("source")?,
+                seed,
+                sampling: get("sampling")?,
+                synthetic: get("synthetic")? == "true",
+            },
+        })
+    }
+}
+
+fn json<T: serde::Serialize>(v: &T) -> String {
+    serde_json::to_string(v).unwrap_or_default()
+}
+
+fn f32s(b: &[u8]) -> Vec<f32> {
+    b.chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect()
+}
+
+fn u32s(b: &[u8]) -> Vec<u32> {
+    b.chunks_exact(4)
+        .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample(task: Task) -> Dataset {
+        let n = 6;
+        Dataset {
+            task,
+            layout_name: "allegro-uskin".into(),
+            layout_hash: "sha256:0123456789abcdef".into(),
+            frame_len: 4,
+            frames: (0..n * 4).map(|i| i as f32 * 0.25).collect(),
+            classes: if task == Task::Object {
+                vec![0, 1, 2, 0, 1, 2]
+            } else {
+                vec![]
+            },
+            property_levels: if task == Task::Properties {
+                vec![
+                    [0, 1, 2],
+                    [2, 2, 2],
+                    [0, 0, 0],
+                    [1, 1, 1],
+                    [2, 0, 1],
+                    [0, 2, 1],
+                ]
+            } else {
+                vec![]
+            },
+            label_names: match task {
+                Task::Object => vec!["a".into(), "b".into(), "c".into()],
+                Task::Properties => PROPERTY_LABELS.iter().map(|s| s.to_string()).collect(),
+            },
+            trial: vec![0, 0, 1, 1, 2, 2],
+            step: vec![3, 4, 5, 6, 7, 8],
+            trials: vec!["t0".into(), "t1".into(), "t2".into()],
+            splits: BTreeMap::from([
+                (
+                    "train".to_string(),
+                    vec![true, true, true, true, false, false],
+                ),
+                (
+                    "test".to_string(),
+                    vec![false, false, false, false, true, true],
+                ),
+            ]),
+            provenance: Provenance {
+                source: "corpus".into(),
+                seed: 9,
+                sampling: "rule".into(),
+                synthetic: true,
+            },
+        }
+    }
+
+    #[test]
+    fn save_load_round_trip() {
+        let dir = tempfile::tempdir().unwrap();
+        for task in [Task::Object, Task::Properties] {
+            let d = sample(task);
+            let p = dir.path().join(format!("{task}.safetensors"));
+            d.save(&p).unwrap();
+            let back = Dataset::load(&p).unwrap();
+            assert_eq!(back, d);
+            assert_eq!(back.split("test"), vec![4, 5]);
+            assert_eq!(back.frame(1), &[1.0, 1.25, 1.5, 1.75]);
+        }
+        let d = sample(Task::Properties);
+        assert_eq!(d.property_targets(0), [1., 0., 0., 0., 1., 0., 0., 0., 1.]);
+    }
+
+    #[test]
+    fn corrupt_files_are_refused_with_the_path() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("d.safetensors");
+        sample(Task::Object).save(&p).unwrap();
+        let bytes = std::fs::read(&p).unwrap();
+        for cut in [0, 7, 8, 50, bytes.len() - 1] {
+            let err = Dataset::from_bytes(&bytes[..cut], &p)
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains("d.safetensors"), "{err}");
+        }
+    }
+}
