@@ -1,0 +1,462 @@
+//! `tactile sim`: a seeded, deterministic synthetic uSkin/Allegro hand.
+//!
+//! **The data is synthetic.** The paper's recordings are not public; this simulator stands in
+//! for them in tests, the bundled models and the demo. It writes what a real hand would
+//! publish, as real messages into real rosbag2 bags: `xela_server_ros2/msg/SensStream` on
+//! the layout's tactile topic and `sensor_msgs/msg/JointState` with the preset's joint names,
+//! one MCAP bag per trial, and the label manifest `trials.csv` beside them. Every bag says
+//! `synthetic: true` in its `metadata.yaml` `custom_data`.
+//!
+//! See `objects` for the objects, `trial` for the physics and `sensor` for the raw counts.
+//! The same seed gives byte-identical output.
+
+pub mod hand;
+pub mod objects;
+pub mod sensor;
+pub mod surface;
+pub mod trial;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use tactile_bag::{BagWriter, TopicSpec, WriteOptions};
+use tactile_dataset::{Manifest, Task, Trial, TrialLabel};
+use tactile_layout::{Layout, Preset};
+use tactile_msgs::builtin_interfaces::msg::Time;
+use tactile_msgs::cdr::Endian;
+use tactile_msgs::sensor_msgs::msg::JointState;
+use tactile_msgs::std_msgs::msg::Header;
+use tactile_msgs::xela_server_ros2::msg::{SensStream, SensorFull, Taxel};
+use tactile_msgs::RosMessage;
+
+use hand::HandGeom;
+use objects::ObjectSpec;
+use sensor::{gauss, TaxelSensor, NOISE_COUNTS};
+use trial::{Motion, PatchField};
+
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("output folder {0} exists and is not empty")]
+    OutputNotEmpty(PathBuf),
+    #[error("unknown object {name:?} (known: {known})")]
+    UnknownObject { name: String, known: String },
+    #[error("{0}")]
+    Bag(#[from] tactile_bag::BagError),
+    #[error("layout {layout}: {reason}")]
+    Layout { layout: String, reason: String },
+}
+
+pub type Result<T> = std::result::Result<T, SimError>;
+
+/// Options of [`simulate`].
+#[derive(Debug, Clone)]
+pub struct SimOptions {
+    pub task: Task,
+    pub seed: u64,
+    /// Trials per object; default 30 (object) or 2 (properties), the paper's counts.
+    pub trials_per_object: Option<usize>,
+    /// Only these objects (names), in catalogue order.
+    pub objects: Option<Vec<String>>,
+    /// Shorten every trial to at most this many tactile messages (for quick tests).
+    pub max_steps: Option<usize>,
+    pub layout: Arc<Layout>,
+    pub preset: Preset,
+    pub threads: usize,
+}
+
+impl SimOptions {
+    pub fn new(task: Task, layout: Arc<Layout>, preset: Preset) -> SimOptions {
+        SimOptions {
+            task,
+            seed: 1,
+            trials_per_object: None,
+            objects: None,
+            max_steps: None,
+            layout,
+            preset,
+            threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Default)]
+pub struct SimReport {
+    pub trials: usize,
+    pub tactile_messages: u64,
+    pub joint_messages: u64,
+}
+
+/// One object with its label, as the simulator runs it.
+#[derive(Debug, Clone)]
+struct Subject {
+    spec: ObjectSpec,
+    label: TrialLabel,
+}
+
+fn subjects(task: Task) -> Vec<Subject> {
+    match task {
+        Task::Object => objects::recognition_objects()
+            .into_iter()
+            .map(|spec| Subject {
+                label: TrialLabel::Object(spec.name.to_string()),
+                spec,
+            })
+            .collect(),
+        Task::Properties => objects::property_objects()
+            .into_iter()
+            .map(|p| Subject {
+                label: TrialLabel::Properties(p.levels),
+                spec: p.spec,
+            })
+            .collect(),
+    }
+}
+
+/// Names of the objects of a task, in catalogue order.
+pub fn object_names(task: Task) -> Vec<&'static str> {
+    subjects(task).iter().map(|s| s.spec.name).collect()
+}
+
+/// Derives an independent stream seed.
+fn stream_seed(seed: u64, stream: u64, index: u64) -> u64 {
+    let mut x = seed
+        ^ stream.wrapping_mul(0xd6e8_feb8_6659_fd93)
+        ^ index.wrapping_mul(0x9e37_79b9_7f4a_7c15);
+    x ^= x >> 31;
+    x = x.wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    x ^ (x >> 29)
+}
+
+/// Writes the corpus into `out` (created; must be absent or empty). `progress(done, total)`
+/// is called after each trial.
+pub fn simulate(
+    out: &Path,
+    opts: &SimOptions,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<SimReport> {
+    let io = |source| SimError::Io {
+        path: out.to_path_buf(),
+        source,
+    };
+    if out.exists() {
+        if std::fs::read_dir(out).map_err(io)?.next().is_some() {
+            return Err(SimError::OutputNotEmpty(out.to_path_buf()));
+        }
+    } else {
+        std::fs::create_dir_all(out).map_err(io)?;
+    }
+    let layout = &opts.layout;
+    if layout.channels().len() != 3 {
+        return Err(SimError::Layout {
+            layout: layout.name().into(),
+            reason: "the simulator makes 3-axis taxels".into(),
+        });
+    }
+    let mut subjects = subjects(opts.task);
+    if let Some(names) = &opts.objects {
+        let known: Vec<&str> = subjects.iter().map(|s| s.spec.name).collect();
+        for n in names {
+            if !known.contains(&n.as_str()) {
+                return Err(SimError::UnknownObject {
+                    name: n.clone(),
+                    known: known.join(", "),
+                });
+            }
+        }
+        subjects.retain(|s| names.iter().any(|n| n == s.spec.name));
+    }
+    let per_object = opts.trials_per_object.unwrap_or(match opts.task {
+        Task::Object => 30,
+        Task::Properties => 2,
+    });
+    let mut jobs: Vec<(usize, &Subject, usize)> = Vec::new();
+    for s in &subjects {
+        for k in 0..per_object {
+            jobs.push((jobs.len(), s, k));
+        }
+    }
+
+    let hand = HandGeom::new(layout);
+    let fields: Vec<PatchField> = hand.patches.iter().map(PatchField::new).collect();
+    // The same physical hand for every trial of a seed: fixed taxel characteristics.
+    let mut hand_rng = ChaCha8Rng::seed_from_u64(stream_seed(opts.seed, 1, 0));
+    let sensors: Vec<Vec<TaxelSensor>> = hand
+        .patches
+        .iter()
+        .map(|p| {
+            p.taxels
+                .iter()
+                .map(|_| TaxelSensor::random(&mut hand_rng))
+                .collect()
+        })
+        .collect();
+    let limits: Vec<(f32, f32)> = layout
+        .joints()
+        .iter()
+        .map(|j| (j.lower as f32, j.upper as f32))
+        .collect();
+
+    let total = jobs.len();
+    let next = AtomicUsize::new(0);
+    let done = AtomicUsize::new(0);
+    let results: Vec<Mutex<Option<Result<(u64, u64)>>>> =
+        (0..total).map(|_| Mutex::new(None)).collect();
+    let ctx = Ctx {
+        opts,
+        hand: &hand,
+        fields: &fields,
+        sensors: &sensors,
+        limits: &limits,
+    };
+    std::thread::scope(|scope| {
+        for _ in 0..opts.threads.clamp(1, total.max(1)) {
+            scope.spawn(|| loop {
+                let i = next.fetch_add(1, Ordering::Relaxed);
+                if i >= total {
+                    break;
+                }
+                let (index, subject, k) = jobs[i];
+                let r = ctx.write_trial(out, index, subject, k);
+                if let Ok(mut slot) = results[i].lock() {
+                    *slot = Some(r);
+                }
+                progress(done.fetch_add(1, Ordering::Relaxed) + 1, total);
+            });
+        }
+    });
+    let mut report = SimReport {
+        trials: total,
+        ..SimReport::default()
+    };
+    let mut trials = Vec::new();
+    for (i, slot) in results.into_iter().enumerate() {
+        let (tm, jm) = slot.into_inner().ok().flatten().unwrap_or(Ok((0, 0)))?;
+        report.tactile_messages += tm;
+        report.joint_messages += jm;
+        let (_, subject, k) = jobs[i];
+        trials.push(Trial {
+            bag: bag_name(subject, k),
+            label: subject.label.clone(),
+            line: i + 2,
+        });
+    }
+    let manifest = Manifest {
+        folder: out.to_path_buf(),
+        task: opts.task,
+        trials,
+    };
+    let path = out.join(tactile_dataset::manifest::FILE_NAME);
+    std::fs::write(&path, manifest.to_csv()).map_err(|source| SimError::Io { path, source })?;
+    Ok(report)
+}
+
+fn bag_name(subject: &Subject, k: usize) -> String {
+    format!("{}_{k:02}", subject.spec.name)
+}
+
+struct Ctx<'a> {
+    opts: &'a SimOptions,
+    hand: &'a HandGeom,
+    fields: &'a [PatchField],
+    sensors: &'a [Vec<TaxelSensor>],
+    limits: &'a [(f32, f32)],
+}
+
+impl Ctx<'_> {
+    /// Simulates and writes one trial; returns (tactile, joint) message counts.
+    fn write_trial(
+        &self,
+        out: &Path,
+        index: usize,
+        subject: &Subject,
+        k: usize,
+    ) -> Result<(u64, u64)> {
+        let opts = self.opts;
+        let mut rng = ChaCha8Rng::seed_from_u64(stream_seed(opts.seed, 2, index as u64));
+        let motion = match opts.task {
+            Task::Object => Motion::Squish,
+            Task::Properties => Motion::PinchToPower,
+        };
+        let plan = trial::plan(&subject.spec, motion, self.hand, self.limits, &mut rng);
+        let mut state = plan.initial_state();
+        let rate_hz = match opts.task {
+            Task::Object => 30.0,
+            Task::Properties => 100.0,
+        };
+        let mut steps = (plan.duration_s * rate_hz).round() as usize;
+        if let Some(m) = opts.max_steps {
+            steps = steps.min(m);
+        }
+        let duration = steps as f32 / rate_hz;
+
+        let mut custom = BTreeMap::new();
+        custom.insert("synthetic".to_string(), "true".to_string());
+        custom.insert(
+            "generator".to_string(),
+            format!(
+                "tactile sim {} (synthetic data, not a recording)",
+                env!("CARGO_PKG_VERSION")
+            ),
+        );
+        custom.insert("task".to_string(), opts.task.to_string());
+        custom.insert("object".to_string(), subject.spec.name.to_string());
+        custom.insert("seed".to_string(), opts.seed.to_string());
+        let path = out.join(bag_name(subject, k));
+        let mut writer = BagWriter::create(
+            &path,
+            WriteOptions {
+                custom_data: custom,
+                ..WriteOptions::default()
+            },
+        )?;
+        let tactile = writer.add_topic(TopicSpec::new(
+            &opts.preset.tactile_topic,
+            SensStream::TYPE_NAME,
+            SensStream::DEFINITION,
+            &tactile_bag::default_qos_profile_yaml(false),
+        ))?;
+        let joints = writer.add_topic(TopicSpec::new(
+            &opts.preset.joint_topic,
+            JointState::TYPE_NAME,
+            JointState::DEFINITION,
+            &tactile_bag::default_qos_profile_yaml(true),
+        ))?;
+
+        // Per trial: a temperature offset and a drift rate per taxel axis.
+        let offsets: Vec<Vec<[f32; 3]>> = self
+            .sensors
+            .iter()
+            .map(|p| {
+                p.iter()
+                    .map(|_| {
+                        [
+                            gauss(&mut rng, 60.0),
+                            gauss(&mut rng, 60.0),
+                            gauss(&mut rng, 90.0),
+                        ]
+                    })
+                    .collect()
+            })
+            .collect();
+        let drifts: Vec<Vec<[f32; 3]>> = self
+            .sensors
+            .iter()
+            .map(|p| {
+                p.iter()
+                    .map(|_| {
+                        [
+                            gauss(&mut rng, 8.0),
+                            gauss(&mut rng, 8.0),
+                            gauss(&mut rng, 15.0),
+                        ]
+                    })
+                    .collect()
+            })
+            .collect();
+
+        // Deterministic wall-clock-like stamps: a fixed epoch plus the trial's index.
+        let t0_ns: u64 = 1_700_000_000_000_000_000 + index as u64 * 1_000_000_000_000;
+        let joint_period = 0.01f32;
+        let mut next_joint = 0.0f32;
+        let mut last_q: Option<(f32, Vec<f32>)> = None;
+        let (mut n_tactile, mut n_joint) = (0u64, 0u64);
+        let mut t_prev = 0.0f32;
+        for step in 0..steps {
+            let jitter = gauss(&mut rng, 0.0008).clamp(-0.003, 0.003);
+            // The first tactile message comes just after the first joint state.
+            let t = 0.005 + step as f32 / rate_hz + jitter;
+            // Joint states due before this tactile message.
+            while next_joint <= t && next_joint < duration {
+                let tj = next_joint + gauss(&mut rng, 0.0004).clamp(-0.002, 0.002);
+                let q = plan.joints(tj, &mut rng);
+                let velocity = match &last_q {
+                    Some((tp, qp)) if tj > *tp => q
+                        .iter()
+                        .zip(qp)
+                        .map(|(a, b)| ((a - b) / (tj - tp)) as f64)
+                        .collect(),
+                    _ => vec![0.0; q.len()],
+                };
+                let stamp_ns = t0_ns + (tj.max(0.0) as f64 * 1e9) as u64;
+                let msg = JointState {
+                    header: Header {
+                        stamp: Time {
+                            sec: (stamp_ns / 1_000_000_000) as i32,
+                            nanosec: (stamp_ns % 1_000_000_000) as u32,
+                        },
+                        frame_id: String::new(),
+                    },
+                    name: opts.preset.joint_names.clone(),
+                    position: q.iter().map(|&v| v as f64).collect(),
+                    velocity,
+                    effort: Vec::new(),
+                };
+                let latency = rng.random_range(200_000u64..900_000);
+                writer.write(joints, stamp_ns + latency, &msg.encode_cdr(Endian::Little))?;
+                n_joint += 1;
+                last_q = Some((tj, q));
+                next_joint += joint_period;
+            }
+            let dt = (t - t_prev).max(1e-4);
+            t_prev = t;
+            let forces = plan.forces(t, dt, self.hand, self.fields, &mut state);
+            let stamp_ns = t0_ns + (t as f64 * 1e9) as u64;
+            let sensors = self
+                .hand
+                .patches
+                .iter()
+                .enumerate()
+                .map(|(p, geom)| SensorFull {
+                    message: step as u32,
+                    time: stamp_ns as f64 * 1e-9,
+                    model: if geom.is_tip {
+                        "uSCu".into()
+                    } else {
+                        "uSPa44".into()
+                    },
+                    sensor_pos: geom.sensor_pos,
+                    taxels: forces[p]
+                        .iter()
+                        .enumerate()
+                        .map(|(kx, f)| {
+                            let o = offsets[p][kx];
+                            let d = drifts[p][kx];
+                            let offset = [o[0] + d[0] * t, o[1] + d[1] * t, o[2] + d[2] * t];
+                            let noise = [
+                                gauss(&mut rng, NOISE_COUNTS),
+                                gauss(&mut rng, NOISE_COUNTS),
+                                gauss(&mut rng, NOISE_COUNTS),
+                            ];
+                            let c = self.sensors[p][kx].counts(*f, offset, noise);
+                            Taxel {
+                                x: c[0],
+                                y: c[1],
+                                z: c[2],
+                            }
+                        })
+                        .collect(),
+                    forces: Vec::new(),
+                })
+                .collect();
+            let msg = SensStream { sensors };
+            let latency = rng.random_range(300_000u64..1_500_000);
+            writer.write(tactile, stamp_ns + latency, &msg.encode_cdr(Endian::Little))?;
+            n_tactile += 1;
+        }
+        writer.finish()?;
+        Ok((n_tactile, n_joint))
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,96 @@
+use super::*;
+use tactile_driver::{Driver, DriverConfig};
+
+fn opts(task: Task) -> SimOptions {
+    let layout = Arc::new(Layout::default_layout().unwrap());
+    let preset = layout
+        .preset(tactile_layout::DEFAULT_PRESET)
+        .unwrap()
+        .clone();
+    let mut o = SimOptions::new(task, layout, preset);
+    o.trials_per_object = Some(1);
+    o.seed = 42;
+    o
+}
+
+fn files(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.push((
+                    p.strip_prefix(dir).unwrap().to_path_buf(),
+                    std::fs::read(&p).unwrap(),
+                ));
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+#[test]
+fn the_same_seed_gives_the_same_bytes() {
+    let a = tempfile::tempdir().unwrap();
+    let b = tempfile::tempdir().unwrap();
+    let c = tempfile::tempdir().unwrap();
+    let mut o = opts(Task::Object);
+    o.objects = Some(vec!["baseball".into(), "bottle_m_waisted".into()]);
+    o.max_steps = Some(40);
+    simulate(a.path(), &o, &|_, _| {}).unwrap();
+    o.threads = 1;
+    simulate(b.path(), &o, &|_, _| {}).unwrap();
+    assert_eq!(files(a.path()), files(b.path()));
+    o.seed = 43;
+    simulate(c.path(), &o, &|_, _| {}).unwrap();
+    assert_ne!(files(a.path()), files(c.path()));
+}
+
+#[test]
+fn trials_decode_into_frames_without_rejections() {
+    for task in [Task::Object, Task::Properties] {
+        let dir = tempfile::tempdir().unwrap();
+        let mut o = opts(task);
+        o.objects = Some(
+            object_names(task)
+                .into_iter()
+                .take(3)
+                .map(String::from)
+                .collect(),
+        );
+        o.max_steps = Some(if task == Task::Object { 60 } else { 700 });
+        let report = simulate(dir.path(), &o, &|_, _| {}).unwrap();
+        assert_eq!(report.trials, 3);
+        let manifest = Manifest::load(dir.path()).unwrap();
+        assert_eq!(manifest.task, task);
+        for t in &manifest.trials {
+            let bag = tactile_bag::Bag::open(dir.path().join(&t.bag)).unwrap();
+            assert_eq!(
+                bag.custom_data().get("synthetic").map(String::as_str),
+                Some("true")
+            );
+            let mut d = Driver::new(o.layout.clone(), &o.preset, DriverConfig::default()).unwrap();
+            let tactile = bag.topic_index("/xServTopic").unwrap();
+            let mut frames = Vec::new();
+            for m in bag.messages().unwrap() {
+                let m = m.unwrap();
+                if m.topic == tactile {
+                    frames.push(d.on_tactile(m.log_time_ns, &m.data).unwrap());
+                } else {
+                    d.on_joint_state(m.log_time_ns, &m.data).unwrap();
+                }
+            }
+            assert_eq!(frames.len() as u64, bag.topics()[tactile].message_count);
+            assert_eq!(d.stats().rejected_total() + d.stats().dropped_total(), 0);
+            // Raw counts are around baselines in the tens of thousands, and something touches.
+            let last = frames.last().unwrap();
+            let z = &last.data[576..864];
+            let max = z.iter().cloned().fold(0.0f32, f32::max);
+            assert!(max > 0.2 && max < 1.0, "{} max z {max}", t.bag);
+        }
+    }
+}
