@@ -1,0 +1,796 @@
+//! The nine MS-CNN architectures of Funabashi et al. (TNNLS 2022, section III-C, Fig. 5) as
+//! data, and the one generator that turns a description and a hand layout into a network plan.
+//!
+//! A description says, for the input and each of the three convolution layers, at which map
+//! level it works: [`Level::Patch`] (each sensor patch on its own), [`Level::Finger`] (the
+//! patches of one finger stacked along the finger) or [`Level::Hand`] (the fingers side by
+//! side, as on the hand map). Convolution layer k convolves every region of its level with
+//! that region's own filter (no weight sharing, as in the paper); when its level is coarser
+//! than the previous layer's, the previous outputs are first combined: patches stacked
+//! top-to-bottom in hand-map row order, fingers left-to-right in hand-map column order, a
+//! shorter finger (the thumb) zero-padded on top exactly like the input hand map.
+//!
+//! Stride 1, no padding, no pooling. The output size of every region of a layer is fixed per
+//! (level, depth) by [`target_size`]; each region's filter is then `input - output + 1`
+//! (equation (1) of the paper with P = 0, S = 1), so a 4x4 phalanx gets a 2x2 filter and a
+//! 6x4 fingertip a 4x2 filter, both giving 3x3, and architecture I's first layer turns the
+//! 18x16x3 hand map into 10x8x14.
+
+use std::fmt;
+
+use serde::{Deserialize, Serialize};
+use tactile_layout::Layout;
+
+use crate::{ModelError, Result};
+
+/// The map level a layer works on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Level {
+    /// "Patch Map Layer": one map (and one filter) per sensor patch.
+    Patch,
+    /// "Finger Map Layer": one map per finger, its patches stacked along it.
+    Finger,
+    /// "Hand Map Layer": one map for the whole hand.
+    Hand,
+}
+
+impl Level {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Level::Patch => "patch",
+            Level::Finger => "finger",
+            Level::Hand => "hand",
+        }
+    }
+}
+
+impl fmt::Display for Level {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// One of the paper's nine architectures.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum Arch {
+    I,
+    II,
+    III,
+    IV,
+    V,
+    VI,
+    VII,
+    VIII,
+    IX,
+}
+
+use Level::{Finger as F, Hand as H, Patch as P};
+
+/// Fig. 5(a): the level of the input and of conv1, conv2, conv3, per architecture.
+const DESCRIPTIONS: [(Arch, [Level; 4]); 9] = [
+    (Arch::I, [H, H, H, H]),
+    (Arch::II, [P, P, H, H]),
+    (Arch::III, [P, P, P, H]),
+    (Arch::IV, [P, P, F, H]),
+    (Arch::V, [P, P, F, F]),
+    (Arch::VI, [P, P, P, P]),
+    (Arch::VII, [F, F, F, F]),
+    (Arch::VIII, [F, F, H, H]),
+    (Arch::IX, [F, F, F, H]),
+];
+
+impl Arch {
+    /// All nine, in order.
+    pub const ALL: [Arch; 9] = [
+        Arch::I,
+        Arch::II,
+        Arch::III,
+        Arch::IV,
+        Arch::V,
+        Arch::VI,
+        Arch::VII,
+        Arch::VIII,
+        Arch::IX,
+    ];
+
+    /// The Roman numeral.
+    pub fn name(self) -> &'static str {
+        match self {
+            Arch::I => "I",
+            Arch::II => "II",
+            Arch::III => "III",
+            Arch::IV => "IV",
+            Arch::V => "V",
+            Arch::VI => "VI",
+            Arch::VII => "VII",
+            Arch::VIII => "VIII",
+            Arch::IX => "IX",
+        }
+    }
+
+    /// Parses `IV`, `iv` or `4`.
+    pub fn parse(s: &str) -> Result<Arch> {
+        let t = s.trim();
+        Arch::ALL
+            .iter()
+            .enumerate()
+            .find(|(i, a)| a.name().eq_ignore_ascii_case(t) || (i + 1).to_string() == t)
+            .map(|(_, a)| *a)
+            .ok_or_else(|| ModelError::UnknownArch {
+                name: s.to_string(),
+            })
+    }
+
+    /// Levels of the input and of conv1..conv3 (Fig. 5(a)).
+    pub fn levels(self) -> [Level; 4] {
+        DESCRIPTIONS
+            .iter()
+            .find(|(a, _)| *a == self)
+            .map(|(_, l)| *l)
+            .unwrap_or([H; 4])
+    }
+}
+
+impl fmt::Display for Arch {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Output size (rows, cols) of every region of a convolution layer at `level`, depth
+/// `depth` (0 = conv1). Chosen so that architecture I's conv1 gives 10x8 (paper), patches
+/// give 3x3 after conv1 (phalanx 2x2 filter, fingertip 4x2), architecture IV's thumb gets a
+/// (4, 2) filter in conv2 and a 3x3 filter in conv3, and architecture VI ends with 2x2
+/// filters, as the paper's text says.
+pub fn target_size(level: Level, depth: usize) -> (usize, usize) {
+    const PATCH: [(usize, usize); 3] = [(3, 3), (2, 2), (1, 1)];
+    const FINGER: [(usize, usize); 3] = [(12, 3), (6, 2), (3, 1)];
+    const HAND: [(usize, usize); 3] = [(10, 8), (8, 8), (4, 6)];
+    let d = depth.min(2);
+    match level {
+        Level::Patch => PATCH[d],
+        Level::Finger => FINGER[d],
+        Level::Hand => HAND[d],
+    }
+}
+
+/// Sizes that are not in the layout: channels per conv layer, FC1 width, outputs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct NetConfig {
+    pub arch: Arch,
+    /// Output channels of conv1, conv2, conv3 (each region has its own filters).
+    pub channels: [usize; 3],
+    /// Width of the first fully connected layer (conv features + joints -> FC1).
+    pub fc1: usize,
+    /// Outputs: the number of objects (softmax) or 9 properties (sigmoid).
+    pub outputs: usize,
+}
+
+impl Default for NetConfig {
+    fn default() -> Self {
+        NetConfig {
+            arch: Arch::IV,
+            channels: [14, 28, 56],
+            fc1: 256,
+            outputs: 20,
+        }
+    }
+}
+
+impl NetConfig {
+    pub fn new(arch: Arch, outputs: usize) -> NetConfig {
+        NetConfig {
+            arch,
+            outputs,
+            ..NetConfig::default()
+        }
+    }
+}
+
+/// Where a cell of a region's input map comes from: region `region` of the previous stage,
+/// spatial cell `(y, x)` there. `None` is zero padding.
+pub type Cell = Option<(u32, u16, u16)>;
+
+/// One region (patch, finger or hand) of one convolution layer.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ConvRegion {
+    /// Patch, finger or `hand`; the weight names are `conv{k}.{level}.{name}.weight`.
+    pub name: String,
+    pub in_h: usize,
+    pub in_w: usize,
+    pub fh: usize,
+    pub fw: usize,
+    pub out_h: usize,
+    pub out_w: usize,
+    /// `in_h * in_w` cells, row-major: the combined input map.
+    pub cells: Vec<Cell>,
+}
+
+/// One convolution layer of a plan.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ConvPlan {
+    /// 1, 2 or 3.
+    pub index: usize,
+    pub level: Level,
+    pub in_channels: usize,
+    pub out_channels: usize,
+    pub regions: Vec<ConvRegion>,
+}
+
+impl ConvPlan {
+    /// Safetensors prefix of this layer, e.g. `conv2.finger`.
+    pub fn prefix(&self) -> String {
+        format!("conv{}.{}", self.index, self.level)
+    }
+    /// Output cells per region (the same for every region).
+    pub fn out_cells(&self) -> usize {
+        self.regions.first().map_or(0, |r| r.out_h * r.out_w)
+    }
+    /// Largest `in_channels * fh * fw` over the regions.
+    pub fn k_max(&self) -> usize {
+        self.regions
+            .iter()
+            .map(|r| self.in_channels * r.fh * r.fw)
+            .max()
+            .unwrap_or(0)
+    }
+    /// Output values of the whole layer per sample.
+    pub fn out_len(&self) -> usize {
+        self.regions.len() * self.out_cells() * self.out_channels
+    }
+    pub fn region_params(&self, r: &ConvRegion) -> usize {
+        self.out_channels * self.in_channels * r.fh * r.fw + self.out_channels
+    }
+    pub fn params(&self) -> usize {
+        self.regions.iter().map(|r| self.region_params(r)).sum()
+    }
+}
+
+/// Where the input (stage 0) patches sit in the frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct InputPatch {
+    pub name: String,
+    pub row: usize,
+    pub col: usize,
+    pub rows: usize,
+    pub cols: usize,
+}
+
+/// A generated network: everything needed to build, check and describe it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Plan {
+    pub config: NetConfig,
+    pub layout_name: String,
+    pub layout_hash: String,
+    /// Values per frame (880), of which `map_len` (864) are the hand map.
+    pub frame_len: usize,
+    pub map_len: usize,
+    /// Hand-map columns and values per channel, for frame indexing.
+    pub map_cols: usize,
+    pub plane_len: usize,
+    pub map_channels: usize,
+    pub input: Vec<InputPatch>,
+    pub convs: Vec<ConvPlan>,
+}
+
+/// A named parameter and its shape, in the order files hold them.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ParamSpec {
+    pub name: String,
+    pub shape: Vec<usize>,
+}
+
+impl Plan {
+    /// Generates the network of `config.arch` for `layout`.
+    pub fn generate(config: &NetConfig, layout: &Layout) -> Result<Plan> {
+        let bad = |reason: String| ModelError::Architecture {
+            arch: config.arch,
+            reason,
+        };
+        if config.outputs == 0 || config.fc1 == 0 || config.channels.contains(&0) {
+            return Err(bad(
+                "channels, FC1 width and outputs must be positive".into()
+            ));
+        }
+        let levels = config.arch.levels();
+        if levels.windows(2).any(|w| w[1] < w[0]) {
+            return Err(bad("levels must go from patch towards hand".into()));
+        }
+        let input: Vec<InputPatch> = layout
+            .patches()
+            .iter()
+            .map(|p| InputPatch {
+                name: p.name.clone(),
+                row: p.row as usize,
+                col: p.col as usize,
+                rows: p.rows as usize,
+                cols: p.cols as usize,
+            })
+            .collect();
+        if input.is_empty() {
+            return Err(bad("the layout has no patches".into()));
+        }
+        // Stage 0: the patches themselves.
+        let mut prev_level = Level::Patch;
+        let mut prev: Vec<Map> = input
+            .iter()
+            .enumerate()
+            .map(|(i, p)| Map::identity(p.name.clone(), i, p.rows, p.cols))
+            .collect();
+        let mut in_channels = layout.channels().len();
+        let mut convs = Vec::new();
+        for depth in 0..3 {
+            let level = levels[depth + 1];
+            let maps = combine(layout, prev_level, &prev, level).map_err(bad)?;
+            let (th, tw) = target_size(level, depth);
+            let mut regions = Vec::new();
+            for m in maps {
+                if m.h < th || m.w < tw {
+                    return Err(bad(format!(
+                        "conv{} {} {:?}: input {}x{} is smaller than the output {th}x{tw}",
+                        depth + 1,
+                        level,
+                        m.name,
+                        m.h,
+                        m.w
+                    )));
+                }
+                regions.push(ConvRegion {
+                    name: m.name,
+                    in_h: m.h,
+                    in_w: m.w,
+                    fh: m.h - th + 1,
+                    fw: m.w - tw + 1,
+                    out_h: th,
+                    out_w: tw,
+                    cells: m.cells,
+                });
+            }
+            let out_channels = config.channels[depth];
+            prev = regions
+                .iter()
+                .enumerate()
+                .map(|(i, r)| Map::identity(r.name.clone(), i, r.out_h, r.out_w))
+                .collect();
+            convs.push(ConvPlan {
+                index: depth + 1,
+                level,
+                in_channels,
+                out_channels,
+                regions,
+            });
+            in_channels = out_channels;
+            prev_level = level;
+        }
+        Ok(Plan {
+            config: *config,
+            layout_name: layout.name().to_string(),
+            layout_hash: layout.hash().to_string(),
+            frame_len: layout.len(),
+            map_len: layout.map_len(),
+            map_cols: layout.cols(),
+            plane_len: layout.plane_len(),
+            map_channels: layout.channels().len(),
+            input,
+            convs,
+        })
+    }
+
+    /// Joint values at the end of the frame.
+    pub fn joints(&self) -> usize {
+        self.frame_len - self.map_len
+    }
+
+    /// Inputs of FC1: conv3 features and the joints.
+    pub fn fc1_in(&self) -> usize {
+        self.convs.last().map_or(0, |c| c.out_len()) + self.joints()
+    }
+
+    /// Every parameter, in file order: conv layers (regions in plan order, weight then
+    /// bias), `fc1`, `out`.
+    pub fn params(&self) -> Vec<ParamSpec> {
+        let mut v = Vec::new();
+        for c in &self.convs {
+            for r in &c.regions {
+                let p = format!("{}.{}", c.prefix(), r.name);
+                v.push(ParamSpec {
+                    name: format!("{p}.weight"),
+                    shape: vec![c.out_channels, c.in_channels, r.fh, r.fw],
+                });
+                v.push(ParamSpec {
+                    name: format!("{p}.bias"),
+                    shape: vec![c.out_channels],
+                });
+            }
+        }
+        let (fc1, out) = (self.config.fc1, self.config.outputs);
+        v.push(ParamSpec {
+            name: "fc1.weight".into(),
+            shape: vec![fc1, self.fc1_in()],
+        });
+        v.push(ParamSpec {
+            name: "fc1.bias".into(),
+            shape: vec![fc1],
+        });
+        v.push(ParamSpec {
+            name: "out.weight".into(),
+            shape: vec![out, fc1],
+        });
+        v.push(ParamSpec {
+            name: "out.bias".into(),
+            shape: vec![out],
+        });
+        v
+    }
+
+    /// Whether a parameter belongs to a convolution layer (what transfer learning copies).
+    pub fn is_conv_param(name: &str) -> bool {
+        name.starts_with("conv")
+    }
+
+    pub fn param_count(&self) -> usize {
+        self.params()
+            .iter()
+            .map(|p| p.shape.iter().product::<usize>())
+            .sum()
+    }
+
+    /// The table `tactile arch` prints (the project's version of Fig. 5(b)).
+    pub fn table(&self) -> ArchTable {
+        let mut rows = Vec::new();
+        rows.push(TableRow {
+            layer: "input".into(),
+            level: self.config.arch.levels()[0],
+            regions: vec![format!("hand map + {} joints", self.joints())],
+            input: None,
+            filter: None,
+            output: (
+                self.plane_len / self.map_cols.max(1),
+                self.map_cols,
+                self.map_channels,
+            ),
+            count: 1,
+            params: 0,
+        });
+        for c in &self.convs {
+            // Regions with the same geometry share a row.
+            let mut groups: Vec<TableRow> = Vec::new();
+            for r in &c.regions {
+                let input = (r.in_h, r.in_w, c.in_channels);
+                let filter = (r.fh, r.fw);
+                let output = (r.out_h, r.out_w, c.out_channels);
+                let params = c.region_params(r);
+                if let Some(g) = groups
+                    .iter_mut()
+                    .find(|g| g.input == Some(input) && g.filter == Some(filter))
+                {
+                    g.regions.push(r.name.clone());
+                    g.count += 1;
+                    g.params += params;
+                } else {
+                    groups.push(TableRow {
+                        layer: format!("conv{}", c.index),
+                        level: c.level,
+                        regions: vec![r.name.clone()],
+                        input: Some(input),
+                        filter: Some(filter),
+                        output,
+                        count: 1,
+                        params,
+                    });
+                }
+            }
+            rows.extend(groups);
+        }
+        let (fc1, out) = (self.config.fc1, self.config.outputs);
+        let fin = self.fc1_in();
+        rows.push(TableRow {
+            layer: "fc1".into(),
+            level: Level::Hand,
+            regions: vec![format!("conv3 features + {} joints, ReLU", self.joints())],
+            input: Some((1, 1, fin)),
+            filter: None,
+            output: (1, 1, fc1),
+            count: 1,
+            params: fin * fc1 + fc1,
+        });
+        rows.push(TableRow {
+            layer: "out".into(),
+            level: Level::Hand,
+            regions: vec!["softmax (object) or sigmoid (properties)".into()],
+            input: Some((1, 1, fc1)),
+            filter: None,
+            output: (1, 1, out),
+            count: 1,
+            params: fc1 * out + out,
+        });
+        ArchTable {
+            arch: self.config.arch,
+            levels: self.config.arch.levels(),
+            rows,
+            params: self.param_count(),
+        }
+    }
+}
+
+/// A described architecture (see [`Plan::table`]); `Display` prints it as a text table.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ArchTable {
+    pub arch: Arch,
+    /// Input, conv1, conv2, conv3.
+    pub levels: [Level; 4],
+    pub rows: Vec<TableRow>,
+    /// Total trainable parameters.
+    pub params: usize,
+}
+
+/// One row: a layer, or the regions of a layer that share one geometry.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TableRow {
+    pub layer: String,
+    pub level: Level,
+    /// Region names (patches, fingers, `hand`) or a description.
+    pub regions: Vec<String>,
+    /// Input (rows, cols, channels) of each region.
+    pub input: Option<(usize, usize, usize)>,
+    /// Filter (rows, cols).
+    pub filter: Option<(usize, usize)>,
+    /// Output (rows, cols, channels) of each region.
+    pub output: (usize, usize, usize),
+    /// Regions in this row.
+    pub count: usize,
+    /// Parameters of all regions in this row.
+    pub params: usize,
+}
+
+impl fmt::Display for ArchTable {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let l = self.levels;
+        writeln!(
+            f,
+            "Architecture {}: input {}, conv1 {}, conv2 {}, conv3 {}",
+            self.arch, l[0], l[1], l[2], l[3]
+        )?;
+        writeln!(
+            f,
+            "  {:<6} {:<6} {:>3}  {:<10} {:<7} {:<10} {:>9}  regions",
+            "layer", "level", "n", "input", "filter", "output", "params"
+        )?;
+        let shape = |s: (usize, usize, usize)| format!("{}x{}x{}", s.0, s.1, s.2);
+        for r in &self.rows {
+            let input = r.input.map(shape).unwrap_or_else(|| "-".into());
+            let filter = r
+                .filter
+                .map(|(a, b)| format!("{a}x{b}"))
+                .unwrap_or_else(|| "-".into());
+            writeln!(
+                f,
+                "  {:<6} {:<6} {:>3}  {:<10} {:<7} {:<10} {:>9}  {}",
+                r.layer,
+                r.level,
+                r.count,
+                input,
+                filter,
+                shape(r.output),
+                r.params,
+                r.regions.join(", ")
+            )?;
+        }
+        writeln!(f, "  total parameters: {}", self.params)
+    }
+}
+
+/// The table of architecture `arch` for `layout` with `outputs` outputs and default sizes.
+pub fn arch_table(arch: Arch, layout: &Layout, outputs: usize) -> Result<ArchTable> {
+    Ok(Plan::generate(&NetConfig::new(arch, outputs), layout)?.table())
+}
+
+/// A region's input map while it is being combined.
+#[derive(Debug, Clone)]
+struct Map {
+    name: String,
+    h: usize,
+    w: usize,
+    cells: Vec<Cell>,
+}
+
+impl Map {
+    fn identity(name: String, region: usize, h: usize, w: usize) -> Map {
+        let mut cells = Vec::with_capacity(h * w);
+        for y in 0..h {
+            for x in 0..w {
+                cells.push(Some((region as u32, y as u16, x as u16)));
+            }
+        }
+        Map { name, h, w, cells }
+    }
+
+    fn stack_vertical(name: String, parts: &[&Map]) -> std::result::Result<Map, String> {
+        let w = parts.first().map_or(0, |m| m.w);
+        if let Some(m) = parts.iter().find(|m| m.w != w) {
+            return Err(format!(
+                "{name}: cannot stack {:?} ({} wide) under maps {w} wide",
+                m.name, m.w
+            ));
+        }
+        let mut cells = Vec::new();
+        for m in parts {
+            cells.extend_from_slice(&m.cells);
+        }
+        Ok(Map {
+            name,
+            h: cells.len() / w.max(1),
+            w,
+            cells,
+        })
+    }
+
+    /// Side by side, shorter maps zero-padded on top.
+    fn join_horizontal(name: String, parts: &[Map]) -> Map {
+        let h = parts.iter().map(|m| m.h).max().unwrap_or(0);
+        let w: usize = parts.iter().map(|m| m.w).sum();
+        let mut cells = vec![None; h * w];
+        let mut x0 = 0;
+        for m in parts {
+            let pad = h - m.h;
+            for y in 0..m.h {
+                for x in 0..m.w {
+                    cells[(pad + y) * w + x0 + x] = m.cells[y * m.w + x];
+                }
+            }
+            x0 += m.w;
+        }
+        Map { name, h, w, cells }
+    }
+}
+
+/// Fingers left to right on the hand map.
+fn fingers_by_col(layout: &Layout) -> Vec<usize> {
+    let mut f: Vec<usize> = (0..layout.fingers().len()).collect();
+    f.sort_by_key(|&i| layout.fingers()[i].col);
+    f
+}
+
+/// Combines the previous stage's maps (at `from`) into maps at level `to`.
+fn combine(
+    layout: &Layout,
+    from: Level,
+    prev: &[Map],
+    to: Level,
+) -> std::result::Result<Vec<Map>, String> {
+    if to == from {
+        return Ok(prev.to_vec());
+    }
+    let fingers = fingers_by_col(layout);
+    let finger_maps: Vec<Map> = match from {
+        Level::Patch => {
+            let mut out = Vec::new();
+            for &f in &fingers {
+                let mut ps: Vec<usize> = layout
+                    .patches()
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, p)| p.finger == f)
+                    .map(|(i, _)| i)
+                    .collect();
+                if ps.is_empty() {
+                    continue;
+                }
+                ps.sort_by_key(|&i| layout.patches()[i].row);
+                let parts: Vec<&Map> = ps.iter().map(|&i| &prev[i]).collect();
+                out.push(Map::stack_vertical(
+                    layout.fingers()[f].name.clone(),
+                    &parts,
+                )?);
+            }
+            out
+        }
+        Level::Finger => prev.to_vec(),
+        Level::Hand => return Err("a hand map cannot be split again".into()),
+    };
+    match to {
+        Level::Finger => Ok(finger_maps),
+        Level::Hand => Ok(vec![Map::join_horizontal("hand".into(), &finger_maps)]),
+        Level::Patch => Err("maps cannot be split into patches again".into()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn layout() -> Layout {
+        Layout::default_layout().unwrap()
+    }
+
+    #[test]
+    fn all_nine_generate_with_three_layers_that_fit() {
+        let layout = layout();
+        for arch in Arch::ALL {
+            let plan = Plan::generate(&NetConfig::new(arch, 20), &layout).unwrap();
+            assert_eq!(plan.convs.len(), 3);
+            let levels = arch.levels();
+            assert_eq!(levels[0], levels[1], "{arch}: input and conv1 levels");
+            for c in &plan.convs {
+                assert_eq!(c.level, levels[c.index]);
+                for r in &c.regions {
+                    // Equation (1), P = 0, S = 1.
+                    assert_eq!(r.in_h - r.fh + 1, r.out_h);
+                    assert_eq!(r.in_w - r.fw + 1, r.out_w);
+                    assert_eq!(r.cells.len(), r.in_h * r.in_w);
+                }
+            }
+            let t = plan.table();
+            println!("{t}");
+            assert_eq!(t.params, plan.param_count());
+            let rows_sum: usize = t.rows.iter().map(|r| r.params).sum();
+            assert_eq!(rows_sum, t.params);
+        }
+    }
+
+    #[test]
+    fn architecture_i_first_layer_is_10x8x14() {
+        let plan = Plan::generate(&NetConfig::new(Arch::I, 20), &layout()).unwrap();
+        let c1 = &plan.convs[0];
+        assert_eq!(c1.regions.len(), 1);
+        let r = &c1.regions[0];
+        assert_eq!((r.in_h, r.in_w, c1.in_channels), (18, 16, 3));
+        assert_eq!((r.fh, r.fw), (9, 9));
+        assert_eq!((r.out_h, r.out_w, c1.out_channels), (10, 8, 14));
+    }
+
+    #[test]
+    fn the_combined_input_hand_map_is_the_layout_hand_map() {
+        let layout = layout();
+        let plan = Plan::generate(&NetConfig::new(Arch::I, 20), &layout).unwrap();
+        let r = &plan.convs[0].regions[0];
+        for row in 0..18u16 {
+            for col in 0..16u16 {
+                let cell = r.cells[row as usize * 16 + col as usize];
+                match layout.patch_at(row, col) {
+                    Some(p) => {
+                        let q = &layout.patches()[p];
+                        assert_eq!(
+                            cell,
+                            Some((p as u32, row - q.row, col - q.col)),
+                            "({row},{col})"
+                        );
+                    }
+                    None => assert_eq!(cell, None, "({row},{col}) is padding"),
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn filter_sizes_the_paper_names() {
+        let layout = layout();
+        let iv = Plan::generate(&NetConfig::new(Arch::IV, 20), &layout).unwrap();
+        let c1 = &iv.convs[0];
+        let tip = c1.regions.iter().find(|r| r.name == "index.tip").unwrap();
+        let p1 = c1.regions.iter().find(|r| r.name == "index.p1").unwrap();
+        assert_eq!(((tip.fh, tip.fw), (tip.out_h, tip.out_w)), ((4, 2), (3, 3)));
+        assert_eq!(((p1.fh, p1.fw), (p1.out_h, p1.out_w)), ((2, 2), (3, 3)));
+        let thumb = iv.convs[1]
+            .regions
+            .iter()
+            .find(|r| r.name == "thumb")
+            .unwrap();
+        assert_eq!((thumb.fh, thumb.fw), (4, 2));
+        assert_eq!(
+            (iv.convs[2].regions[0].fh, iv.convs[2].regions[0].fw),
+            (3, 3)
+        );
+        let vi = Plan::generate(&NetConfig::new(Arch::VI, 20), &layout).unwrap();
+        assert!(vi.convs[2].regions.iter().all(|r| (r.fh, r.fw) == (2, 2)));
+        assert_eq!(vi.convs[2].regions.len(), 15);
+    }
+
+    #[test]
+    fn names_parse() {
+        assert_eq!(Arch::parse("iv").unwrap(), Arch::IV);
+        assert_eq!(Arch::parse("9").unwrap(), Arch::IX);
+        assert!(Arch::parse("X").is_err());
+    }
+}

@@ -1,0 +1,382 @@
+//! The paper's metrics (section IV).
+//!
+//! - Recognition (IV-A): accuracy as the mean and variance over 10 draws of 1 500 random test
+//!   samples; per-class error rates (IV-B, Fig. 7); the confusion matrix.
+//! - Properties (IV-D, IV-G): accuracy averaged over the nine outputs at threshold 0.5; ROC
+//!   AUC per label (Fig. 11), which is exactly 0.500 when a network gives every sample the
+//!   same score for a label (the degenerate case the paper explains).
+//!
+//! Percentages are in percent (0..100) as in the paper's tables; variances in percent².
+
+use rand::seq::index::sample;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use tactile_dataset::Dataset;
+
+use crate::model::Model;
+use crate::{ModelError, Result, Task};
+
+/// Draws and draw size of the paper's recognition accuracy.
+pub const DRAWS: usize = 10;
+pub const DRAW_SIZE: usize = 1500;
+
+/// Accuracy over random draws of a test set.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Draws {
+    pub draws: usize,
+    /// Samples per draw (1 500, or the whole set when it is smaller).
+    pub size: usize,
+    pub mean_percent: f64,
+    /// Population variance of the draws' accuracies, percent².
+    pub variance_percent2: f64,
+    pub accuracies_percent: Vec<f64>,
+}
+
+/// Mean and variance of the accuracy over `draws` random subsets of `size` samples (without
+/// replacement within a draw), from per-sample scores in 0..=1 (1 = correct).
+pub fn draw_accuracy(scores: &[f64], draws: usize, size: usize, seed: u64) -> Draws {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let size = size.min(scores.len());
+    let mut acc = Vec::with_capacity(draws);
+    for _ in 0..draws {
+        if size == 0 {
+            acc.push(0.0);
+            continue;
+        }
+        let s: f64 = sample(&mut rng, scores.len(), size)
+            .iter()
+            .map(|i| scores[i])
+            .sum();
+        acc.push(100.0 * s / size as f64);
+    }
+    let mean = acc.iter().sum::<f64>() / acc.len().max(1) as f64;
+    let var = acc.iter().map(|a| (a - mean).powi(2)).sum::<f64>() / acc.len().max(1) as f64;
+    Draws {
+        draws,
+        size,
+        mean_percent: mean,
+        variance_percent2: var,
+        accuracies_percent: acc,
+    }
+}
+
+/// Area under the ROC curve of `scores` for the binary `positive` labels (ties count one
+/// half, i.e. the trapezoidal ROC through every distinct threshold). `None` when one of the
+/// classes is absent. Constant scores give exactly 0.5.
+pub fn roc_auc(scores: &[f32], positive: &[bool]) -> Option<f64> {
+    let n = scores.len().min(positive.len());
+    let np = positive[..n].iter().filter(|&&p| p).count();
+    let nn = n - np;
+    if np == 0 || nn == 0 {
+        return None;
+    }
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by(|&a, &b| scores[a].total_cmp(&scores[b]));
+    // Mann-Whitney U with average ranks for ties.
+    let mut rank_sum = 0.0;
+    let mut i = 0;
+    while i < n {
+        let mut j = i;
+        while j + 1 < n && scores[order[j + 1]] == scores[order[i]] {
+            j += 1;
+        }
+        let avg = (i + j) as f64 / 2.0 + 1.0;
+        rank_sum += avg * order[i..=j].iter().filter(|&&k| positive[k]).count() as f64;
+        i = j + 1;
+    }
+    let (np, nn) = (np as f64, nn as f64);
+    Some((rank_sum - np * (np + 1.0) / 2.0) / (np * nn))
+}
+
+/// One class of a recognition evaluation.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ClassError {
+    pub label: String,
+    pub samples: usize,
+    pub errors: usize,
+    /// Percent of this class's samples recognised as another class (`null` if none).
+    pub error_percent: Option<f64>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ObjectEval {
+    pub samples: usize,
+    /// Accuracy over the whole set, percent.
+    pub accuracy_percent: f64,
+    /// The paper's figure: 10 draws of 1 500.
+    pub draws: Draws,
+    pub per_class: Vec<ClassError>,
+    /// `confusion[true][predicted]`, in label order.
+    pub confusion: Vec<Vec<u32>>,
+    pub labels: Vec<String>,
+}
+
+/// One property label.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LabelEval {
+    pub label: String,
+    pub positives: usize,
+    /// Percent correct at threshold 0.5.
+    pub accuracy_percent: f64,
+    /// ROC AUC (`null` when the set has only one class for this label).
+    pub auc: Option<f64>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PropertyEval {
+    pub samples: usize,
+    /// Accuracy averaged over the nine outputs at threshold 0.5, percent.
+    pub accuracy_percent: f64,
+    /// The same over 10 draws of 1 500 samples.
+    pub draws: Draws,
+    pub per_label: Vec<LabelEval>,
+}
+
+/// The evaluation of a model on a dataset split.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "task", rename_all = "lowercase")]
+pub enum Evaluation {
+    Object(ObjectEval),
+    Properties(PropertyEval),
+}
+
+impl Evaluation {
+    /// The headline accuracy (percent, whole set).
+    pub fn accuracy_percent(&self) -> f64 {
+        match self {
+            Evaluation::Object(e) => e.accuracy_percent,
+            Evaluation::Properties(e) => e.accuracy_percent,
+        }
+    }
+
+    /// The metrics as stored in a model file's `metrics`.
+    pub fn to_json(&self) -> serde_json::Value {
+        serde_json::to_value(self).unwrap_or(serde_json::Value::Null)
+    }
+}
+
+/// Probabilities of `model` for the samples `idx` of `data`, in batches of `batch`.
+pub fn predict_samples(
+    model: &Model,
+    data: &Dataset,
+    idx: &[usize],
+    batch: usize,
+) -> Result<Vec<Vec<f32>>> {
+    let mut out = Vec::with_capacity(idx.len());
+    let mut frames = Vec::new();
+    for chunk in idx.chunks(batch.max(1)) {
+        frames.clear();
+        for &i in chunk {
+            frames.extend_from_slice(data.frame(i));
+        }
+        out.extend(model.predict_batch(&frames)?);
+    }
+    Ok(out)
+}
+
+/// Evaluates `model` on the samples `idx` of `data` (e.g. `data.split("test")`); `seed`
+/// chooses the draws.
+pub fn evaluate(model: &Model, data: &Dataset, idx: &[usize], seed: u64) -> Result<Evaluation> {
+    let layout_hash = model.info.layout_hash.clone();
+    if data.layout_hash != layout_hash {
+        return Err(ModelError::Dataset {
+            what: "layout hash",
+            expected: layout_hash,
+            found: data.layout_hash.clone(),
+        });
+    }
+    if data.task != model.task() {
+        return Err(ModelError::Dataset {
+            what: "task",
+            expected: model.task().to_string(),
+            found: data.task.to_string(),
+        });
+    }
+    if data.task == Task::Object && data.label_names != model.labels() {
+        return Err(ModelError::Dataset {
+            what: "labels",
+            expected: model.labels().join(","),
+            found: data.label_names.join(","),
+        });
+    }
+    if data.frame_len != model.frame_len() {
+        return Err(ModelError::Dataset {
+            what: "frame length",
+            expected: model.frame_len().to_string(),
+            found: data.frame_len.to_string(),
+        });
+    }
+    if let Some(&i) = idx.iter().find(|&&i| i >= data.len()) {
+        return Err(ModelError::Dataset {
+            what: "sample index",
+            expected: format!("< {}", data.len()),
+            found: i.to_string(),
+        });
+    }
+    let probs = predict_samples(model, data, idx, 500)?;
+    Ok(match data.task {
+        Task::Object => {
+            let predicted: Vec<usize> = probs
+                .iter()
+                .map(|p| {
+                    p.iter()
+                        .enumerate()
+                        .max_by(|a, b| a.1.total_cmp(b.1))
+                        .map_or(0, |(i, _)| i)
+                })
+                .collect();
+            let truth: Vec<usize> = idx.iter().map(|&i| data.classes[i] as usize).collect();
+            Evaluation::Object(object_eval(&predicted, &truth, model.labels(), seed))
+        }
+        Task::Properties => {
+            let targets: Vec<[f32; 9]> = idx.iter().map(|&i| data.property_targets(i)).collect();
+            Evaluation::Properties(property_eval(&probs, &targets, model.labels(), seed))
+        }
+    })
+}
+
+/// Recognition metrics from predicted and true class indices.
+pub fn object_eval(
+    predicted: &[usize],
+    truth: &[usize],
+    labels: &[String],
+    seed: u64,
+) -> ObjectEval {
+    let k = labels.len();
+    let mut confusion = vec![vec![0u32; k]; k];
+    for (&p, &t) in predicted.iter().zip(truth) {
+        if p < k && t < k {
+            confusion[t][p] += 1;
+        }
+    }
+    let scores: Vec<f64> = predicted
+        .iter()
+        .zip(truth)
+        .map(|(p, t)| if p == t { 1.0 } else { 0.0 })
+        .collect();
+    let n = scores.len();
+    let per_class = (0..k)
+        .map(|c| {
+            let samples: usize = confusion[c].iter().map(|&v| v as usize).sum();
+            let errors = samples - confusion[c][c] as usize;
+            ClassError {
+                label: labels[c].clone(),
+                samples,
+                errors,
+                error_percent: (samples > 0).then(|| 100.0 * errors as f64 / samples as f64),
+            }
+        })
+        .collect();
+    ObjectEval {
+        samples: n,
+        accuracy_percent: 100.0 * scores.iter().sum::<f64>() / n.max(1) as f64,
+        draws: draw_accuracy(&scores, DRAWS, DRAW_SIZE, seed),
+        per_class,
+        confusion,
+        labels: labels.to_vec(),
+    }
+}
+
+/// Property metrics from sigmoid scores and 0/1 targets.
+pub fn property_eval(
+    probs: &[Vec<f32>],
+    targets: &[[f32; 9]],
+    labels: &[String],
+    seed: u64,
+) -> PropertyEval {
+    let n = probs.len().min(targets.len());
+    let scores: Vec<f64> = (0..n)
+        .map(|i| {
+            (0..9)
+                .filter(|&l| {
+                    (probs[i].get(l).copied().unwrap_or(0.0) > 0.5) == (targets[i][l] > 0.5)
+                })
+                .count() as f64
+                / 9.0
+        })
+        .collect();
+    let per_label = (0..9)
+        .map(|l| {
+            let s: Vec<f32> = (0..n)
+                .map(|i| probs[i].get(l).copied().unwrap_or(0.0))
+                .collect();
+            let t: Vec<bool> = (0..n).map(|i| targets[i][l] > 0.5).collect();
+            let ok = (0..n).filter(|&i| (s[i] > 0.5) == t[i]).count();
+            LabelEval {
+                label: labels.get(l).cloned().unwrap_or_default(),
+                positives: t.iter().filter(|&&p| p).count(),
+                accuracy_percent: 100.0 * ok as f64 / n.max(1) as f64,
+                auc: roc_auc(&s, &t),
+            }
+        })
+        .collect();
+    PropertyEval {
+        samples: n,
+        accuracy_percent: 100.0 * scores.iter().sum::<f64>() / n.max(1) as f64,
+        draws: draw_accuracy(&scores, DRAWS, DRAW_SIZE, seed),
+        per_label,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn auc_known_cases() {
+        let t = [false, false, true, true];
+        assert_eq!(roc_auc(&[0.1, 0.2, 0.8, 0.9], &t), Some(1.0));
+        assert_eq!(roc_auc(&[0.9, 0.8, 0.2, 0.1], &t), Some(0.0));
+        // The paper's degenerate case: the network gives every sample the same score.
+        assert_eq!(roc_auc(&[0.0; 4], &t), Some(0.5));
+        assert_eq!(roc_auc(&[1e-7; 4], &t), Some(0.5));
+        // sklearn: roc_auc_score([0,0,1,1], [0.1,0.4,0.35,0.8]) == 0.75
+        assert_eq!(roc_auc(&[0.1, 0.4, 0.35, 0.8], &t), Some(0.75));
+        // Ties across classes count one half: [0, 1, 1] vs scores [0.5, 0.5, 0.9] -> 0.75
+        assert_eq!(roc_auc(&[0.5, 0.5, 0.9], &[false, true, true]), Some(0.75));
+        assert_eq!(roc_auc(&[0.1, 0.2], &[true, true]), None);
+    }
+
+    #[test]
+    fn draws_of_a_perfect_and_a_half_classifier() {
+        let all = vec![1.0; 2500];
+        let d = draw_accuracy(&all, 10, 1500, 1);
+        assert_eq!(
+            (d.mean_percent, d.variance_percent2, d.size),
+            (100.0, 0.0, 1500)
+        );
+        let half: Vec<f64> = (0..2500).map(|i| (i % 2) as f64).collect();
+        let d = draw_accuracy(&half, 10, 1500, 1);
+        assert!((d.mean_percent - 50.0).abs() < 3.0);
+        assert!(d.variance_percent2 > 0.0);
+        assert_eq!(draw_accuracy(&half, 10, 1500, 1), d, "seeded");
+    }
+
+    #[test]
+    fn confusion_and_class_errors() {
+        let labels: Vec<String> = ["a", "b", "c"].iter().map(|s| s.to_string()).collect();
+        let e = object_eval(&[0, 1, 1, 2, 0], &[0, 1, 2, 2, 1], &labels, 1);
+        assert_eq!(
+            e.confusion,
+            vec![vec![1, 0, 0], vec![1, 1, 0], vec![0, 1, 1]]
+        );
+        assert_eq!(e.per_class[1].errors, 1);
+        assert_eq!(e.per_class[2].error_percent, Some(50.0));
+        assert!((e.accuracy_percent - 60.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn property_accuracy_is_the_mean_over_nine_outputs() {
+        let labels: Vec<String> = (0..9).map(|i| format!("l{i}")).collect();
+        let mut t = [0.0f32; 9];
+        t[0] = 1.0;
+        t[3] = 1.0;
+        t[6] = 1.0;
+        let p = vec![vec![0.9, 0.1, 0.1, 0.9, 0.1, 0.1, 0.1, 0.1, 0.1]]; // one of nine wrong
+        let e = property_eval(&p, &[t], &labels, 1);
+        assert!((e.accuracy_percent - 100.0 * 8.0 / 9.0).abs() < 1e-9);
+        assert_eq!(e.per_label[6].accuracy_percent, 0.0);
+        assert_eq!(e.per_label[0].auc, None, "one sample: a single class");
+    }
+}

@@ -1,0 +1,75 @@
+//! The morphology-specific CNN (MS-CNN) family of Funabashi et al., "Tactile Transfer Learning
+//! and Object Recognition With a Multifingered Hand Using Morphology Specific Convolutional
+//! Neural Networks" (IEEE TNNLS, 2022), in Candle, on the CPU.
+//!
+//! - [`arch`]: the nine architectures I..IX as descriptions (which map level, patch / finger /
+//!   hand, each layer works on) and the one generator that turns a description and the hand
+//!   [`Layout`](tactile_layout::Layout) into a [`Plan`]; [`Plan::table`] is `tactile arch`.
+//! - [`net`]: the Candle layers ([`MorphConv`], [`MsCnn`]), built the candle way with
+//!   `new(.., vb)`; the `vb` names are the safetensors keys.
+//! - [`train`](mod@train): Adam, batch 100, early stop on held-out loss, transfer learning.
+//! - [`model`]: the self-describing model file and the inference API the daemon uses.
+//! - [`eval`]: the paper's metrics (accuracy over 10 draws of 1 500, per-class error,
+//!   confusion, property accuracy, ROC AUC).
+//!
+//! A frame is `layout.len()` (880) `f32`: the hand map channel-major
+//! (`c * 288 + row * 16 + col`), then the joints.
+
+pub mod arch;
+pub mod eval;
+pub mod model;
+pub mod net;
+pub mod train;
+
+use std::path::PathBuf;
+
+pub use arch::{arch_table, Arch, ArchTable, Level, NetConfig, Plan};
+pub use eval::{evaluate, roc_auc, Evaluation};
+pub use model::{Expect, Model, ModelInfo, FORMAT};
+pub use net::{MorphConv, MsCnn};
+pub use tactile_dataset::Task;
+pub use train::{train, EpochReport, TrainOptions, TrainSpec, Trained};
+
+/// Errors of this crate.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    #[error("unknown architecture {name:?} (expected I..IX or 1..9)")]
+    UnknownArch { name: String },
+    #[error("architecture {arch}: {reason}")]
+    Architecture { arch: Arch, reason: String },
+    #[error("{0}")]
+    Candle(#[from] candle_core::Error),
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}: not a usable model file: {reason}")]
+    Format { path: PathBuf, reason: String },
+    #[error("{path}: {what} mismatch: the model has {found}, expected {expected}")]
+    Mismatch {
+        path: PathBuf,
+        what: &'static str,
+        expected: String,
+        found: String,
+    },
+    #[error("a frame has {got} values, the model takes {expected}")]
+    FrameLen { expected: usize, got: usize },
+    #[error("dataset does not fit: {what}: the dataset has {found}, expected {expected}")]
+    Dataset {
+        what: &'static str,
+        expected: String,
+        found: String,
+    },
+    #[error("cannot train: {reason}")]
+    Train { reason: String },
+    #[error("transfer from {source_arch}/{source_task}: {reason}")]
+    Transfer {
+        source_arch: Arch,
+        source_task: Task,
+        reason: String,
+    },
+}
+
+pub type Result<T> = std::result::Result<T, ModelError>;

@@ -1,0 +1,451 @@
+//! Model files and the inference API.
+//!
+//! A model file is safetensors: every parameter of the [`Plan`] as F32 under its layer name
+//! (`conv1.patch.index.tip.weight`, ..., `fc1.weight`, `out.bias`), and a `__metadata__` that
+//! makes it self-describing (design, "Model files"):
+//!
+//! | key | value |
+//! | --- | --- |
+//! | `format` | [`FORMAT`] |
+//! | `architecture` | `I` .. `IX` |
+//! | `task` | `object` or `properties` |
+//! | `labels` | JSON array of the output labels, in output order |
+//! | `layout`, `layout_hash` | the layout the model was trained on |
+//! | `normalisation` | JSON: taxel full scale, tare, joint rule |
+//! | `config` | JSON [`NetConfig`]: channels, FC1 width, outputs |
+//! | `dataset`, `seed`, `epochs`, `metrics` | provenance; `metrics` is JSON (test results) |
+//! | `transfer_from` | the recognition model whose conv layers were copied, if any |
+//!
+//! Files are written with sorted metadata keys so that a seed gives identical bytes.
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+
+use candle_core::{Device, Module, Tensor};
+use serde::{Deserialize, Serialize};
+use tactile_dataset::st::{self, TensorOut};
+use tactile_layout::Layout;
+
+use crate::arch::{Arch, NetConfig, Plan};
+use crate::net::{const_builder, MsCnn};
+use crate::{ModelError, Result, Task};
+
+/// Version of the model file format, in its metadata as `format`.
+pub const FORMAT: &str = "tactile-model/1";
+
+/// What a model file says about itself.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModelInfo {
+    pub arch: Arch,
+    pub task: Task,
+    pub labels: Vec<String>,
+    pub layout_name: String,
+    pub layout_hash: String,
+    /// JSON object: `taxel_full_scale`, `tare`, `joints`.
+    pub normalisation: serde_json::Value,
+    pub config: NetConfig,
+    /// The dataset file it was trained on.
+    pub dataset: String,
+    pub seed: u64,
+    /// Epochs trained (the weights are those of the best held-out epoch).
+    pub epochs: usize,
+    /// Test metrics (JSON, from [`crate::eval`]); `null` until evaluated.
+    pub metrics: serde_json::Value,
+    pub transfer_from: Option<String>,
+}
+
+impl ModelInfo {
+    fn metadata(&self) -> BTreeMap<String, String> {
+        let mut m = BTreeMap::new();
+        m.insert("format".into(), FORMAT.into());
+        m.insert("architecture".into(), self.arch.name().into());
+        m.insert("task".into(), self.task.as_str().into());
+        m.insert("labels".into(), j(&self.labels));
+        m.insert("layout".into(), self.layout_name.clone());
+        m.insert("layout_hash".into(), self.layout_hash.clone());
+        m.insert("normalisation".into(), j(&self.normalisation));
+        m.insert("config".into(), j(&self.config));
+        m.insert("dataset".into(), self.dataset.clone());
+        m.insert("seed".into(), self.seed.to_string());
+        m.insert("epochs".into(), self.epochs.to_string());
+        m.insert("metrics".into(), j(&self.metrics));
+        if let Some(t) = &self.transfer_from {
+            m.insert("transfer_from".into(), t.clone());
+        }
+        m
+    }
+
+    fn from_metadata(meta: &HashMap<String, String>, path: &Path) -> Result<ModelInfo> {
+        let bad = |reason: String| ModelError::Format {
+            path: path.to_path_buf(),
+            reason,
+        };
+        let get = |k: &str| {
+            meta.get(k)
+                .cloned()
+                .ok_or_else(|| bad(format!("metadata has no {k:?}")))
+        };
+        let format = get("format")?;
+        if format != FORMAT {
+            return Err(ModelError::Mismatch {
+                path: path.to_path_buf(),
+                what: "format",
+                expected: FORMAT.into(),
+                found: format,
+            });
+        }
+        let arch_s = get("architecture")?;
+        let arch = Arch::parse(&arch_s).map_err(|_| bad(format!("architecture {arch_s:?}")))?;
+        let task_s = get("task")?;
+        let task = Task::parse(&task_s).ok_or_else(|| bad(format!("task {task_s:?}")))?;
+        let json = |k: &str| -> Result<serde_json::Value> {
+            serde_json::from_str(&get(k)?).map_err(|e| bad(format!("{k}: {e}")))
+        };
+        let labels: Vec<String> =
+            serde_json::from_value(json("labels")?).map_err(|e| bad(format!("labels: {e}")))?;
+        let config: NetConfig =
+            serde_json::from_value(json("config")?).map_err(|e| bad(format!("config: {e}")))?;
+        if config.arch != arch {
+            return Err(bad(format!(
+                "config is for architecture {}, the file says {arch}",
+                config.arch
+            )));
+        }
+        if config.outputs != labels.len() {
+            return Err(bad(format!(
+                "{} outputs but {} labels",
+                config.outputs,
+                labels.len()
+            )));
+        }
+        let num = |k: &str| -> Result<u64> {
+            let s = get(k)?;
+            s.parse()
+                .map_err(|_| bad(format!("{k} {s:?} is not a number")))
+        };
+        Ok(ModelInfo {
+            arch,
+            task,
+            labels,
+            layout_name: get("layout")?,
+            layout_hash: get("layout_hash")?,
+            normalisation: json("normalisation")?,
+            config,
+            dataset: get("dataset")?,
+            seed: num("seed")?,
+            epochs: num("epochs")? as usize,
+            metrics: json("metrics")?,
+            transfer_from: meta.get("transfer_from").cloned(),
+        })
+    }
+}
+
+/// Serialising these plain values cannot fail.
+fn j<T: Serialize + ?Sized>(v: &T) -> String {
+    serde_json::to_string(v).unwrap_or_default()
+}
+
+/// The normalisation a layout implies, as stored in model files.
+pub fn normalisation_json(layout: &Layout) -> serde_json::Value {
+    let n = layout.normalisation();
+    serde_json::json!({
+        "taxel_full_scale": n.taxel_full_scale,
+        "tare": n.tare,
+        "joints": "(q - lower) / (upper - lower), URDF limits of the layout",
+    })
+}
+
+/// What a caller requires of a model it loads.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Expect {
+    pub arch: Option<Arch>,
+    pub task: Option<Task>,
+}
+
+/// A trained network with its description, ready for inference.
+pub struct Model {
+    pub info: ModelInfo,
+    plan: Plan,
+    net: MsCnn,
+    tensors: HashMap<String, Tensor>,
+    device: Device,
+}
+
+impl Model {
+    /// A model from parameter tensors (all of `plan.params()`, checked).
+    pub fn from_tensors(
+        info: ModelInfo,
+        plan: Plan,
+        tensors: HashMap<String, Tensor>,
+        device: &Device,
+    ) -> Result<Model> {
+        for p in plan.params() {
+            match tensors.get(&p.name) {
+                Some(t) if t.dims() == p.shape.as_slice() => {}
+                Some(t) => {
+                    return Err(ModelError::Architecture {
+                        arch: plan.config.arch,
+                        reason: format!(
+                            "{} has shape {:?}, expected {:?}",
+                            p.name,
+                            t.dims(),
+                            p.shape
+                        ),
+                    })
+                }
+                None => {
+                    return Err(ModelError::Architecture {
+                        arch: plan.config.arch,
+                        reason: format!("no tensor {}", p.name),
+                    })
+                }
+            }
+        }
+        let net = MsCnn::new(&plan, const_builder(tensors.clone(), device))?;
+        Ok(Model {
+            info,
+            plan,
+            net,
+            tensors,
+            device: device.clone(),
+        })
+    }
+
+    /// A freshly initialised (untrained) model: seeded truncated-normal weights, as training
+    /// starts. `labels` gives the outputs.
+    pub fn new_random(
+        layout: &Layout,
+        config: NetConfig,
+        task: Task,
+        labels: Vec<String>,
+        seed: u64,
+        device: &Device,
+    ) -> Result<Model> {
+        let config = NetConfig {
+            outputs: labels.len(),
+            ..config
+        };
+        let plan = Plan::generate(&config, layout)?;
+        let vm = crate::net::init_varmap(&plan, seed, device, |_| true)?;
+        let tensors = vm
+            .data()
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .iter()
+            .map(|(k, v)| (k.clone(), v.as_tensor().detach()))
+            .collect();
+        let info = ModelInfo {
+            arch: config.arch,
+            task,
+            labels,
+            layout_name: layout.name().to_string(),
+            layout_hash: layout.hash().to_string(),
+            normalisation: normalisation_json(layout),
+            config,
+            dataset: String::new(),
+            seed,
+            epochs: 0,
+            metrics: serde_json::Value::Null,
+            transfer_from: None,
+        };
+        Model::from_tensors(info, plan, tensors, device)
+    }
+
+    /// Loads a model file for the running `layout` on the CPU, refusing a file made for
+    /// another layout.
+    pub fn load(path: &Path, layout: &Layout) -> Result<Model> {
+        Model::load_expecting(path, layout, Expect::default(), &Device::Cpu)
+    }
+
+    /// Loads a model file and checks the layout hash and, where given, architecture and task.
+    pub fn load_expecting(
+        path: &Path,
+        layout: &Layout,
+        expect: Expect,
+        device: &Device,
+    ) -> Result<Model> {
+        let bytes = std::fs::read(path).map_err(|source| ModelError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Model::from_bytes(&bytes, path, layout, expect, device)
+    }
+
+    /// Parses model bytes; `path` names the file in errors.
+    pub fn from_bytes(
+        bytes: &[u8],
+        path: &Path,
+        layout: &Layout,
+        expect: Expect,
+        device: &Device,
+    ) -> Result<Model> {
+        let bad = |reason: String| ModelError::Format {
+            path: path.to_path_buf(),
+            reason,
+        };
+        let st = safetensors::SafeTensors::deserialize(bytes)
+            .map_err(|e| bad(format!("invalid safetensors: {e}")))?;
+        let (_, header) = safetensors::SafeTensors::read_metadata(bytes)
+            .map_err(|e| bad(format!("invalid safetensors: {e}")))?;
+        let meta = header
+            .metadata()
+            .clone()
+            .ok_or_else(|| bad("no __metadata__".into()))?;
+        let info = ModelInfo::from_metadata(&meta, path)?;
+        let mismatch = |what: &'static str, expected: String, found: String| {
+            Err(ModelError::Mismatch {
+                path: path.to_path_buf(),
+                what,
+                expected,
+                found,
+            })
+        };
+        if info.layout_hash != layout.hash() {
+            return mismatch(
+                "layout hash",
+                format!("{} ({})", layout.hash(), layout.name()),
+                format!("{} ({})", info.layout_hash, info.layout_name),
+            );
+        }
+        if let Some(a) = expect.arch {
+            if a != info.arch {
+                return mismatch("architecture", a.to_string(), info.arch.to_string());
+            }
+        }
+        if let Some(t) = expect.task {
+            if t != info.task {
+                return mismatch("task", t.to_string(), info.task.to_string());
+            }
+        }
+        if info.task == Task::Properties
+            && info.labels.len() != tactile_dataset::PROPERTY_LABELS.len()
+        {
+            return Err(bad(format!(
+                "a properties model has {} labels, expected 9",
+                info.labels.len()
+            )));
+        }
+        let plan = Plan::generate(&info.config, layout)?;
+        let params = plan.params();
+        let mut tensors = HashMap::new();
+        for p in &params {
+            let t = st.tensor(&p.name).map_err(|_| {
+                bad(format!(
+                    "no tensor {:?} (architecture {})",
+                    p.name, info.arch
+                ))
+            })?;
+            if t.dtype() != safetensors::Dtype::F32 || t.shape() != p.shape.as_slice() {
+                return Err(bad(format!(
+                    "tensor {:?} is {:?} {:?}, architecture {} needs F32 {:?}",
+                    p.name,
+                    t.dtype(),
+                    t.shape(),
+                    info.arch,
+                    p.shape
+                )));
+            }
+            let values: Vec<f32> = t
+                .data()
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect();
+            tensors.insert(
+                p.name.clone(),
+                Tensor::from_vec(values, p.shape.as_slice(), device)?,
+            );
+        }
+        if let Some(extra) = st.names().into_iter().find(|n| !tensors.contains_key(*n)) {
+            return Err(bad(format!(
+                "unexpected tensor {extra:?} for architecture {}",
+                info.arch
+            )));
+        }
+        Model::from_tensors(info, plan, tensors, device)
+    }
+
+    /// The bytes of the model file (deterministic).
+    pub fn to_bytes(&self) -> Result<Vec<u8>> {
+        let mut values = Vec::new();
+        for p in self.plan.params() {
+            let v = self.tensors[&p.name].flatten_all()?.to_vec1::<f32>()?;
+            values.push((p, v));
+        }
+        let outs: Vec<TensorOut> = values
+            .iter()
+            .map(|(p, v)| TensorOut::f32(p.name.clone(), p.shape.clone(), v))
+            .collect();
+        Ok(st::serialize(&outs, &self.info.metadata()))
+    }
+
+    /// Writes the model file (atomically).
+    pub fn save(&self, path: &Path) -> Result<()> {
+        let bytes = self.to_bytes()?;
+        let tmp = path.with_extension("safetensors.partial");
+        let io = |source| ModelError::Io {
+            path: path.to_path_buf(),
+            source,
+        };
+        std::fs::write(&tmp, &bytes).map_err(io)?;
+        std::fs::rename(&tmp, path).map_err(io)
+    }
+
+    pub fn plan(&self) -> &Plan {
+        &self.plan
+    }
+    pub fn net(&self) -> &MsCnn {
+        &self.net
+    }
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+    /// The parameter tensors by name.
+    pub fn tensors(&self) -> &HashMap<String, Tensor> {
+        &self.tensors
+    }
+    pub fn task(&self) -> Task {
+        self.info.task
+    }
+    pub fn labels(&self) -> &[String] {
+        &self.info.labels
+    }
+    /// Values per frame the model takes.
+    pub fn frame_len(&self) -> usize {
+        self.plan.frame_len
+    }
+
+    /// Probabilities for one frame (`frame_len` values): softmax over the objects or the
+    /// nine sigmoid property scores, in label order.
+    pub fn predict(&self, frame: &[f32]) -> Result<Vec<f32>> {
+        Ok(self
+            .predict_batch(frame)?
+            .into_iter()
+            .next()
+            .unwrap_or_default())
+    }
+
+    /// Probabilities for `frames.len() / frame_len` frames laid end to end.
+    pub fn predict_batch(&self, frames: &[f32]) -> Result<Vec<Vec<f32>>> {
+        let n = self.plan.frame_len;
+        if frames.is_empty() || !frames.len().is_multiple_of(n) {
+            return Err(ModelError::FrameLen {
+                expected: n,
+                got: frames.len(),
+            });
+        }
+        let x = Tensor::from_slice(frames, (frames.len() / n, n), &self.device)?;
+        let p = self.net.probabilities(&x, self.info.task == Task::Object)?;
+        Ok(p.to_vec2::<f32>()?)
+    }
+
+    /// Logits for a `(batch, frame_len)` tensor.
+    pub fn logits(&self, x: &Tensor) -> Result<Tensor> {
+        Ok(self.net.forward(x)?)
+    }
+}
+
+/// The JSON-lines training log that belongs to a model file: `X.safetensors` ->
+/// `X.train.jsonl`.
+pub fn log_path_for(model: &Path) -> PathBuf {
+    model.with_extension("train.jsonl")
+}

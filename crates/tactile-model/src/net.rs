@@ -1,0 +1,470 @@
+//! The Candle layers of the MS-CNN.
+//!
+//! [`MorphConv`] is one convolution layer of a [`Plan`]: every region (patch, finger or hand)
+//! has its own filters. Instead of one `conv2d` per region (slow on maps this small), the
+//! layer does one gather (`index_select` with precomputed im2col indices, `u32::MAX` giving
+//! zero for padding and unused filter slots) and one batched matmul over the regions.
+//!
+//! Activations between conv layers are kept region-major, `(regions, batch * cells,
+//! channels)`, which is exactly what the batched matmul produces and what the next gather
+//! reads; only the last layer's output is turned sample-major for FC1.
+
+use std::collections::HashMap;
+use std::sync::Mutex;
+
+use candle_core::{DType, Device, Module, Tensor, D};
+use candle_nn::{Linear, VarBuilder, VarMap};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+
+use crate::arch::Plan;
+use crate::Result;
+
+/// Standard deviation of the truncated normal initialisation (paper, section III-B1).
+pub const INIT_STD: f64 = 0.1;
+/// Initial value of every bias (the TensorFlow convention the paper's setup follows).
+pub const INIT_BIAS: f32 = 0.1;
+/// Default initialisation seed (paper: "a random seed defined as 1").
+pub const DEFAULT_SEED: u64 = 1;
+
+/// Gather sentinel: `index_select` yields 0.0 for it and its backward skips it.
+const ZERO: u32 = u32::MAX;
+
+/// Batch sizes whose gather indices are kept.
+const INDEX_CACHE: usize = 4;
+
+/// One convolution layer of the family: one filter bank per region, stride 1, no padding,
+/// ReLU. Input: the frame `(batch, frame_len)` for the first layer, the previous layer's
+/// `(regions, batch * cells, channels)` otherwise. Output `(regions, batch * cells, channels)`.
+pub struct MorphConv {
+    regions: usize,
+    out_cells: usize,
+    k_max: usize,
+    /// Per sample: `regions * out_cells * k_max` entries `(source region, offset)` or `ZERO`.
+    table: Vec<(u32, u32)>,
+    /// Values of one source region per sample (the frame length for the first layer).
+    src_stride: usize,
+    /// Source cells per sample (to recover the batch size from a non-first input).
+    src_cells: usize,
+    src_regions: usize,
+    first: bool,
+    weights: Vec<Tensor>,
+    biases: Vec<Tensor>,
+    /// Stacked `(regions, k_max, out)` weights and `(regions, 1, out)` biases when the
+    /// weights are constants (inference, frozen transfer layers).
+    stacked: Option<(Tensor, Tensor)>,
+    cache: Mutex<Vec<(usize, Tensor)>>,
+    device: Device,
+}
+
+impl MorphConv {
+    /// Layer `layer` (0-based) of `plan`; `vb` is scoped to the model root, the weights are
+    /// `conv{k}.{level}.{region}.weight` `(out, in, fh, fw)` and `.bias` `(out)`.
+    pub fn new(plan: &Plan, layer: usize, vb: VarBuilder) -> Result<MorphConv> {
+        let c = &plan.convs[layer];
+        let k_max = c.k_max();
+        let out_cells = c.out_cells();
+        let first = layer == 0;
+        let (src_stride, src_cells, src_regions) = if first {
+            (plan.frame_len, 0, 1)
+        } else {
+            let p = &plan.convs[layer - 1];
+            (
+                p.out_cells() * p.out_channels,
+                p.out_cells(),
+                p.regions.len(),
+            )
+        };
+        let mut table = Vec::with_capacity(c.regions.len() * out_cells * k_max);
+        for r in &c.regions {
+            let kr = r.fh * r.fw;
+            for oy in 0..r.out_h {
+                for ox in 0..r.out_w {
+                    for k in 0..k_max {
+                        let ci = k / kr.max(1);
+                        if ci >= c.in_channels {
+                            table.push((ZERO, 0));
+                            continue;
+                        }
+                        let (ky, kx) = ((k % kr) / r.fw, k % r.fw);
+                        let cell = r.cells[(oy + ky) * r.in_w + ox + kx];
+                        table.push(match cell {
+                            None => (ZERO, 0),
+                            Some((src, y, x)) => {
+                                let (y, x) = (y as usize, x as usize);
+                                if first {
+                                    let p = &plan.input[src as usize];
+                                    let off = ci * plan.plane_len
+                                        + (p.row + y) * plan.map_cols
+                                        + p.col
+                                        + x;
+                                    (0, off as u32)
+                                } else {
+                                    let prev = &plan.convs[layer - 1];
+                                    let w = prev.regions[src as usize].out_w;
+                                    let off = (y * w + x) * prev.out_channels + ci;
+                                    (src, off as u32)
+                                }
+                            }
+                        });
+                    }
+                }
+            }
+        }
+        let vb = vb.pp(c.prefix());
+        let mut weights = Vec::new();
+        let mut biases = Vec::new();
+        for r in &c.regions {
+            let vr = vb.pp(&r.name);
+            weights.push(vr.get((c.out_channels, c.in_channels, r.fh, r.fw), "weight")?);
+            biases.push(vr.get(c.out_channels, "bias")?);
+        }
+        let device = vb.device().clone();
+        let mut layer = MorphConv {
+            regions: c.regions.len(),
+            out_cells,
+            k_max,
+            table,
+            src_stride,
+            src_cells,
+            src_regions,
+            first,
+            weights,
+            biases,
+            stacked: None,
+            cache: Mutex::new(Vec::new()),
+            device,
+        };
+        if !layer
+            .weights
+            .iter()
+            .chain(layer.biases.iter())
+            .any(|t| t.is_variable())
+        {
+            layer.stacked = Some(layer.stack()?);
+        }
+        Ok(layer)
+    }
+
+    /// The weights as one `(regions, k_max, out)` tensor, unused filter slots zero.
+    fn stack(&self) -> candle_core::Result<(Tensor, Tensor)> {
+        let mut ws = Vec::with_capacity(self.weights.len());
+        for w in &self.weights {
+            let (o, i, fh, fw) = w.dims4()?;
+            let k = i * fh * fw;
+            let mut t = w.reshape((o, k))?.t()?;
+            if k < self.k_max {
+                t = t.pad_with_zeros(0, 0, self.k_max - k)?;
+            }
+            ws.push(t);
+        }
+        let w = Tensor::stack(&ws, 0)?;
+        let b = Tensor::stack(&self.biases, 0)?.unsqueeze(1)?;
+        Ok((w, b))
+    }
+
+    /// Gather indices for batch size `batch`, `(regions * batch * out_cells * k_max)`.
+    fn indices(&self, batch: usize) -> candle_core::Result<Tensor> {
+        let mut cache = self.cache.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some((_, t)) = cache.iter().find(|(b, _)| *b == batch) {
+            return Ok(t.clone());
+        }
+        let total = self.src_regions * batch * self.src_stride;
+        if total >= ZERO as usize {
+            candle_core::bail!("batch {batch} is too large for 32-bit gather indices");
+        }
+        let per = self.out_cells * self.k_max;
+        let mut idx = Vec::with_capacity(self.regions * batch * per);
+        for r in 0..self.regions {
+            let row = &self.table[r * per..(r + 1) * per];
+            for b in 0..batch {
+                for &(src, off) in row {
+                    idx.push(if src == ZERO {
+                        ZERO
+                    } else {
+                        ((src as usize * batch + b) * self.src_stride + off as usize) as u32
+                    });
+                }
+            }
+        }
+        let t = Tensor::from_vec(idx, self.regions * batch * per, &self.device)?;
+        if cache.len() >= INDEX_CACHE {
+            cache.remove(0);
+        }
+        cache.push((batch, t.clone()));
+        Ok(t)
+    }
+
+    /// Batch size of an input of this layer.
+    fn batch_of(&self, xs: &Tensor) -> candle_core::Result<usize> {
+        if self.first {
+            Ok(xs.dims2()?.0)
+        } else {
+            let (_, n, _) = xs.dims3()?;
+            Ok(n / self.src_cells.max(1))
+        }
+    }
+}
+
+impl Module for MorphConv {
+    fn forward(&self, xs: &Tensor) -> candle_core::Result<Tensor> {
+        let batch = self.batch_of(xs)?;
+        let idx = self.indices(batch)?;
+        let cols = xs.flatten_all()?.index_select(&idx, 0)?.reshape((
+            self.regions,
+            batch * self.out_cells,
+            self.k_max,
+        ))?;
+        let (w, b) = match &self.stacked {
+            Some((w, b)) => (w.clone(), b.clone()),
+            None => self.stack()?,
+        };
+        cols.matmul(&w)?.broadcast_add(&b)?.relu()
+    }
+}
+
+/// A whole MS-CNN: three [`MorphConv`] layers, FC1 (conv features and the joints, ReLU) and
+/// the output layer. [`Module::forward`] gives logits; [`MsCnn::probabilities`] applies
+/// softmax (object task) or sigmoid (properties).
+pub struct MsCnn {
+    convs: Vec<MorphConv>,
+    fc1: Linear,
+    out: Linear,
+    map_len: usize,
+    joints: usize,
+    frame_len: usize,
+    /// The conv layers are constants: their output is detached.
+    frozen: bool,
+}
+
+impl MsCnn {
+    /// All parameters from one `vb` (a model root).
+    pub fn new(plan: &Plan, vb: VarBuilder) -> Result<MsCnn> {
+        MsCnn::new_parts(plan, vb.clone(), vb)
+    }
+
+    /// Convolution layers from `conv_vb`, FC1 and output from `head_vb`; for transfer
+    /// learning `conv_vb` holds the source model's constant tensors.
+    pub fn new_parts(plan: &Plan, conv_vb: VarBuilder, head_vb: VarBuilder) -> Result<MsCnn> {
+        let mut convs = Vec::new();
+        for i in 0..plan.convs.len() {
+            convs.push(MorphConv::new(plan, i, conv_vb.clone())?);
+        }
+        let (fc1, outputs, fin) = (plan.config.fc1, plan.config.outputs, plan.fc1_in());
+        let f = head_vb.pp("fc1");
+        let fc1 = Linear::new(f.get((fc1, fin), "weight")?, Some(f.get(fc1, "bias")?));
+        let o = head_vb.pp("out");
+        let out = Linear::new(
+            o.get((outputs, plan.config.fc1), "weight")?,
+            Some(o.get(outputs, "bias")?),
+        );
+        let frozen = convs.iter().all(|c| c.stacked.is_some());
+        Ok(MsCnn {
+            convs,
+            fc1,
+            out,
+            map_len: plan.map_len,
+            joints: plan.joints(),
+            frame_len: plan.frame_len,
+            frozen,
+        })
+    }
+
+    /// Conv features and joints, `(batch, fc1_in)`.
+    pub fn features(&self, xs: &Tensor) -> candle_core::Result<Tensor> {
+        let (batch, len) = xs.dims2()?;
+        if len != self.frame_len {
+            candle_core::bail!(
+                "frames have {len} values, the network takes {}",
+                self.frame_len
+            );
+        }
+        let mut h = xs.clone();
+        for c in &self.convs {
+            h = c.forward(&h)?;
+        }
+        let (r, n, ch) = h.dims3()?;
+        let cells = n / batch.max(1);
+        let h = h
+            .reshape((r, batch, cells * ch))?
+            .transpose(0, 1)?
+            .contiguous()?
+            .reshape((batch, r * cells * ch))?;
+        let h = if self.frozen { h.detach() } else { h };
+        let joints = xs.narrow(1, self.map_len, self.joints)?;
+        Tensor::cat(&[&h, &joints], 1)
+    }
+
+    /// Softmax or sigmoid of the logits.
+    pub fn probabilities(&self, xs: &Tensor, softmax: bool) -> candle_core::Result<Tensor> {
+        let logits = self.forward(xs)?;
+        if softmax {
+            candle_nn::ops::softmax_last_dim(&logits)
+        } else {
+            candle_nn::ops::sigmoid(&logits)
+        }
+    }
+}
+
+impl Module for MsCnn {
+    fn forward(&self, xs: &Tensor) -> candle_core::Result<Tensor> {
+        let h = self.fc1.forward(&self.features(xs)?)?.relu()?;
+        self.out.forward(&h)
+    }
+}
+
+/// Seeded initial values of the parameters `keep` selects: weights from a normal of std
+/// [`INIT_STD`] truncated at two standard deviations (redrawn, as TensorFlow does), biases
+/// [`INIT_BIAS`]. Parameters are drawn in plan order whether kept or not, so a value does not
+/// depend on which others are kept.
+pub fn init_varmap(
+    plan: &Plan,
+    seed: u64,
+    device: &Device,
+    keep: impl Fn(&str) -> bool,
+) -> Result<VarMap> {
+    let map = VarMap::new();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let normal = Normal::new(0.0f64, INIT_STD).map_err(|e| crate::ModelError::Train {
+        reason: format!("normal distribution: {e}"),
+    })?;
+    let mut vars = HashMap::new();
+    for p in plan.params() {
+        let n: usize = p.shape.iter().product();
+        let values: Vec<f32> = if p.name.ends_with(".bias") {
+            vec![INIT_BIAS; n]
+        } else {
+            (0..n)
+                .map(|_| loop {
+                    let v = normal.sample(&mut rng);
+                    if v.abs() <= 2.0 * INIT_STD {
+                        break v as f32;
+                    }
+                })
+                .collect()
+        };
+        if keep(&p.name) {
+            let t = Tensor::from_vec(values, p.shape.as_slice(), device)?;
+            vars.insert(p.name.clone(), candle_core::Var::from_tensor(&t)?);
+        }
+    }
+    map.data()
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .extend(vars);
+    Ok(map)
+}
+
+/// A `VarBuilder` over constant tensors (a loaded model).
+pub fn const_builder(tensors: HashMap<String, Tensor>, device: &Device) -> VarBuilder<'static> {
+    VarBuilder::from_tensors(tensors, DType::F32, device)
+}
+
+/// Logits of the last dimension to class indices.
+pub fn argmax(probs: &Tensor) -> candle_core::Result<Vec<u32>> {
+    probs.argmax(D::Minus1)?.to_vec1::<u32>()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::arch::{Arch, NetConfig};
+    use tactile_layout::Layout;
+
+    /// The gather + matmul layer against candle's `conv2d`, region by region.
+    #[test]
+    fn morph_conv_matches_conv2d() {
+        let layout = Layout::default_layout().unwrap();
+        let dev = Device::Cpu;
+        for arch in [Arch::I, Arch::IV, Arch::VII] {
+            let plan = Plan::generate(&NetConfig::new(arch, 5), &layout).unwrap();
+            let vm = init_varmap(&plan, 3, &dev, |_| true).unwrap();
+            let vb = VarBuilder::from_varmap(&vm, DType::F32, &dev);
+            let conv = MorphConv::new(&plan, 0, vb.clone()).unwrap();
+            let x = Tensor::rand(0f32, 1f32, (2, plan.frame_len), &dev).unwrap();
+            let y = conv.forward(&x).unwrap();
+            let c = &plan.convs[0];
+            let map = x
+                .narrow(1, 0, plan.map_len)
+                .unwrap()
+                .reshape((2, 3, 18, 16))
+                .unwrap();
+            for (ri, r) in c.regions.iter().enumerate() {
+                // Rebuild the region's input map from its cells.
+                let mut data = vec![0f32; 2 * 3 * r.in_h * r.in_w];
+                let xv = x.to_vec2::<f32>().unwrap();
+                for b in 0..2 {
+                    for ch in 0..3 {
+                        for (i, cell) in r.cells.iter().enumerate() {
+                            if let Some((p, yy, xx)) = cell {
+                                let p = &plan.input[*p as usize];
+                                let off =
+                                    ch * 288 + (p.row + *yy as usize) * 16 + p.col + *xx as usize;
+                                data[(b * 3 + ch) * r.in_h * r.in_w + i] = xv[b][off];
+                            }
+                        }
+                    }
+                }
+                let _ = &map;
+                let inp = Tensor::from_vec(data, (2, 3, r.in_h, r.in_w), &dev).unwrap();
+                let w = vb
+                    .pp(c.prefix())
+                    .pp(&r.name)
+                    .get((c.out_channels, 3, r.fh, r.fw), "weight")
+                    .unwrap();
+                let bias = vb
+                    .pp(c.prefix())
+                    .pp(&r.name)
+                    .get(c.out_channels, "bias")
+                    .unwrap();
+                let want = inp
+                    .conv2d(&w, 0, 1, 1, 1)
+                    .unwrap()
+                    .broadcast_add(&bias.reshape((1, c.out_channels, 1, 1)).unwrap())
+                    .unwrap()
+                    .relu()
+                    .unwrap(); // (2, out, oh, ow)
+                let got = y
+                    .get(ri)
+                    .unwrap()
+                    .reshape((2, r.out_h, r.out_w, c.out_channels))
+                    .unwrap()
+                    .permute((0, 3, 1, 2))
+                    .unwrap();
+                let diff = (want - got)
+                    .unwrap()
+                    .abs()
+                    .unwrap()
+                    .max_all()
+                    .unwrap()
+                    .to_scalar::<f32>()
+                    .unwrap();
+                assert!(diff < 1e-4, "{arch} {}: {diff}", r.name);
+            }
+        }
+    }
+
+    #[test]
+    fn init_is_seeded_and_truncated() {
+        let layout = Layout::default_layout().unwrap();
+        let plan = Plan::generate(&NetConfig::new(Arch::IV, 20), &layout).unwrap();
+        let dev = Device::Cpu;
+        let a = init_varmap(&plan, 1, &dev, |_| true).unwrap();
+        let b = init_varmap(&plan, 1, &dev, |n| n.starts_with("fc1")).unwrap();
+        let get = |m: &VarMap, n: &str| {
+            m.data().lock().unwrap()[n]
+                .as_tensor()
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap()
+        };
+        assert_eq!(get(&a, "fc1.weight"), get(&b, "fc1.weight"));
+        let w = get(&a, "fc1.weight");
+        assert!(w.iter().all(|v| v.abs() <= 0.2));
+        let mean = w.iter().sum::<f32>() / w.len() as f32;
+        assert!(mean.abs() < 0.01);
+        assert!(b.data().lock().unwrap().get("out.weight").is_none());
+    }
+}

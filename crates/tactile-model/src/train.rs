@@ -1,0 +1,473 @@
+//! Training (paper, section III-B): Adam (alpha 1e-4, beta1 0.9, beta2 0.999, eps 1e-8),
+//! mini-batches of 100, categorical cross-entropy over softmax (object) or binary
+//! cross-entropy over sigmoid (properties). Training stops when the held-out loss has not
+//! improved for `patience` epochs, and the weights of the best held-out epoch are kept.
+//!
+//! Transfer learning (III-B3): the convolution weights of a trained recognition model are
+//! copied as constants (no gradient is computed for them, their output is detached); FC1 and
+//! the output layer start fresh.
+//!
+//! Wall-clock time is read only to report samples/s; it never changes a result.
+
+use std::collections::HashMap;
+use std::io::Write;
+use std::time::Instant;
+
+use candle_core::{DType, Device, Module, Tensor, D};
+use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarBuilder};
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use tactile_dataset::Dataset;
+use tactile_layout::Layout;
+
+use crate::arch::{Arch, NetConfig, Plan};
+use crate::model::{normalisation_json, Model, ModelInfo};
+use crate::net::{const_builder, init_varmap, MsCnn, DEFAULT_SEED};
+use crate::{ModelError, Result, Task};
+
+/// Training settings. The defaults are the paper's optimiser with an epoch budget a 2-core
+/// CPU affords (the paper ran up to 10 000 epochs on GPUs).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrainOptions {
+    /// Upper bound on epochs.
+    pub max_epochs: usize,
+    /// Stop after this many epochs without a held-out loss improvement.
+    pub patience: usize,
+    /// An improvement must lower the best held-out loss by more than this.
+    pub min_delta: f64,
+    pub batch_size: usize,
+    pub learning_rate: f64,
+    pub beta1: f64,
+    pub beta2: f64,
+    pub eps: f64,
+    /// Initialisation and shuffling seed.
+    pub seed: u64,
+    /// Batch size for held-out evaluation.
+    pub eval_batch: usize,
+}
+
+impl Default for TrainOptions {
+    fn default() -> Self {
+        TrainOptions {
+            max_epochs: 300,
+            patience: 15,
+            min_delta: 1e-4,
+            batch_size: 100,
+            learning_rate: 1e-4,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+            seed: DEFAULT_SEED,
+            eval_batch: 500,
+        }
+    }
+}
+
+/// What to train.
+pub struct TrainSpec<'a> {
+    pub arch: Arch,
+    pub data: &'a Dataset,
+    /// Sample indices to train on and to stop on (e.g. `data.split("train")`, `"test"`).
+    pub train: Vec<usize>,
+    pub heldout: Vec<usize>,
+    /// A trained recognition model whose conv layers are copied and frozen.
+    pub transfer_from: Option<&'a Model>,
+    /// How the dataset is named in the model's provenance (its file name).
+    pub dataset_name: String,
+    /// How the source model is named in the provenance (`transfer_from`).
+    pub transfer_name: Option<String>,
+    /// Channels and FC1 width (`arch` and `outputs` are set from the spec and the data).
+    pub net: NetConfig,
+}
+
+impl<'a> TrainSpec<'a> {
+    /// Training on `train`, stopping on `heldout`, default network sizes.
+    pub fn new(arch: Arch, data: &'a Dataset, train: Vec<usize>, heldout: Vec<usize>) -> Self {
+        TrainSpec {
+            arch,
+            data,
+            train,
+            heldout,
+            transfer_from: None,
+            dataset_name: String::new(),
+            transfer_name: None,
+            net: NetConfig::new(arch, data.outputs()),
+        }
+    }
+
+    /// The splits the paper used: `train`/`test`, or `transfer_train`/`transfer_test` when
+    /// fine-tuning a transferred model.
+    pub fn default_splits(data: &Dataset, transfer: bool) -> (Vec<usize>, Vec<usize>) {
+        if transfer {
+            (data.split("transfer_train"), data.split("transfer_test"))
+        } else {
+            (data.split("train"), data.split("test"))
+        }
+    }
+}
+
+/// One epoch's numbers (one line of the JSON-lines log).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct EpochReport {
+    /// 1-based.
+    pub epoch: usize,
+    pub train_loss: f64,
+    /// Object: fraction of correct argmax. Properties: mean over the nine outputs of
+    /// correct thresholded (0.5) predictions.
+    pub train_accuracy: f64,
+    pub heldout_loss: f64,
+    pub heldout_accuracy: f64,
+    /// Training samples per second of this epoch (forward, backward, step).
+    pub samples_per_s: f64,
+    /// Seconds since training started.
+    pub elapsed_s: f64,
+    /// Whether this epoch has the best held-out loss so far (its weights are kept).
+    pub best: bool,
+}
+
+impl EpochReport {
+    pub fn to_json_line(&self) -> String {
+        serde_json::to_string(self).unwrap_or_default()
+    }
+}
+
+/// The result of [`train`].
+pub struct Trained {
+    /// The best held-out epoch's weights; `info.metrics` is `null` until evaluated.
+    pub model: Model,
+    pub history: Vec<EpochReport>,
+    pub best_epoch: usize,
+    pub stopped_early: bool,
+}
+
+/// Checks that `data` can train or be evaluated by a network on `layout`.
+pub(crate) fn check_dataset(data: &Dataset, layout: &Layout) -> Result<()> {
+    let mismatch = |what, expected: String, found: String| {
+        Err(ModelError::Dataset {
+            what,
+            expected,
+            found,
+        })
+    };
+    if data.layout_hash != layout.hash() {
+        return mismatch(
+            "layout hash",
+            layout.hash().into(),
+            data.layout_hash.clone(),
+        );
+    }
+    if data.frame_len != layout.len() {
+        return mismatch(
+            "frame length",
+            layout.len().to_string(),
+            data.frame_len.to_string(),
+        );
+    }
+    if data.frames.len() != data.len() * data.frame_len {
+        return mismatch(
+            "frame values",
+            (data.len() * data.frame_len).to_string(),
+            data.frames.len().to_string(),
+        );
+    }
+    match data.task {
+        Task::Object if data.classes.len() != data.len() => mismatch(
+            "class labels",
+            data.len().to_string(),
+            data.classes.len().to_string(),
+        ),
+        Task::Object => match data
+            .classes
+            .iter()
+            .find(|&&c| c as usize >= data.label_names.len())
+        {
+            Some(c) => mismatch(
+                "class index",
+                format!("< {}", data.label_names.len()),
+                c.to_string(),
+            ),
+            None => Ok(()),
+        },
+        Task::Properties if data.property_levels.len() != data.len() => mismatch(
+            "property levels",
+            data.len().to_string(),
+            data.property_levels.len().to_string(),
+        ),
+        Task::Properties => match data.property_levels.iter().flatten().find(|&&l| l > 2) {
+            Some(l) => mismatch("property level", "0..=2".into(), l.to_string()),
+            None => Ok(()),
+        },
+    }
+}
+
+/// A mini-batch as tensors: frames `(n, frame_len)` and targets (object: `u32 (n)`,
+/// properties: `f32 (n, 9)`).
+pub(crate) fn batch(data: &Dataset, idx: &[usize], dev: &Device) -> Result<(Tensor, Tensor)> {
+    let n = data.frame_len;
+    let mut frames = Vec::with_capacity(idx.len() * n);
+    for &i in idx {
+        frames.extend_from_slice(data.frame(i));
+    }
+    let x = Tensor::from_vec(frames, (idx.len(), n), dev)?;
+    let y = match data.task {
+        Task::Object => {
+            let c: Vec<u32> = idx.iter().map(|&i| data.classes[i]).collect();
+            Tensor::from_vec(c, idx.len(), dev)?
+        }
+        Task::Properties => {
+            let t: Vec<f32> = idx.iter().flat_map(|&i| data.property_targets(i)).collect();
+            Tensor::from_vec(t, (idx.len(), 9), dev)?
+        }
+    };
+    Ok((x, y))
+}
+
+/// Mean loss of a batch of logits.
+pub(crate) fn loss(task: Task, logits: &Tensor, y: &Tensor) -> candle_core::Result<Tensor> {
+    match task {
+        Task::Object => candle_nn::loss::cross_entropy(logits, y),
+        // Stable binary cross-entropy on logits: max(x, 0) - x t + log(1 + exp(-|x|)).
+        Task::Properties => {
+            let a = logits.relu()?;
+            let b = (logits * y)?;
+            let c = ((logits.abs()?.neg()?.exp()? + 1.0)?).log()?;
+            ((a - b)? + c)?.mean_all()
+        }
+    }
+}
+
+/// Correct predictions in a batch: object, count of correct argmax; properties, count of
+/// correct thresholded outputs divided by 9.
+pub(crate) fn correct(task: Task, logits: &Tensor, y: &Tensor) -> candle_core::Result<f64> {
+    match task {
+        Task::Object => {
+            let p = logits.argmax(D::Minus1)?;
+            Ok(p.eq(y)?
+                .to_dtype(DType::F32)?
+                .sum_all()?
+                .to_scalar::<f32>()? as f64)
+        }
+        Task::Properties => {
+            // logit > 0 <=> sigmoid > 0.5
+            let p = logits.gt(0.0)?.to_dtype(DType::F32)?;
+            let ok = p
+                .eq(y)?
+                .to_dtype(DType::F32)?
+                .sum_all()?
+                .to_scalar::<f32>()? as f64;
+            Ok(ok / 9.0)
+        }
+    }
+}
+
+/// Mean loss and accuracy of `net` over `idx`.
+fn evaluate_net(
+    net: &MsCnn,
+    data: &Dataset,
+    idx: &[usize],
+    batch_size: usize,
+    dev: &Device,
+) -> Result<(f64, f64)> {
+    let (mut loss_sum, mut ok) = (0.0, 0.0);
+    for chunk in idx.chunks(batch_size.max(1)) {
+        let (x, y) = batch(data, chunk, dev)?;
+        let logits = net.forward(&x)?.detach();
+        loss_sum += loss(data.task, &logits, &y)?.to_scalar::<f32>()? as f64 * chunk.len() as f64;
+        ok += correct(data.task, &logits, &y)?;
+    }
+    let n = idx.len().max(1) as f64;
+    Ok((loss_sum / n, ok / n))
+}
+
+/// Trains a network of `spec.arch` on `spec.data` (see the module docs). `progress` is
+/// called after every epoch; `log`, when given, gets one JSON line per epoch.
+pub fn train(
+    layout: &Layout,
+    spec: &TrainSpec,
+    opts: &TrainOptions,
+    progress: &mut dyn FnMut(&EpochReport),
+    mut log: Option<&mut dyn Write>,
+) -> Result<Trained> {
+    let data = spec.data;
+    check_dataset(data, layout)?;
+    if spec.train.is_empty() || spec.heldout.is_empty() {
+        return Err(ModelError::Train {
+            reason: format!(
+                "{} training and {} held-out samples; both must be non-empty",
+                spec.train.len(),
+                spec.heldout.len()
+            ),
+        });
+    }
+    if let Some(&i) = spec
+        .train
+        .iter()
+        .chain(&spec.heldout)
+        .find(|&&i| i >= data.len())
+    {
+        return Err(ModelError::Train {
+            reason: format!("sample index {i} is beyond the dataset's {}", data.len()),
+        });
+    }
+    if opts.batch_size == 0 || opts.max_epochs == 0 {
+        return Err(ModelError::Train {
+            reason: "batch size and epochs must be positive".into(),
+        });
+    }
+    let dev = Device::Cpu;
+    let config = NetConfig {
+        arch: spec.arch,
+        outputs: data.outputs(),
+        ..spec.net
+    };
+    let plan = Plan::generate(&config, layout)?;
+    // Parameters: all trainable, or (transfer) conv constants from the source model.
+    let (net, varmap, frozen) = match spec.transfer_from {
+        None => {
+            let vm = init_varmap(&plan, opts.seed, &dev, |_| true)?;
+            let net = MsCnn::new(&plan, VarBuilder::from_varmap(&vm, DType::F32, &dev))?;
+            (net, vm, HashMap::new())
+        }
+        Some(src) => {
+            let fail = |reason: String| ModelError::Transfer {
+                source_arch: src.info.arch,
+                source_task: src.info.task,
+                reason,
+            };
+            if src.info.arch != spec.arch {
+                return Err(fail(format!("cannot train architecture {}", spec.arch)));
+            }
+            if src.info.layout_hash != layout.hash() {
+                return Err(fail(format!(
+                    "trained on layout {}, running {}",
+                    src.info.layout_hash,
+                    layout.hash()
+                )));
+            }
+            if src.plan().convs != plan.convs {
+                return Err(fail("its conv layers differ from this network's".into()));
+            }
+            let conv: HashMap<String, Tensor> = src
+                .tensors()
+                .iter()
+                .filter(|(k, _)| Plan::is_conv_param(k))
+                .map(|(k, v)| Ok((k.clone(), v.copy()?)))
+                .collect::<candle_core::Result<_>>()?;
+            let vm = init_varmap(&plan, opts.seed, &dev, |n| !Plan::is_conv_param(n))?;
+            let net = MsCnn::new_parts(
+                &plan,
+                const_builder(conv.clone(), &dev),
+                VarBuilder::from_varmap(&vm, DType::F32, &dev),
+            )?;
+            (net, vm, conv)
+        }
+    };
+    let vars = varmap.all_vars();
+    let mut opt = AdamW::new(
+        vars,
+        ParamsAdamW {
+            lr: opts.learning_rate,
+            beta1: opts.beta1,
+            beta2: opts.beta2,
+            eps: opts.eps,
+            weight_decay: 0.0,
+        },
+    )?;
+    let snapshot = || -> Result<HashMap<String, Tensor>> {
+        let vm = varmap.data().lock().unwrap_or_else(|e| e.into_inner());
+        let mut m = HashMap::new();
+        for (k, v) in vm.iter() {
+            m.insert(k.clone(), v.as_tensor().copy()?);
+        }
+        Ok(m)
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
+    let mut order = spec.train.clone();
+    let mut best: Option<(f64, usize, HashMap<String, Tensor>)> = None;
+    let mut history = Vec::new();
+    let mut stale = 0;
+    let start = Instant::now();
+    let mut stopped_early = false;
+    for epoch in 1..=opts.max_epochs {
+        order.shuffle(&mut rng);
+        let t0 = Instant::now();
+        let (mut loss_sum, mut ok) = (0.0, 0.0);
+        for chunk in order.chunks(opts.batch_size) {
+            let (x, y) = batch(data, chunk, &dev)?;
+            let logits = net.forward(&x)?;
+            let l = loss(data.task, &logits, &y)?;
+            opt.backward_step(&l)?;
+            loss_sum += l.to_scalar::<f32>()? as f64 * chunk.len() as f64;
+            ok += correct(data.task, &logits.detach(), &y)?;
+        }
+        let secs = t0.elapsed().as_secs_f64();
+        let n = order.len() as f64;
+        let (hl, ha) = evaluate_net(&net, data, &spec.heldout, opts.eval_batch, &dev)?;
+        let improved = best
+            .as_ref()
+            .is_none_or(|(b, _, _)| hl < *b - opts.min_delta);
+        if improved {
+            best = Some((hl, epoch, snapshot()?));
+            stale = 0;
+        } else {
+            stale += 1;
+        }
+        let report = EpochReport {
+            epoch,
+            train_loss: loss_sum / n,
+            train_accuracy: ok / n,
+            heldout_loss: hl,
+            heldout_accuracy: ha,
+            samples_per_s: n / secs.max(1e-9),
+            elapsed_s: start.elapsed().as_secs_f64(),
+            best: improved,
+        };
+        tracing::debug!(epoch, loss = report.train_loss, heldout = hl, "epoch");
+        progress(&report);
+        if let Some(w) = log.as_deref_mut() {
+            writeln!(w, "{}", report.to_json_line()).map_err(|source| ModelError::Io {
+                path: "training log".into(),
+                source,
+            })?;
+        }
+        history.push(report);
+        if !hl.is_finite() {
+            return Err(ModelError::Train {
+                reason: format!("held-out loss is {hl} at epoch {epoch}"),
+            });
+        }
+        if stale >= opts.patience {
+            stopped_early = true;
+            break;
+        }
+    }
+    let (_, best_epoch, mut tensors) = best.ok_or_else(|| ModelError::Train {
+        reason: "no epoch ran".into(),
+    })?;
+    tensors.extend(frozen);
+    let info = ModelInfo {
+        arch: spec.arch,
+        task: data.task,
+        labels: data.label_names.clone(),
+        layout_name: layout.name().to_string(),
+        layout_hash: layout.hash().to_string(),
+        normalisation: normalisation_json(layout),
+        config,
+        dataset: spec.dataset_name.clone(),
+        seed: opts.seed,
+        epochs: history.len(),
+        metrics: serde_json::Value::Null,
+        transfer_from: spec
+            .transfer_from
+            .map(|_| spec.transfer_name.clone().unwrap_or_default()),
+    };
+    let model = Model::from_tensors(info, plan, tensors, &dev)?;
+    Ok(Trained {
+        model,
+        history,
+        best_epoch,
+        stopped_early,
+    })
+}
