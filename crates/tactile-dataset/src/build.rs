@@ -10,7 +10,7 @@
 //!   value rises above its baseline (the median of the trial's first
 //!   [`BASELINE_FRAMES`] frames) by more than [`BuildOptions::contact_threshold`] of full scale;
 //!   a touching frame is static when no joint moved by more than [`STATIC_JOINT_EPS`]
-//!   (normalised) since the previous frame. Up to [`BuildOptions::property_static`] of the
+//!   (normalised) over the last [`STATIC_WINDOW`] frames. Up to [`BuildOptions::property_static`] of the
 //!   samples are static frames. Samples are split at random 90/10 into `train`/`test`, and
 //!   half/half into `transfer_train`/`transfer_test`.
 //!
@@ -33,8 +33,11 @@ use crate::{Dataset, DatasetError, Provenance, Result, Task, PROPERTY_LABELS};
 
 /// Frames at the start of a property trial whose median is the no-contact baseline.
 pub const BASELINE_FRAMES: usize = 20;
-/// Largest normalised joint change between frames for a frame to count as static.
-pub const STATIC_JOINT_EPS: f32 = 2e-4;
+/// A touching frame is static when no joint moved by more than [`STATIC_JOINT_EPS`]
+/// (normalised) since the frame [`STATIC_WINDOW`] frames earlier (encoder noise is well
+/// below it, motion well above).
+pub const STATIC_JOINT_EPS: f32 = 0.01;
+pub const STATIC_WINDOW: usize = 10;
 
 #[derive(Debug, Clone)]
 pub struct BuildOptions {
@@ -88,12 +91,13 @@ impl BuildOptions {
                     .map_or("one sixth of the".to_string(), |n| n.to_string())
             ),
             Task::Properties => format!(
-                "{} random frames per trial among those touching the object (a taxel z above its baseline, the median of the first {} frames, by more than {} of full scale), up to {} of them static (no joint moved more than {}); random {}/{} train/test split and a half/half transfer split",
+                "{} random frames per trial among those touching the object (a taxel z above its baseline, the median of the first {} frames, by more than {} of full scale), up to {} of them static (no joint moved more than {} over {} frames); random {}/{} train/test split and a half/half transfer split",
                 self.property_samples,
                 BASELINE_FRAMES,
                 self.contact_threshold,
                 self.property_static,
                 STATIC_JOINT_EPS,
+                STATIC_WINDOW,
                 100.0 - self.property_test_fraction * 100.0,
                 self.property_test_fraction * 100.0
             ),
@@ -249,11 +253,11 @@ pub fn contact_frames(
             continue;
         }
         touching.push(i);
-        if i > 0 {
+        if i >= STATIC_WINDOW {
             let map = layout.map_len();
             let still = f.data[map..]
                 .iter()
-                .zip(&frames[i - 1].data[map..])
+                .zip(&frames[i - STATIC_WINDOW].data[map..])
                 .all(|(a, b)| (a - b).abs() <= STATIC_JOINT_EPS);
             if still {
                 statics.push(i);

@@ -5,6 +5,7 @@
 //! daemon uses and samples frames as the paper did; the result is a [`Dataset`], saved as one
 //! safetensors file (see [`Dataset::save`] for the tensors and metadata it holds).
 
+pub mod baseline;
 pub mod build;
 pub mod manifest;
 pub mod st;

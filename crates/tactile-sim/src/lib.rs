@@ -323,13 +323,13 @@ impl Ctx<'_> {
             &opts.preset.tactile_topic,
             SensStream::TYPE_NAME,
             SensStream::DEFINITION,
-            &tactile_bag::default_qos_profile_yaml(false),
+            tactile_bag::default_qos_profile_yaml(false),
         ))?;
         let joints = writer.add_topic(TopicSpec::new(
             &opts.preset.joint_topic,
             JointState::TYPE_NAME,
             JointState::DEFINITION,
-            &tactile_bag::default_qos_profile_yaml(true),
+            tactile_bag::default_qos_profile_yaml(true),
         ))?;
 
         // Per trial: a temperature offset and a drift rate per taxel axis.

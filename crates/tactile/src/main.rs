@@ -28,6 +28,12 @@ enum Command {
     Bag(cmd::bag::BagCommand),
     /// Decode a bag's tactile and joint messages into hand frames (JSON lines on stdout).
     Frames(cmd::frames::Args),
+    /// Simulate labelled trials of a synthetic uSkin/Allegro hand into rosbag2 bags.
+    Sim(cmd::sim::Args),
+    /// Build a dataset file from a folder of trial bags and trials.csv.
+    Dataset(cmd::dataset::Args),
+    /// Score simple baselines (nearest centroid, linear) on a dataset.
+    Baselines(cmd::dataset::BaselineArgs),
 }
 
 fn main() -> ExitCode {
@@ -43,6 +49,9 @@ fn main() -> ExitCode {
         Command::Layout(args) => cmd::layout::run(args),
         Command::Bag(c) => cmd::bag::run(c),
         Command::Frames(args) => cmd::frames::run(args),
+        Command::Sim(args) => cmd::sim::run(args),
+        Command::Dataset(args) => cmd::dataset::run(args),
+        Command::Baselines(args) => cmd::dataset::baselines(args),
     };
     match result {
         Ok(code) => code,

@@ -1,6 +1,9 @@
 pub mod bag;
+pub mod dataset;
 pub mod frames;
 pub mod layout;
+pub mod progress;
+pub mod sim;
 
 use std::sync::Arc;
 
