@@ -69,6 +69,9 @@ pub struct SimOptions {
     pub objects: Option<Vec<String>>,
     /// Shorten every trial to at most this many tactile messages (for quick tests).
     pub max_steps: Option<usize>,
+    /// Make every trial exactly this many tactile messages long (long recordings: the motion
+    /// goes on until just before the end).
+    pub steps: Option<usize>,
     pub layout: Arc<Layout>,
     pub preset: Preset,
     pub threads: usize,
@@ -82,6 +85,7 @@ impl SimOptions {
             trials_per_object: None,
             objects: None,
             max_steps: None,
+            steps: None,
             layout,
             preset,
             threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
@@ -287,12 +291,15 @@ impl Ctx<'_> {
             Task::Object => Motion::Squish,
             Task::Properties => Motion::PinchToPower,
         };
-        let plan = trial::plan(&subject.spec, motion, self.hand, self.limits, &mut rng);
+        let mut plan = trial::plan(&subject.spec, motion, self.hand, self.limits, &mut rng);
         let mut state = plan.initial_state();
         let rate_hz = match opts.task {
             Task::Object => 30.0,
             Task::Properties => 100.0,
         };
+        if let Some(n) = opts.steps {
+            plan.set_duration(n as f32 / rate_hz);
+        }
         let mut steps = (plan.duration_s * rate_hz).round() as usize;
         if let Some(m) = opts.max_steps {
             steps = steps.min(m);

@@ -480,6 +480,15 @@ fn smoothstep(x: f32) -> f32 {
 }
 
 impl TrialPlan {
+    /// Stretches or cuts the trial to `duration_s`, keeping the final still hold.
+    pub fn set_duration(&mut self, duration_s: f32) {
+        let hold = self.duration_s - self.t_still;
+        self.duration_s = duration_s;
+        if self.motion == Motion::Squish {
+            self.t_still = (duration_s - hold).max(self.t_close);
+        }
+    }
+
     pub fn initial_state(&self) -> TrialState {
         TrialState {
             slide: vec![(0.0, 0.0); self.contacts.len()],

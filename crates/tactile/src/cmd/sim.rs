@@ -29,6 +29,9 @@ pub struct Args {
     /// Cut every trial to at most this many tactile messages (quick tests).
     #[arg(long)]
     max_steps: Option<usize>,
+    /// Make every trial exactly this many tactile messages long (long recordings).
+    #[arg(long, conflicts_with = "max_steps")]
+    steps: Option<usize>,
     /// Worker threads (output does not depend on it).
     #[arg(long)]
     threads: Option<usize>,
@@ -56,6 +59,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
     opts.trials_per_object = args.trials;
     opts.objects = args.objects;
     opts.max_steps = args.max_steps;
+    opts.steps = args.steps;
     if let Some(t) = args.threads {
         opts.threads = t.max(1);
     }
