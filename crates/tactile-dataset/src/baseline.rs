@@ -27,8 +27,19 @@ pub struct BaselineScores {
 
 /// Computes the baselines on the `train`/`test` split.
 pub fn baselines(ds: &Dataset, epochs: usize, seed: u64) -> BaselineScores {
-    let train = ds.split("train");
-    let test = ds.split("test");
+    baselines_on(ds, "train", "test", epochs, seed)
+}
+
+/// Computes the baselines training on split `train` and testing on split `test`.
+pub fn baselines_on(
+    ds: &Dataset,
+    train: &str,
+    test: &str,
+    epochs: usize,
+    seed: u64,
+) -> BaselineScores {
+    let train = ds.split(train);
+    let test = ds.split(test);
     let d = ds.frame_len;
     // Standardise with the train split's mean and spread.
     let mut mean = vec![0.0f64; d];

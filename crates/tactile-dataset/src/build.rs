@@ -12,7 +12,9 @@
 //!   a touching frame is static when no joint moved by more than [`STATIC_JOINT_EPS`]
 //!   (normalised) over the last [`STATIC_WINDOW`] frames. Up to [`BuildOptions::property_static`] of the
 //!   samples are static frames. Samples are split at random 90/10 into `train`/`test`, and
-//!   half/half into `transfer_train`/`transfer_test`.
+//!   half/half into `transfer_train`/`transfer_test`, as the paper did; and, more strictly,
+//!   by whole trials into `trial_train`/`trial_test` (one trial of each label combination
+//!   held out), since samples of one trial share its pose and sensor offsets.
 //!
 //! Sampling draws from a ChaCha RNG seeded with the seed and the trial's index, so a seed gives
 //! the same dataset whatever the number of threads.
@@ -441,6 +443,26 @@ pub fn build(
             ds.splits
                 .insert("transfer_train".into(), ttest.iter().map(|t| !t).collect());
             ds.splits.insert("transfer_test".into(), ttest);
+            // A stricter split the paper did not use: whole trials held out, one per label
+            // combination that has two or more, so a test sample never shares a trial (and
+            // its sensor offsets and pose) with a training sample.
+            let mut by_labels: BTreeMap<[u8; 3], Vec<usize>> = BTreeMap::new();
+            for (t, trial) in manifest.trials.iter().enumerate() {
+                if let TrialLabel::Properties(l) = &trial.label {
+                    by_labels.entry(*l).or_default().push(t);
+                }
+            }
+            let mut held_out = vec![false; total];
+            for trials in by_labels.values_mut() {
+                if trials.len() >= 2 {
+                    trials.shuffle(&mut rng);
+                    held_out[trials[0]] = true;
+                }
+            }
+            let ttest: Vec<bool> = ds.trial.iter().map(|&t| held_out[t as usize]).collect();
+            ds.splits
+                .insert("trial_train".into(), ttest.iter().map(|t| !t).collect());
+            ds.splits.insert("trial_test".into(), ttest);
         }
     }
     report.samples = n;

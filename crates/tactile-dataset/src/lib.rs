@@ -102,9 +102,17 @@ pub enum DatasetError {
 pub type Result<T> = std::result::Result<T, DatasetError>;
 
 /// Named sample subsets. Object datasets have `train` and `test` (by trial, 25/5 per object
-/// in the paper); property datasets have `train` and `test` (random 90/10 by sample) and
-/// `transfer_train` and `transfer_test` (random half/half).
-pub const SPLITS: [&str; 4] = ["train", "test", "transfer_train", "transfer_test"];
+/// in the paper); property datasets have `train` and `test` (random 90/10 by sample),
+/// `transfer_train` and `transfer_test` (random half/half), and `trial_train` and
+/// `trial_test` (whole trials held out).
+pub const SPLITS: [&str; 6] = [
+    "train",
+    "test",
+    "transfer_train",
+    "transfer_test",
+    "trial_train",
+    "trial_test",
+];
 
 /// Where the samples came from and how they were drawn.
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]

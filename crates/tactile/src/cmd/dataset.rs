@@ -84,11 +84,30 @@ pub struct BaselineArgs {
     seed: u64,
     #[arg(long)]
     json: bool,
+    /// Train and test splits (e.g. trial_train / trial_test).
+    #[arg(long, default_value = "train")]
+    train: String,
+    #[arg(long, default_value = "test")]
+    test: String,
 }
 
 pub fn baselines(args: BaselineArgs) -> Result<ExitCode> {
     let ds = Dataset::load(&args.data)?;
-    let s = tactile_dataset::baseline::baselines(&ds, args.epochs, args.seed);
+    let s = tactile_dataset::baseline::baselines_on(
+        &ds,
+        &args.train,
+        &args.test,
+        args.epochs,
+        args.seed,
+    );
+    if s.train_samples == 0 || s.test_samples == 0 {
+        anyhow::bail!(
+            "dataset {} has no samples in split {:?} or {:?}",
+            args.data.display(),
+            args.train,
+            args.test
+        );
+    }
     if args.json {
         println!("{}", serde_json::to_string_pretty(&s)?);
     } else {
