@@ -37,21 +37,28 @@ const INDEX_CACHE: usize = 4;
 /// One convolution layer of the family: one filter bank per region, stride 1, no padding,
 /// ReLU. Input: the frame `(batch, frame_len)` for the first layer, the previous layer's
 /// `(regions, batch * cells, channels)` otherwise. Output `(regions, batch * cells, channels)`.
+///
+/// The gather works on rows of channels (channel-last cells), so one index moves all input
+/// channels of one cell: the im2col matrix of a region is `(batch * cells, taps * in)` with
+/// the filter taps `(ky, kx)` outermost.
 pub struct MorphConv {
     regions: usize,
     out_cells: usize,
-    k_max: usize,
-    /// Per sample: `regions * out_cells * k_max` entries `(source region, offset)` or `ZERO`.
+    /// Largest `fh * fw` over the regions; smaller filters get zero taps.
+    taps: usize,
+    in_channels: usize,
+    map_len: usize,
+    plane_len: usize,
+    /// Per sample: `regions * out_cells * taps` entries `(source region, source cell)`, or
+    /// `(ZERO, 0)` for padding and unused taps.
     table: Vec<(u32, u32)>,
-    /// Values of one source region per sample (the frame length for the first layer).
-    src_stride: usize,
-    /// Source cells per sample (to recover the batch size from a non-first input).
+    /// Cells of one source region per sample (the hand-map plane for the first layer).
     src_cells: usize,
     src_regions: usize,
     first: bool,
     weights: Vec<Tensor>,
     biases: Vec<Tensor>,
-    /// Stacked `(regions, k_max, out)` weights and `(regions, 1, out)` biases when the
+    /// Stacked `(regions, taps * in, out)` weights and `(regions, 1, out)` biases when the
     /// weights are constants (inference, frozen transfer layers).
     stacked: Option<(Tensor, Tensor)>,
     cache: Mutex<Vec<(usize, Tensor)>>,
@@ -63,48 +70,35 @@ impl MorphConv {
     /// `conv{k}.{level}.{region}.weight` `(out, in, fh, fw)` and `.bias` `(out)`.
     pub fn new(plan: &Plan, layer: usize, vb: VarBuilder) -> Result<MorphConv> {
         let c = &plan.convs[layer];
-        let k_max = c.k_max();
+        let taps = c.regions.iter().map(|r| r.fh * r.fw).max().unwrap_or(0);
         let out_cells = c.out_cells();
         let first = layer == 0;
-        let (src_stride, src_cells, src_regions) = if first {
-            (plan.frame_len, 0, 1)
+        let (src_cells, src_regions) = if first {
+            (plan.plane_len, 1)
         } else {
             let p = &plan.convs[layer - 1];
-            (
-                p.out_cells() * p.out_channels,
-                p.out_cells(),
-                p.regions.len(),
-            )
+            (p.out_cells(), p.regions.len())
         };
-        let mut table = Vec::with_capacity(c.regions.len() * out_cells * k_max);
+        let mut table = Vec::with_capacity(c.regions.len() * out_cells * taps);
         for r in &c.regions {
-            let kr = r.fh * r.fw;
             for oy in 0..r.out_h {
                 for ox in 0..r.out_w {
-                    for k in 0..k_max {
-                        let ci = k / kr.max(1);
-                        if ci >= c.in_channels {
+                    for t in 0..taps {
+                        if t >= r.fh * r.fw {
                             table.push((ZERO, 0));
                             continue;
                         }
-                        let (ky, kx) = ((k % kr) / r.fw, k % r.fw);
-                        let cell = r.cells[(oy + ky) * r.in_w + ox + kx];
-                        table.push(match cell {
+                        let (ky, kx) = (t / r.fw, t % r.fw);
+                        table.push(match r.cells[(oy + ky) * r.in_w + ox + kx] {
                             None => (ZERO, 0),
                             Some((src, y, x)) => {
                                 let (y, x) = (y as usize, x as usize);
                                 if first {
                                     let p = &plan.input[src as usize];
-                                    let off = ci * plan.plane_len
-                                        + (p.row + y) * plan.map_cols
-                                        + p.col
-                                        + x;
-                                    (0, off as u32)
+                                    (0, ((p.row + y) * plan.map_cols + p.col + x) as u32)
                                 } else {
-                                    let prev = &plan.convs[layer - 1];
-                                    let w = prev.regions[src as usize].out_w;
-                                    let off = (y * w + x) * prev.out_channels + ci;
-                                    (src, off as u32)
+                                    let w = plan.convs[layer - 1].regions[src as usize].out_w;
+                                    (src, (y * w + x) as u32)
                                 }
                             }
                         });
@@ -124,9 +118,11 @@ impl MorphConv {
         let mut layer = MorphConv {
             regions: c.regions.len(),
             out_cells,
-            k_max,
+            taps,
+            in_channels: c.in_channels,
+            map_len: plan.map_len,
+            plane_len: plan.plane_len,
             table,
-            src_stride,
             src_cells,
             src_regions,
             first,
@@ -147,15 +143,15 @@ impl MorphConv {
         Ok(layer)
     }
 
-    /// The weights as one `(regions, k_max, out)` tensor, unused filter slots zero.
+    /// The weights as one `(regions, taps * in, out)` tensor (rows tap-major), unused taps
+    /// zero.
     fn stack(&self) -> candle_core::Result<(Tensor, Tensor)> {
         let mut ws = Vec::with_capacity(self.weights.len());
         for w in &self.weights {
             let (o, i, fh, fw) = w.dims4()?;
-            let k = i * fh * fw;
-            let mut t = w.reshape((o, k))?.t()?;
-            if k < self.k_max {
-                t = t.pad_with_zeros(0, 0, self.k_max - k)?;
+            let mut t = w.permute((2, 3, 1, 0))?.reshape((fh * fw * i, o))?;
+            if fh * fw < self.taps {
+                t = t.pad_with_zeros(0, 0, (self.taps - fh * fw) * i)?;
             }
             ws.push(t);
         }
@@ -164,26 +160,26 @@ impl MorphConv {
         Ok((w, b))
     }
 
-    /// Gather indices for batch size `batch`, `(regions * batch * out_cells * k_max)`.
+    /// Gather indices (source rows) for batch size `batch`,
+    /// `(regions * batch * out_cells * taps)`.
     fn indices(&self, batch: usize) -> candle_core::Result<Tensor> {
         let mut cache = self.cache.lock().unwrap_or_else(|e| e.into_inner());
         if let Some((_, t)) = cache.iter().find(|(b, _)| *b == batch) {
             return Ok(t.clone());
         }
-        let total = self.src_regions * batch * self.src_stride;
-        if total >= ZERO as usize {
+        if self.src_regions * batch * self.src_cells >= ZERO as usize {
             candle_core::bail!("batch {batch} is too large for 32-bit gather indices");
         }
-        let per = self.out_cells * self.k_max;
+        let per = self.out_cells * self.taps;
         let mut idx = Vec::with_capacity(self.regions * batch * per);
         for r in 0..self.regions {
             let row = &self.table[r * per..(r + 1) * per];
             for b in 0..batch {
-                for &(src, off) in row {
+                for &(src, cell) in row {
                     idx.push(if src == ZERO {
                         ZERO
                     } else {
-                        ((src as usize * batch + b) * self.src_stride + off as usize) as u32
+                        ((src as usize * batch + b) * self.src_cells + cell as usize) as u32
                     });
                 }
             }
@@ -196,25 +192,32 @@ impl MorphConv {
         Ok(t)
     }
 
-    /// Batch size of an input of this layer.
-    fn batch_of(&self, xs: &Tensor) -> candle_core::Result<usize> {
+    /// The input as channel-last rows `(cells, channels)` and the batch size.
+    fn rows(&self, xs: &Tensor) -> candle_core::Result<(Tensor, usize)> {
         if self.first {
-            Ok(xs.dims2()?.0)
+            let batch = xs.dims2()?.0;
+            let rows = xs
+                .narrow(1, 0, self.map_len)?
+                .reshape((batch, self.in_channels, self.plane_len))?
+                .transpose(1, 2)?
+                .contiguous()?
+                .reshape((batch * self.plane_len, self.in_channels))?;
+            Ok((rows, batch))
         } else {
-            let (_, n, _) = xs.dims3()?;
-            Ok(n / self.src_cells.max(1))
+            let (r, n, c) = xs.dims3()?;
+            Ok((xs.reshape((r * n, c))?, n / self.src_cells.max(1)))
         }
     }
 }
 
 impl Module for MorphConv {
     fn forward(&self, xs: &Tensor) -> candle_core::Result<Tensor> {
-        let batch = self.batch_of(xs)?;
+        let (rows, batch) = self.rows(xs)?;
         let idx = self.indices(batch)?;
-        let cols = xs.flatten_all()?.index_select(&idx, 0)?.reshape((
+        let cols = rows.index_select(&idx, 0)?.reshape((
             self.regions,
             batch * self.out_cells,
-            self.k_max,
+            self.taps * self.in_channels,
         ))?;
         let (w, b) = match &self.stacked {
             Some((w, b)) => (w.clone(), b.clone()),

@@ -13,8 +13,10 @@ use std::collections::HashMap;
 use std::io::Write;
 use std::time::Instant;
 
+use candle_core::backprop::GradStore;
+use candle_core::Var;
 use candle_core::{DType, Device, Module, Tensor, D};
-use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarBuilder};
+use candle_nn::VarBuilder;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -262,6 +264,62 @@ pub(crate) fn correct(task: Task, logits: &Tensor, y: &Tensor) -> candle_core::R
     }
 }
 
+/// Adam (Kingma & Ba) as the paper configures it, fused into one pass per parameter tensor:
+/// candle-nn's optimiser runs about fourteen tensor ops per tensor and step, each allocating,
+/// which for FC1 costs more than the network's own forward and backward pass.
+struct Adam {
+    vars: Vec<Var>,
+    m: Vec<Vec<f32>>,
+    v: Vec<Vec<f32>>,
+    t: i32,
+    lr: f64,
+    beta1: f64,
+    beta2: f64,
+    eps: f64,
+}
+
+impl Adam {
+    fn new(vars: Vec<Var>, opts: &TrainOptions) -> Result<Adam> {
+        let sizes: Vec<usize> = vars.iter().map(|v| v.elem_count()).collect();
+        Ok(Adam {
+            m: sizes.iter().map(|&n| vec![0.0; n]).collect(),
+            v: sizes.iter().map(|&n| vec![0.0; n]).collect(),
+            vars,
+            t: 0,
+            lr: opts.learning_rate,
+            beta1: opts.beta1,
+            beta2: opts.beta2,
+            eps: opts.eps,
+        })
+    }
+
+    fn step(&mut self, grads: &GradStore) -> Result<()> {
+        self.t += 1;
+        let (b1, b2) = (self.beta1 as f32, self.beta2 as f32);
+        let c1 = 1.0 - self.beta1.powi(self.t);
+        let c2 = 1.0 - self.beta2.powi(self.t);
+        // theta -= lr * m_hat / (sqrt(v_hat) + eps), folded: lr_t = lr / c1, v_hat = v / c2.
+        let lr_t = (self.lr / c1) as f32;
+        let inv_c2 = (1.0 / c2) as f32;
+        let eps = self.eps as f32;
+        for (i, var) in self.vars.iter().enumerate() {
+            let Some(g) = grads.get(var.as_tensor()) else {
+                continue;
+            };
+            let g = g.flatten_all()?.to_vec1::<f32>()?;
+            let mut theta = var.as_tensor().flatten_all()?.to_vec1::<f32>()?;
+            let (m, v) = (&mut self.m[i], &mut self.v[i]);
+            for j in 0..theta.len() {
+                m[j] = b1 * m[j] + (1.0 - b1) * g[j];
+                v[j] = b2 * v[j] + (1.0 - b2) * g[j] * g[j];
+                theta[j] -= lr_t * m[j] / ((v[j] * inv_c2).sqrt() + eps);
+            }
+            var.set(&Tensor::from_vec(theta, var.shape(), var.device())?)?;
+        }
+        Ok(())
+    }
+}
+
 /// Mean loss and accuracy of `net` over `idx`.
 fn evaluate_net(
     net: &MsCnn,
@@ -364,17 +422,16 @@ pub fn train(
             (net, vm, conv)
         }
     };
-    let vars = varmap.all_vars();
-    let mut opt = AdamW::new(
-        vars,
-        ParamsAdamW {
-            lr: opts.learning_rate,
-            beta1: opts.beta1,
-            beta2: opts.beta2,
-            eps: opts.eps,
-            weight_decay: 0.0,
-        },
-    )?;
+    // Vars in name order, so the run does not depend on hash order.
+    let mut named: Vec<(String, candle_core::Var)> = varmap
+        .data()
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .iter()
+        .map(|(k, v)| (k.clone(), v.clone()))
+        .collect();
+    named.sort_by(|a, b| a.0.cmp(&b.0));
+    let mut opt = Adam::new(named.into_iter().map(|(_, v)| v).collect(), opts)?;
     let snapshot = || -> Result<HashMap<String, Tensor>> {
         let vm = varmap.data().lock().unwrap_or_else(|e| e.into_inner());
         let mut m = HashMap::new();
@@ -398,7 +455,7 @@ pub fn train(
             let (x, y) = batch(data, chunk, &dev)?;
             let logits = net.forward(&x)?;
             let l = loss(data.task, &logits, &y)?;
-            opt.backward_step(&l)?;
+            opt.step(&l.backward()?)?;
             loss_sum += l.to_scalar::<f32>()? as f64 * chunk.len() as f64;
             ok += correct(data.task, &logits.detach(), &y)?;
         }
