@@ -449,3 +449,12 @@ impl Model {
 pub fn log_path_for(model: &Path) -> PathBuf {
     model.with_extension("train.jsonl")
 }
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn a_model_can_be_shared_between_threads() {
+        fn check<T: Send + Sync>() {}
+        check::<super::Model>();
+    }
+}
