@@ -156,6 +156,66 @@ impl Evaluation {
     }
 }
 
+impl std::fmt::Display for Evaluation {
+    /// A human summary: the headline numbers, then per class (error rates and the confusion
+    /// matrix) or per label (accuracy and AUC).
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Evaluation::Object(e) => {
+                writeln!(
+                    f,
+                    "recognition: {:.2} % of {} samples; {} draws of {}: mean {:.2} %, variance {:.2}",
+                    e.accuracy_percent, e.samples, e.draws.draws, e.draws.size,
+                    e.draws.mean_percent, e.draws.variance_percent2
+                )?;
+                writeln!(
+                    f,
+                    "  {:>3}  {:<24} {:>7} {:>7}  confusion (predicted ->)",
+                    "#", "class", "samples", "error"
+                )?;
+                for (i, c) in e.per_class.iter().enumerate() {
+                    let err = c
+                        .error_percent
+                        .map_or_else(|| "-".to_string(), |p| format!("{p:.1} %"));
+                    let row: Vec<String> = e.confusion[i].iter().map(|v| v.to_string()).collect();
+                    writeln!(
+                        f,
+                        "  {:>3}  {:<24} {:>7} {:>7}  {}",
+                        i,
+                        c.label,
+                        c.samples,
+                        err,
+                        row.join(" ")
+                    )?;
+                }
+                Ok(())
+            }
+            Evaluation::Properties(e) => {
+                writeln!(
+                    f,
+                    "properties: {:.2} % (mean over the nine outputs at 0.5) of {} samples; {} draws of {}: mean {:.2} %, variance {:.2}",
+                    e.accuracy_percent, e.samples, e.draws.draws, e.draws.size,
+                    e.draws.mean_percent, e.draws.variance_percent2
+                )?;
+                writeln!(
+                    f,
+                    "  {:<20} {:>9} {:>9} {:>6}",
+                    "label", "positives", "accuracy", "AUC"
+                )?;
+                for l in &e.per_label {
+                    let auc = l.auc.map_or_else(|| "-".to_string(), |a| format!("{a:.3}"));
+                    writeln!(
+                        f,
+                        "  {:<20} {:>9} {:>7.2} % {:>6}",
+                        l.label, l.positives, l.accuracy_percent, auc
+                    )?;
+                }
+                Ok(())
+            }
+        }
+    }
+}
+
 /// Probabilities of `model` for the samples `idx` of `data`, in batches of `batch`.
 pub fn predict_samples(
     model: &Model,

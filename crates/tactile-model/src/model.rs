@@ -433,9 +433,27 @@ impl Model {
                 got: frames.len(),
             });
         }
-        let x = Tensor::from_slice(frames, (frames.len() / n, n), &self.device)?;
+        let batch = frames.len() / n;
+        let _span = tracing::trace_span!("forward", arch = self.info.arch.name(), batch).entered();
+        let x = Tensor::from_slice(frames, (batch, n), &self.device)?;
         let p = self.net.probabilities(&x, self.info.task == Task::Object)?;
         Ok(p.to_vec2::<f32>()?)
+    }
+
+    /// Labels with their probabilities, highest first (what `/tactile/object` publishes).
+    /// Properties keep the label order (the design's fixed order) instead.
+    pub fn ranked<'a>(&'a self, probs: &[f32]) -> Vec<(&'a str, f32)> {
+        let mut v: Vec<(&str, f32)> = self
+            .info
+            .labels
+            .iter()
+            .map(String::as_str)
+            .zip(probs.iter().copied())
+            .collect();
+        if self.info.task == Task::Object {
+            v.sort_by(|a, b| b.1.total_cmp(&a.1));
+        }
+        v
     }
 
     /// Logits for a `(batch, frame_len)` tensor.

@@ -444,6 +444,14 @@ fn training_lowers_the_loss_and_transfer_keeps_the_conv_weights() {
         serde_json::to_string(&eval.to_json()).unwrap()
     );
     assert!(eval.accuracy_percent() > 50.0);
+    println!("{eval}");
+    let probs = source.predict(objects.frame(0)).unwrap();
+    let ranked = source.ranked(&probs);
+    assert_eq!(ranked.len(), 4);
+    assert!(
+        ranked.windows(2).all(|w| w[0].1 >= w[1].1),
+        "sorted by score"
+    );
 
     // Transfer: properties, conv layers copied and frozen.
     let props = synthetic(&layout, Task::Properties, 300, 27, 12);
@@ -488,10 +496,7 @@ fn training_lowers_the_loss_and_transfer_keeps_the_conv_weights() {
         Some("iv-object.safetensors")
     );
     let eval = evaluate(&tuned.model, &props, &te, 1).unwrap();
-    println!(
-        "property eval: {}",
-        serde_json::to_string(&eval.to_json()).unwrap()
-    );
+    println!("{eval}");
 
     // Transfer refuses another architecture.
     let mut spec = TrainSpec::new(Arch::III, &props, vec![0], vec![1]);
