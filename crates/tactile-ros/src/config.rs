@@ -1,0 +1,327 @@
+//! The daemon's settings: one struct, read from a TOML file, overridden by CLI flags and by
+//! ROS 2 arguments (`--ros-args -p name:=value -r from:=to -r __ns:=/x -r __node:=n`), and
+//! declared as ROS 2 parameters of the node.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use ros2_client::parameters::ParameterValue;
+use serde::{Deserialize, Serialize};
+use tactile_driver::{MissingPatchPolicy, UnknownJointPolicy};
+
+use crate::dds::{DdsOptions, Reliability};
+use crate::{Result, RosError};
+
+/// Subscription QoS of the inputs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct QosChoice {
+    pub reliability: Reliability,
+    pub depth: usize,
+}
+
+impl Default for QosChoice {
+    /// ROS `SensorDataQoS`: best effort, volatile, keep last 5.
+    fn default() -> Self {
+        QosChoice {
+            reliability: Reliability::BestEffort,
+            depth: 5,
+        }
+    }
+}
+
+/// Everything `tactile run` can be told. Field names are the ROS parameter names.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct NodeConfig {
+    pub node_name: String,
+    pub namespace: String,
+    /// Layout: built-in name or TOML path.
+    pub layout: String,
+    /// Topic and joint-name preset of the layout.
+    pub preset: String,
+    /// Object model file; `None`: `models/*object*.safetensors` if there is one.
+    pub object_model: Option<PathBuf>,
+    /// Properties model file; `None`: `models/*properties*.safetensors` if there is one.
+    pub properties_model: Option<PathBuf>,
+    /// Tactile input topic; empty: the preset's.
+    pub tactile_topic: String,
+    /// Joint input topic; empty: the preset's.
+    pub joint_topic: String,
+    /// Newest joint state older than this (ms) is not paired.
+    pub max_joint_age_ms: f64,
+    pub missing_patch: MissingPatchPolicy,
+    pub unknown_joints: UnknownJointPolicy,
+    pub qos: QosChoice,
+    pub dds: DdsOptions,
+    /// Publish `tactile/hand_frame` (tactile_msgs/HandFrame) for each frame.
+    pub publish_hand_frame: bool,
+    /// `header.frame_id` of the outputs.
+    pub frame_id: String,
+    /// Frames waiting for inference; when full the oldest is dropped (counted).
+    pub queue_depth: usize,
+    /// Period of `/diagnostics`, seconds.
+    pub diagnostics_period_s: f64,
+    /// Topic remapping, resolved name -> resolved name.
+    pub remap: BTreeMap<String, String>,
+}
+
+impl Default for NodeConfig {
+    fn default() -> Self {
+        NodeConfig {
+            node_name: "tactile".into(),
+            namespace: "/".into(),
+            layout: tactile_layout::DEFAULT_LAYOUT.into(),
+            preset: tactile_layout::DEFAULT_PRESET.into(),
+            object_model: None,
+            properties_model: None,
+            tactile_topic: String::new(),
+            joint_topic: String::new(),
+            max_joint_age_ms: tactile_driver::DEFAULT_MAX_JOINT_AGE_NS as f64 / 1e6,
+            missing_patch: MissingPatchPolicy::default(),
+            unknown_joints: UnknownJointPolicy::default(),
+            qos: QosChoice::default(),
+            dds: DdsOptions::default(),
+            publish_hand_frame: false,
+            frame_id: String::new(),
+            queue_depth: 4,
+            diagnostics_period_s: 1.0,
+            remap: BTreeMap::new(),
+        }
+    }
+}
+
+impl NodeConfig {
+    /// Reads a TOML config file (every key optional).
+    pub fn from_toml_file(path: &Path) -> Result<NodeConfig> {
+        let text = std::fs::read_to_string(path).map_err(|e| RosError::io(path, e))?;
+        NodeConfig::from_toml(&text).map_err(|e| RosError::Config(format!("{}: {e}", path.display())))
+    }
+
+    pub fn from_toml(text: &str) -> std::result::Result<NodeConfig, String> {
+        toml::from_str(text).map_err(|e| e.to_string())
+    }
+
+    /// Applies ROS 2 command-line arguments: everything after `--ros-args` (up to `--`):
+    /// `-p name:=value`, `-r from:=to`, `-r __ns:=/ns`, `-r __node:=name`. Other arguments
+    /// (`--log-level`, `--params-file`) are refused with a clear error.
+    pub fn apply_ros_args(&mut self, args: &[String]) -> Result<()> {
+        let mut it = args.iter().peekable();
+        let mut in_ros = false;
+        while let Some(a) = it.next() {
+            match a.as_str() {
+                "--ros-args" => in_ros = true,
+                "--" => in_ros = false,
+                "-p" | "--param" if in_ros => {
+                    let kv = it
+                        .next()
+                        .ok_or_else(|| RosError::Config("-p needs name:=value".into()))?;
+                    let (k, v) = split_assign(kv)?;
+                    self.set_param(k, v)?;
+                }
+                "-r" | "--remap" if in_ros => {
+                    let kv = it
+                        .next()
+                        .ok_or_else(|| RosError::Config("-r needs from:=to".into()))?;
+                    let (from, to) = split_assign(kv)?;
+                    match from {
+                        "__ns" => self.namespace = to.to_string(),
+                        "__node" | "__name" => self.node_name = to.to_string(),
+                        _ => {
+                            self.remap.insert(from.to_string(), to.to_string());
+                        }
+                    }
+                }
+                other => {
+                    return Err(RosError::Config(format!(
+                        "unsupported argument {other:?} (tactile run takes --ros-args -p name:=value and -r from:=to)"
+                    )))
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Sets one parameter from its text value (YAML-ish: `true`, `3`, `0.5`, `"x"`).
+    pub fn set_param(&mut self, name: &str, value: &str) -> Result<()> {
+        let v = value.trim().trim_matches('"').trim_matches('\'');
+        let bad = || RosError::Config(format!("parameter {name}: bad value {value:?}"));
+        let opt_path = |v: &str| (!v.is_empty()).then(|| PathBuf::from(v));
+        match name {
+            "node_name" => self.node_name = v.into(),
+            "namespace" => self.namespace = v.into(),
+            "layout" => self.layout = v.into(),
+            "preset" => self.preset = v.into(),
+            "object_model" => self.object_model = opt_path(v),
+            "properties_model" => self.properties_model = opt_path(v),
+            "tactile_topic" => self.tactile_topic = v.into(),
+            "joint_topic" => self.joint_topic = v.into(),
+            "max_joint_age_ms" => self.max_joint_age_ms = v.parse().map_err(|_| bad())?,
+            "missing_patch" => {
+                self.missing_patch = match v {
+                    "drop" => MissingPatchPolicy::Drop,
+                    "zero-fill" | "zero_fill" => MissingPatchPolicy::ZeroFill,
+                    _ => return Err(bad()),
+                }
+            }
+            "unknown_joints" => {
+                self.unknown_joints = match v {
+                    "reject" => UnknownJointPolicy::Reject,
+                    "ignore" => UnknownJointPolicy::Ignore,
+                    _ => return Err(bad()),
+                }
+            }
+            "qos_reliability" => {
+                self.qos.reliability = Reliability::parse(v).ok_or_else(bad)?;
+            }
+            "qos_depth" => self.qos.depth = v.parse().map_err(|_| bad())?,
+            "domain_id" => self.dds.domain_id = Some(v.parse().map_err(|_| bad())?),
+            "interfaces" => {
+                self.dds.interfaces = v
+                    .trim_matches(|c| c == '[' || c == ']')
+                    .split(',')
+                    .map(|s| s.trim().trim_matches('"').trim_matches('\'').to_string())
+                    .filter(|s| !s.is_empty())
+                    .collect()
+            }
+            "publish_hand_frame" => self.publish_hand_frame = parse_bool(v).ok_or_else(bad)?,
+            "frame_id" => self.frame_id = v.into(),
+            "queue_depth" => self.queue_depth = v.parse().map_err(|_| bad())?,
+            "diagnostics_period_s" => self.diagnostics_period_s = v.parse().map_err(|_| bad())?,
+            _ => return Err(RosError::Config(format!("unknown parameter {name:?}"))),
+        }
+        Ok(())
+    }
+
+    /// The settings as ROS 2 parameters (declared on the node, so `ros2 param list/get`
+    /// shows them).
+    pub fn parameters(&self) -> Vec<(&'static str, ParameterValue)> {
+        let s = |v: &str| ParameterValue::String(v.to_string());
+        let p = |v: &Option<PathBuf>| {
+            ParameterValue::String(v.as_ref().map(|p| p.display().to_string()).unwrap_or_default())
+        };
+        vec![
+            ("layout", s(&self.layout)),
+            ("preset", s(&self.preset)),
+            ("object_model", p(&self.object_model)),
+            ("properties_model", p(&self.properties_model)),
+            ("tactile_topic", s(&self.tactile_topic)),
+            ("joint_topic", s(&self.joint_topic)),
+            ("max_joint_age_ms", ParameterValue::Double(self.max_joint_age_ms)),
+            (
+                "missing_patch",
+                s(match self.missing_patch {
+                    MissingPatchPolicy::Drop => "drop",
+                    MissingPatchPolicy::ZeroFill => "zero-fill",
+                }),
+            ),
+            (
+                "unknown_joints",
+                s(match self.unknown_joints {
+                    UnknownJointPolicy::Reject => "reject",
+                    UnknownJointPolicy::Ignore => "ignore",
+                }),
+            ),
+            ("qos_reliability", s(self.qos.reliability.as_str())),
+            ("qos_depth", ParameterValue::Integer(self.qos.depth as i64)),
+            (
+                "interfaces",
+                ParameterValue::StringArray(self.dds.interfaces.clone()),
+            ),
+            ("publish_hand_frame", ParameterValue::Boolean(self.publish_hand_frame)),
+            ("frame_id", s(&self.frame_id)),
+            ("queue_depth", ParameterValue::Integer(self.queue_depth as i64)),
+            (
+                "diagnostics_period_s",
+                ParameterValue::Double(self.diagnostics_period_s),
+            ),
+        ]
+    }
+
+    /// A topic name resolved against the namespace, then remapped.
+    pub fn topic(&self, name: &str) -> String {
+        let resolved = crate::dds::resolve(&self.namespace, name);
+        for (from, to) in &self.remap {
+            if crate::dds::resolve(&self.namespace, from) == resolved {
+                return crate::dds::resolve(&self.namespace, to);
+            }
+        }
+        resolved
+    }
+}
+
+fn split_assign(kv: &str) -> Result<(&str, &str)> {
+    kv.split_once(":=")
+        .ok_or_else(|| RosError::Config(format!("{kv:?}: expected name:=value")))
+}
+
+fn parse_bool(v: &str) -> Option<bool> {
+    match v.to_ascii_lowercase().as_str() {
+        "true" | "1" | "yes" | "on" => Some(true),
+        "false" | "0" | "no" | "off" => Some(false),
+        _ => None,
+    }
+}
+
+/// The first `*<task>*.safetensors` file (sorted by name) in `dir`.
+pub fn find_model(dir: &Path, task: &str) -> Option<PathBuf> {
+    let mut found: Vec<PathBuf> = std::fs::read_dir(dir)
+        .ok()?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.extension().is_some_and(|e| e == "safetensors")
+                && p.file_name()
+                    .and_then(|n| n.to_str())
+                    .is_some_and(|n| n.contains(task))
+        })
+        .collect();
+    found.sort();
+    found.into_iter().next()
+}
+
+/// The folder of the bundled models: `./models` when it exists, else the repository's.
+pub fn models_dir() -> PathBuf {
+    let here = PathBuf::from("models");
+    if here.is_dir() {
+        return here;
+    }
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn toml_and_ros_args() {
+        let mut c = NodeConfig::from_toml(
+            "namespace = \"/left\"\nmax_joint_age_ms = 20.0\n[qos]\nreliability = \"reliable\"\n[dds]\ndomain_id = 3\n",
+        )
+        .unwrap();
+        assert_eq!(c.namespace, "/left");
+        assert_eq!(c.qos.reliability, Reliability::Reliable);
+        assert_eq!(c.dds.domain_id, Some(3));
+        assert!(NodeConfig::from_toml("nope = 1").is_err());
+        let args: Vec<String> = [
+            "--ros-args",
+            "-p",
+            "publish_hand_frame:=true",
+            "-p",
+            "interfaces:=[127.0.0.1]",
+            "-r",
+            "__node:=hand",
+            "-r",
+            "/xServTopic:=/left/xServTopic",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        c.apply_ros_args(&args).unwrap();
+        assert!(c.publish_hand_frame);
+        assert_eq!(c.node_name, "hand");
+        assert_eq!(c.dds.interfaces, vec!["127.0.0.1".to_string()]);
+        assert_eq!(c.topic("/xServTopic"), "/left/xServTopic");
+        assert_eq!(c.topic("tactile/object"), "/left/tactile/object");
+        assert!(c.apply_ros_args(&["--ros-args".into(), "-p".into(), "x:=1".into()]).is_err());
+    }
+}

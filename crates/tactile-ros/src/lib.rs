@@ -1,0 +1,85 @@
+//! The ROS 2 side of tactile: the one crate that does DDS and async I/O.
+//!
+//! It adapts the pure crates (layout, driver, bag, model) to ROS 2 with
+//! [ros2-client](https://crates.io/crates/ros2-client) and RustDDS, with no ROS install:
+//!
+//! - [`node`]: `tactile run`, the inference daemon. Sensor-data (best-effort) subscriptions to
+//!   the layout's tactile and joint topics, a [`Driver`](tactile_driver::Driver) pairing them
+//!   into hand frames on the receive task, the MS-CNN on a dedicated thread fed by a bounded
+//!   drop-oldest queue, and the outputs of the design's contract (`/tactile/object`,
+//!   `/tactile/properties`, `/tactile/inference`, `/diagnostics` at 1 Hz, optionally
+//!   `/tactile/hand_frame`).
+//! - [`replay`]: a rosbag2 bag onto its recorded topics, raw CDR untouched, at recorded timing
+//!   from a monotonic clock.
+//! - [`echo`] and [`record`]: print or record any topic, raw CDR through RustDDS readers.
+//! - [`demo`]: daemon + replay + subscriber in one process over loopback DDS.
+//! - [`dds`]: what they share: participants (`ROS_DOMAIN_ID`, interfaces), QoS, raw CDR
+//!   adapters, ROS <-> DDS names, shutdown signals.
+
+pub mod config;
+pub mod dds;
+pub mod demo;
+pub mod echo;
+pub mod node;
+pub mod record;
+pub mod replay;
+mod stats;
+
+pub use config::{NodeConfig, QosChoice};
+pub use dds::{DdsOptions, Shutdown};
+
+use std::path::PathBuf;
+
+/// Errors of this crate.
+#[derive(Debug, thiserror::Error)]
+pub enum RosError {
+    #[error("ROS_DOMAIN_ID {value:?} is not a domain id (0..=232)")]
+    DomainId { value: String },
+    #[error("network interface {value:?}: expected an IP address or \"loopback\"")]
+    Interface { value: String },
+    #[error("DDS: {what}: {reason}")]
+    Dds { what: String, reason: String },
+    #[error("ROS name {name:?}: {reason}")]
+    Name { name: String, reason: String },
+    #[error("type {type_name:?} is not a ROS type name (pkg/msg/Name)")]
+    TypeName { type_name: String },
+    #[error("config: {0}")]
+    Config(String),
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error(transparent)]
+    Layout(#[from] tactile_layout::LayoutError),
+    #[error(transparent)]
+    Driver(#[from] tactile_driver::DriverError),
+    #[error(transparent)]
+    Bag(#[from] tactile_bag::BagError),
+    #[error(transparent)]
+    Model(#[from] tactile_model::ModelError),
+    #[error(transparent)]
+    Dataset(#[from] tactile_dataset::DatasetError),
+    #[error("timed out after {seconds} s: {what}")]
+    Timeout { what: String, seconds: f64 },
+    #[error("{0}")]
+    Failed(String),
+}
+
+pub type Result<T> = std::result::Result<T, RosError>;
+
+impl RosError {
+    pub(crate) fn dds(what: impl Into<String>, reason: impl std::fmt::Display) -> RosError {
+        RosError::Dds {
+            what: what.into(),
+            reason: reason.to_string(),
+        }
+    }
+    pub(crate) fn io(path: impl Into<PathBuf>, source: std::io::Error) -> RosError {
+        RosError::Io {
+            path: path.into(),
+            source,
+        }
+    }
+}

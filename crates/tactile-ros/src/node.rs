@@ -1,0 +1,853 @@
+//! `tactile run`: the inference daemon.
+//!
+//! ```text
+//! DDS reader (tactile) ─┐  receive task: Driver (decode, pair)   bounded queue     inference thread
+//! DDS reader (joints) ──┴─> HandFrame stamped with receive time ─> (drop oldest) ─> MS-CNN ─> publish
+//!                           1 Hz /diagnostics from the same task
+//! ```
+//!
+//! The receive task never waits for inference: a slow frame delays only the inference
+//! thread, and when the queue is full the oldest frame is dropped and counted
+//! (`dropped.queue_full`).
+
+use std::collections::{BTreeMap, VecDeque};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::{Arc, Condvar, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+
+use futures::StreamExt;
+use ros2_client::{MessageTypeName, Name, NodeName, NodeOptions, Publisher};
+use sha2::{Digest, Sha256};
+use tactile_dataset::{Task, PROPERTY_LABELS};
+use tactile_driver::{Driver, DriverConfig, DriverStats, HandFrame};
+use tactile_layout::Layout;
+use tactile_model::Model;
+use tactile_msgs::diagnostic_msgs::msg::{DiagnosticArray, DiagnosticStatus, KeyValue};
+use tactile_msgs::std_msgs::msg::Header;
+use tactile_msgs::tactile_msgs::msg::{HandFrame as HandFrameMsg, TactileInference};
+use tactile_msgs::vision_msgs::msg::{Classification, ObjectHypothesis};
+
+use crate::config::{find_model, models_dir, NodeConfig};
+use crate::dds::{self, Shutdown};
+use crate::stats::{Latencies, Summary};
+use crate::{Result, RosError};
+
+/// Output topics, relative to the node's namespace (contract names with namespace `/`).
+pub const OBJECT_TOPIC: &str = "tactile/object";
+pub const PROPERTIES_TOPIC: &str = "tactile/properties";
+pub const INFERENCE_TOPIC: &str = "tactile/inference";
+pub const HAND_FRAME_TOPIC: &str = "tactile/hand_frame";
+pub const DIAGNOSTICS_TOPIC: &str = "/diagnostics";
+
+/// A model file in use.
+pub struct LoadedModel {
+    pub model: Model,
+    /// `<file stem>@<first 12 hex digits of the file's SHA-256>`.
+    pub id: String,
+    pub path: PathBuf,
+}
+
+impl LoadedModel {
+    pub fn load(path: &Path, layout: &Layout, task: Task) -> Result<LoadedModel> {
+        let bytes = std::fs::read(path).map_err(|e| RosError::io(path, e))?;
+        let model = Model::load(path, layout)?;
+        if model.task() != task {
+            return Err(RosError::Config(format!(
+                "{}: a {} model, expected a {} model",
+                path.display(),
+                model.task().as_str(),
+                task.as_str()
+            )));
+        }
+        let digest = Sha256::digest(&bytes);
+        let hex: String = digest.iter().take(6).map(|b| format!("{b:02x}")).collect();
+        let stem = path
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or("model")
+            .to_string();
+        Ok(LoadedModel {
+            model,
+            id: format!("{stem}@{hex}"),
+            path: path.to_path_buf(),
+        })
+    }
+}
+
+/// The models of a node: at least one of the two.
+pub struct Models {
+    pub object: Option<LoadedModel>,
+    pub properties: Option<LoadedModel>,
+    /// For each contract property label, the model output holding it.
+    property_index: Vec<usize>,
+}
+
+impl Models {
+    /// Loads the configured models, or the bundled ones (`models/*object*.safetensors`,
+    /// `models/*properties*.safetensors`) when none is configured.
+    pub fn load(config: &NodeConfig, layout: &Layout) -> Result<Models> {
+        let (obj_path, prop_path) = if config.object_model.is_none()
+            && config.properties_model.is_none()
+        {
+            let dir = models_dir();
+            (find_model(&dir, "object"), find_model(&dir, "properties"))
+        } else {
+            (config.object_model.clone(), config.properties_model.clone())
+        };
+        if obj_path.is_none() && prop_path.is_none() {
+            return Err(RosError::Config(format!(
+                "no model: none configured (object_model, properties_model) and none in {}",
+                models_dir().display()
+            )));
+        }
+        let object = obj_path
+            .map(|p| LoadedModel::load(&p, layout, Task::Object))
+            .transpose()?;
+        let properties = prop_path
+            .map(|p| LoadedModel::load(&p, layout, Task::Properties))
+            .transpose()?;
+        let mut property_index = Vec::new();
+        if let Some(p) = &properties {
+            for want in PROPERTY_LABELS {
+                let i = p.model.labels().iter().position(|l| l == want).ok_or_else(|| {
+                    RosError::Config(format!(
+                        "{}: the properties model has no output {want:?}",
+                        p.path.display()
+                    ))
+                })?;
+                property_index.push(i);
+            }
+        }
+        Ok(Models {
+            object,
+            properties,
+            property_index,
+        })
+    }
+}
+
+/// What the node reports to its caller while and after it runs.
+#[derive(Debug, Default)]
+pub struct NodeStatus {
+    /// Frames whose outputs were published.
+    pub published: AtomicU64,
+    /// Subscribers matched to `tactile/inference` (updated every 100 ms).
+    pub inference_subscribers: AtomicUsize,
+    /// Subscribers matched to `tactile/object`.
+    pub object_subscribers: AtomicUsize,
+}
+
+/// The node's totals when it stops.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct NodeReport {
+    pub tactile_messages: u64,
+    pub joint_messages: u64,
+    pub frames: u64,
+    pub published: u64,
+    pub dropped: BTreeMap<String, u64>,
+    pub rejected: BTreeMap<String, u64>,
+    pub latency: Summary,
+}
+
+// ---------------------------------------------------------------------------------------
+// The bounded queue
+
+struct Job {
+    frame: HandFrame,
+    received: Instant,
+}
+
+#[derive(Default)]
+struct QueueInner {
+    items: VecDeque<Job>,
+    closed: bool,
+    dropped: u64,
+}
+
+/// Frames waiting for inference: bounded, and full means the oldest is dropped.
+struct FrameQueue {
+    inner: Mutex<QueueInner>,
+    ready: Condvar,
+    depth: usize,
+}
+
+impl FrameQueue {
+    fn new(depth: usize) -> FrameQueue {
+        FrameQueue {
+            inner: Mutex::new(QueueInner::default()),
+            ready: Condvar::new(),
+            depth: depth.max(1),
+        }
+    }
+    fn lock(&self) -> MutexGuard<'_, QueueInner> {
+        self.inner.lock().unwrap_or_else(|e| e.into_inner())
+    }
+    fn push(&self, job: Job) {
+        let mut q = self.lock();
+        while q.items.len() >= self.depth {
+            q.items.pop_front();
+            q.dropped += 1;
+        }
+        q.items.push_back(job);
+        drop(q);
+        self.ready.notify_one();
+    }
+    /// The next frame; `None` once closed and empty.
+    fn pop(&self) -> Option<Job> {
+        let mut q = self.lock();
+        loop {
+            if let Some(j) = q.items.pop_front() {
+                return Some(j);
+            }
+            if q.closed {
+                return None;
+            }
+            q = self.ready.wait(q).unwrap_or_else(|e| e.into_inner());
+        }
+    }
+    fn close(&self) {
+        self.lock().closed = true;
+        self.ready.notify_all();
+    }
+    fn dropped(&self) -> u64 {
+        self.lock().dropped
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Inference thread
+
+struct Outputs {
+    object: Option<Publisher<Classification>>,
+    properties: Option<Publisher<Classification>>,
+    inference: Publisher<TactileInference>,
+    hand_frame: Option<Publisher<HandFrameMsg>>,
+}
+
+#[derive(Default)]
+struct InferShared {
+    latencies: Latencies,
+    inference_errors: u64,
+    publish_errors: u64,
+}
+
+struct Inference {
+    models: Models,
+    outputs: Outputs,
+    layout_name: String,
+    layout_hash: String,
+    frame_id: String,
+    shared: Arc<Mutex<InferShared>>,
+    status: Arc<NodeStatus>,
+}
+
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+impl Inference {
+    fn run(self, queue: Arc<FrameQueue>) {
+        while let Some(job) = queue.pop() {
+            let _span = tracing::debug_span!("frame", stamp_ns = job.frame.stamp_ns).entered();
+            match self.infer(&job) {
+                Ok(latency_ns) => {
+                    lock(&self.shared).latencies.push(latency_ns);
+                    self.status.published.fetch_add(1, Ordering::SeqCst);
+                }
+                Err(InferFail::Model(e)) => {
+                    tracing::warn!("inference failed: {e}");
+                    lock(&self.shared).inference_errors += 1;
+                }
+                Err(InferFail::Publish(e)) => {
+                    tracing::warn!("publish failed: {e}");
+                    lock(&self.shared).publish_errors += 1;
+                }
+            }
+        }
+    }
+
+    fn infer(&self, job: &Job) -> std::result::Result<u64, InferFail> {
+        let header = Header {
+            stamp: dds::ros_time(job.frame.stamp_ns),
+            frame_id: self.frame_id.clone(),
+        };
+        let obj = {
+            let _s = tracing::debug_span!("forward", task = "object").entered();
+            self.models
+                .object
+                .as_ref()
+                .map(|m| m.model.predict(&job.frame.data))
+                .transpose()
+                .map_err(|e| InferFail::Model(e.to_string()))?
+        };
+        let props = {
+            let _s = tracing::debug_span!("forward", task = "properties").entered();
+            match &self.models.properties {
+                Some(m) => {
+                    let p = m
+                        .model
+                        .predict(&job.frame.data)
+                        .map_err(|e| InferFail::Model(e.to_string()))?;
+                    let mut out = Vec::with_capacity(PROPERTY_LABELS.len());
+                    for &i in &self.models.property_index {
+                        out.push(p.get(i).copied().ok_or_else(|| {
+                            InferFail::Model(format!("properties model gave {} outputs", p.len()))
+                        })?);
+                    }
+                    Some(out)
+                }
+                None => None,
+            }
+        };
+        let _s = tracing::debug_span!("publish").entered();
+        let mut inference = TactileInference {
+            header: header.clone(),
+            layout: self.layout_name.clone(),
+            object_model_id: String::new(),
+            properties_model_id: String::new(),
+            object_labels: Vec::new(),
+            object_probabilities: Vec::new(),
+            object_class: -1,
+            object_confidence: 0.0,
+            property_labels: Vec::new(),
+            property_probabilities: Vec::new(),
+            receive_to_publish_ns: 0,
+        };
+        if let (Some(m), Some(p)) = (&self.models.object, &obj) {
+            let labels = m.model.labels();
+            let (best, conf) = argmax(p);
+            inference.object_model_id = m.id.clone();
+            inference.object_labels = labels.to_vec();
+            inference.object_probabilities = p.clone();
+            inference.object_class = best as i32;
+            inference.object_confidence = conf;
+            if let Some(publisher) = &self.outputs.object {
+                publisher
+                    .publish(object_classification(header.clone(), labels, p))
+                    .map_err(|e| InferFail::Publish(format!("{OBJECT_TOPIC}: {e:?}")))?;
+            }
+        }
+        if let (Some(m), Some(p)) = (&self.models.properties, &props) {
+            inference.properties_model_id = m.id.clone();
+            inference.property_labels = PROPERTY_LABELS.iter().map(|s| s.to_string()).collect();
+            inference.property_probabilities = p.clone();
+            if let Some(publisher) = &self.outputs.properties {
+                publisher
+                    .publish(properties_classification(header.clone(), p))
+                    .map_err(|e| InferFail::Publish(format!("{PROPERTIES_TOPIC}: {e:?}")))?;
+            }
+        }
+        let latency_ns = job.received.elapsed().as_nanos() as u64;
+        inference.receive_to_publish_ns = latency_ns;
+        self.outputs
+            .inference
+            .publish(inference)
+            .map_err(|e| InferFail::Publish(format!("{INFERENCE_TOPIC}: {e:?}")))?;
+        if let Some(publisher) = &self.outputs.hand_frame {
+            publisher
+                .publish(HandFrameMsg {
+                    header,
+                    layout: self.layout_name.clone(),
+                    layout_hash: self.layout_hash.clone(),
+                    data: job.frame.data.clone(),
+                })
+                .map_err(|e| InferFail::Publish(format!("{HAND_FRAME_TOPIC}: {e:?}")))?;
+        }
+        Ok(latency_ns)
+    }
+}
+
+enum InferFail {
+    Model(String),
+    Publish(String),
+}
+
+/// Index and value of the largest probability (first on ties).
+pub fn argmax(p: &[f32]) -> (usize, f32) {
+    let mut best = (0, f32::NEG_INFINITY);
+    for (i, &v) in p.iter().enumerate() {
+        if v > best.1 {
+            best = (i, v);
+        }
+    }
+    if p.is_empty() {
+        (0, 0.0)
+    } else {
+        best
+    }
+}
+
+/// `/tactile/object`: every class, sorted by score (highest first; ties keep label order).
+pub fn object_classification(header: Header, labels: &[String], p: &[f32]) -> Classification {
+    let mut results: Vec<ObjectHypothesis> = labels
+        .iter()
+        .zip(p)
+        .map(|(l, &s)| ObjectHypothesis {
+            class_id: l.clone(),
+            score: s as f64,
+        })
+        .collect();
+    results.sort_by(|a, b| b.score.total_cmp(&a.score));
+    Classification { header, results }
+}
+
+/// `/tactile/properties`: the nine properties in the contract order.
+pub fn properties_classification(header: Header, p: &[f32]) -> Classification {
+    Classification {
+        header,
+        results: PROPERTY_LABELS
+            .iter()
+            .zip(p)
+            .map(|(l, &s)| ObjectHypothesis {
+                class_id: l.to_string(),
+                score: s as f64,
+            })
+            .collect(),
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// The node
+
+fn out_qos() -> ros2_client::QosProfile {
+    dds::qos_profile(dds::Reliability::Reliable, 10)
+}
+
+fn typed_publisher<M: serde::Serialize>(
+    node: &mut ros2_client::Node,
+    topic: &str,
+    ros_type: &str,
+) -> Result<Publisher<M>> {
+    let name = Name::parse(topic).map_err(|e| RosError::Name {
+        name: topic.to_string(),
+        reason: format!("{e:?}"),
+    })?;
+    let mut parts = ros_type.split('/');
+    let (Some(pkg), Some(_), Some(ty)) = (parts.next(), parts.next(), parts.next()) else {
+        return Err(RosError::TypeName {
+            type_name: ros_type.to_string(),
+        });
+    };
+    let t = node
+        .create_topic(&name, MessageTypeName::new(pkg, ty), &out_qos())
+        .map_err(|e| RosError::dds(format!("topic {topic}"), e))?;
+    node.create_publisher::<M>(&t, Some(out_qos()))
+        .map_err(|e| RosError::dds(format!("publisher of {topic}"), e))
+}
+
+/// Runs the daemon until `shutdown` is set, then leaves the graph and returns its totals.
+pub async fn run(
+    config: NodeConfig,
+    shutdown: Shutdown,
+    status: Arc<NodeStatus>,
+) -> Result<NodeReport> {
+    let layout = Arc::new(Layout::load(&config.layout)?);
+    let preset = layout.preset(&config.preset)?.clone();
+    let models = Models::load(&config, &layout)?;
+    let driver_config = DriverConfig {
+        max_joint_age_ns: (config.max_joint_age_ms.max(0.0) * 1e6) as u64,
+        missing_patch: config.missing_patch,
+        unknown_joints: config.unknown_joints,
+        ..DriverConfig::default()
+    };
+    let mut driver = Driver::new(layout.clone(), &preset, driver_config)?;
+    let tactile_topic = config.topic(if config.tactile_topic.is_empty() {
+        &preset.tactile_topic
+    } else {
+        &config.tactile_topic
+    });
+    let joint_topic = config.topic(if config.joint_topic.is_empty() {
+        &preset.joint_topic
+    } else {
+        &config.joint_topic
+    });
+
+    let ctx = dds::context(&config.dds)?;
+    let mut options = NodeOptions::new()
+        .enable_rosout(true)
+        .start_parameter_services(true)
+        .parameter_validator(Box::new(|name: &str, _| {
+            Err(format!(
+                "{name}: tactile reads its parameters at start; restart the node to change it"
+            ))
+        }));
+    for (k, v) in config.parameters() {
+        options = options.declare_parameter(k, v);
+    }
+    let node_name = NodeName::new(&dds::absolute(&config.namespace), &config.node_name).map_err(
+        |e| RosError::Name {
+            name: format!("{}/{}", config.namespace, config.node_name),
+            reason: format!("{e:?}"),
+        },
+    )?;
+    let mut node = ctx
+        .new_node(node_name, options)
+        .map_err(|e| RosError::dds("node", format!("{e:?}")))?;
+    let spinner = node
+        .spinner()
+        .map_err(|e| RosError::dds("node spinner", e))?;
+    let spin_task = tokio::spawn(async move {
+        if let Err(e) = spinner.spin().await {
+            tracing::warn!("spinner stopped: {e:?}");
+        }
+    });
+
+    let object_topic = config.topic(OBJECT_TOPIC);
+    let properties_topic = config.topic(PROPERTIES_TOPIC);
+    let inference_topic = config.topic(INFERENCE_TOPIC);
+    let diagnostics_topic = config.topic(DIAGNOSTICS_TOPIC);
+    let outputs = Outputs {
+        object: match models.object {
+            Some(_) => Some(typed_publisher(
+                &mut node,
+                &object_topic,
+                Classification::TYPE,
+            )?),
+            None => None,
+        },
+        properties: match models.properties {
+            Some(_) => Some(typed_publisher(
+                &mut node,
+                &properties_topic,
+                Classification::TYPE,
+            )?),
+            None => None,
+        },
+        inference: typed_publisher(&mut node, &inference_topic, TactileInference::TYPE)?,
+        hand_frame: if config.publish_hand_frame {
+            Some(typed_publisher(
+                &mut node,
+                &config.topic(HAND_FRAME_TOPIC),
+                HandFrameMsg::TYPE,
+            )?)
+        } else {
+            None
+        },
+    };
+    let diagnostics: Publisher<DiagnosticArray> =
+        typed_publisher(&mut node, &diagnostics_topic, DiagnosticArray::TYPE)?;
+
+    let dp = ctx.domain_participant();
+    let in_qos = dds::qos_policies(config.qos.reliability, config.qos.depth);
+    let tactile_reader = dds::raw_reader(
+        &dp,
+        &tactile_topic,
+        tactile_msgs::xela_server_ros2::msg::SensStream::TYPE,
+        &in_qos,
+    )?;
+    let joint_reader = dds::raw_reader(
+        &dp,
+        &joint_topic,
+        tactile_msgs::sensor_msgs::msg::JointState::TYPE,
+        &in_qos,
+    )?;
+
+    let model_ids = (
+        models.object.as_ref().map(|m| m.id.clone()).unwrap_or_default(),
+        models
+            .properties
+            .as_ref()
+            .map(|m| m.id.clone())
+            .unwrap_or_default(),
+    );
+    let queue = Arc::new(FrameQueue::new(config.queue_depth));
+    let shared = Arc::new(Mutex::new(InferShared::default()));
+    let inference = Inference {
+        models,
+        outputs,
+        layout_name: layout.name().to_string(),
+        layout_hash: layout.hash().to_string(),
+        frame_id: config.frame_id.clone(),
+        shared: shared.clone(),
+        status: status.clone(),
+    };
+    let q = queue.clone();
+    let worker = std::thread::Builder::new()
+        .name("tactile-inference".into())
+        .spawn(move || inference.run(q))
+        .map_err(|e| RosError::io("inference thread", e))?;
+    tracing::info!(
+        node = %node.fully_qualified_name(),
+        tactile = %tactile_topic,
+        joints = %joint_topic,
+        domain = ctx.domain_id(),
+        "tactile node running"
+    );
+
+    let mut diag = Diagnostics {
+        name: format!("{}: inference", node.fully_qualified_name().trim_start_matches('/')),
+        hardware_id: layout.name().to_string(),
+        tactile_topic: tactile_topic.clone(),
+        joint_topic: joint_topic.clone(),
+        object_model: model_ids.0,
+        properties_model: model_ids.1,
+        patch_names: layout.patches().iter().map(|p| p.name.clone()).collect(),
+        last: Instant::now(),
+        last_stats: DriverStats::new(&layout),
+        last_queue_dropped: 0,
+        last_published: 0,
+    };
+    let period = Duration::from_secs_f64(config.diagnostics_period_s.clamp(0.05, 3600.0));
+    let mut diag_tick = tokio::time::interval(period);
+    diag_tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let mut match_tick = tokio::time::interval(Duration::from_millis(100));
+    let mut ts = Box::pin(tactile_reader.as_async_stream());
+    let mut js = Box::pin(joint_reader.as_async_stream());
+    let mut frame = HandFrame::zeros(&layout);
+    let mut read_errors = 0u64;
+    loop {
+        tokio::select! {
+            r = ts.next() => match r {
+                Some(Ok(sample)) => {
+                    let received = Instant::now();
+                    let stamp = dds::wall_ns();
+                    let raw = sample.into_value();
+                    let _s = tracing::debug_span!("decode", input = "tactile", bytes = raw.0.len()).entered();
+                    if driver.on_tactile_into(stamp, &raw.0, &mut frame).is_ok() {
+                        queue.push(Job { frame: frame.clone(), received });
+                    }
+                }
+                Some(Err(e)) => {
+                    read_errors += 1;
+                    tracing::debug!("tactile read error: {e:?}");
+                }
+                None => break,
+            },
+            r = js.next() => match r {
+                Some(Ok(sample)) => {
+                    let stamp = dds::wall_ns();
+                    let raw = sample.into_value();
+                    let _ = driver.on_joint_state(stamp, &raw.0);
+                }
+                Some(Err(e)) => {
+                    read_errors += 1;
+                    tracing::debug!("joint read error: {e:?}");
+                }
+                None => break,
+            },
+            _ = diag_tick.tick() => {
+                let published = status.published.load(Ordering::SeqCst);
+                let msg = diag.make(driver.stats(), queue.dropped(), published, read_errors, &shared);
+                if let Err(e) = diagnostics.publish(msg) {
+                    tracing::warn!("diagnostics publish failed: {e:?}");
+                }
+            }
+            _ = match_tick.tick() => {
+                status.inference_subscribers.store(node.subscription_count(&inference_topic), Ordering::SeqCst);
+                status.object_subscribers.store(node.subscription_count(&object_topic), Ordering::SeqCst);
+                if shutdown.is_set() {
+                    break;
+                }
+            }
+        }
+    }
+    drop(ts);
+    drop(js);
+    queue.close();
+    let _ = tokio::task::spawn_blocking(move || worker.join()).await;
+    let stats = driver.stats().clone();
+    let mut dropped: BTreeMap<String, u64> = stats
+        .dropped()
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect();
+    let qd = queue.dropped();
+    if qd > 0 {
+        dropped.insert("queue_full".into(), qd);
+    }
+    let latency = lock(&shared).latencies.total();
+    let report = NodeReport {
+        tactile_messages: stats.tactile_messages,
+        joint_messages: stats.joint_messages,
+        frames: stats.frames,
+        published: status.published.load(Ordering::SeqCst),
+        dropped,
+        rejected: stats
+            .rejected()
+            .into_iter()
+            .map(|(k, v)| (k.to_string(), v))
+            .collect(),
+        latency,
+    };
+    // Leave the graph: readers, writers, then the node and the participant.
+    drop(tactile_reader);
+    drop(joint_reader);
+    drop(diagnostics);
+    node.stop_spinner();
+    let _ = tokio::time::timeout(Duration::from_secs(2), spin_task).await;
+    drop(node);
+    drop(ctx);
+    tracing::info!("tactile node stopped");
+    Ok(report)
+}
+
+/// Type names of the generated messages, for typed publishers.
+trait RosType {
+    const TYPE: &'static str;
+}
+impl<M: tactile_msgs::RosMessage> RosType for M {
+    const TYPE: &'static str = M::TYPE_NAME;
+}
+
+struct Diagnostics {
+    name: String,
+    hardware_id: String,
+    tactile_topic: String,
+    joint_topic: String,
+    object_model: String,
+    properties_model: String,
+    patch_names: Vec<String>,
+    last: Instant,
+    last_stats: DriverStats,
+    last_queue_dropped: u64,
+    last_published: u64,
+}
+
+impl Diagnostics {
+    fn make(
+        &mut self,
+        stats: &DriverStats,
+        queue_dropped: u64,
+        published: u64,
+        read_errors: u64,
+        shared: &Mutex<InferShared>,
+    ) -> DiagnosticArray {
+        let now = Instant::now();
+        let dt = now.duration_since(self.last).as_secs_f64().max(1e-9);
+        let (lat, inference_errors, publish_errors) = {
+            let mut s = lock(shared);
+            (s.latencies.take_period(), s.inference_errors, s.publish_errors)
+        };
+        let rate = |now: u64, before: u64| format!("{:.1}", now.saturating_sub(before) as f64 / dt);
+        let mut values = Vec::new();
+        let mut kv = |k: &str, v: String| {
+            values.push(KeyValue {
+                key: k.to_string(),
+                value: v,
+            })
+        };
+        kv("tactile_topic", self.tactile_topic.clone());
+        kv("joint_topic", self.joint_topic.clone());
+        kv(
+            "tactile_rate_hz",
+            rate(stats.tactile_messages, self.last_stats.tactile_messages),
+        );
+        kv(
+            "joint_rate_hz",
+            rate(stats.joint_messages, self.last_stats.joint_messages),
+        );
+        kv("frame_rate_hz", rate(stats.frames, self.last_stats.frames));
+        kv("tactile_messages", stats.tactile_messages.to_string());
+        kv("joint_messages", stats.joint_messages.to_string());
+        kv("frames_made", stats.frames.to_string());
+        kv("frames_published", published.to_string());
+        let dropped = stats.dropped();
+        let mut dropped_total = queue_dropped;
+        for (k, v) in &dropped {
+            kv(&format!("dropped.{k}"), v.to_string());
+            dropped_total += v;
+        }
+        kv("dropped.queue_full", queue_dropped.to_string());
+        kv("dropped_total", dropped_total.to_string());
+        let rejected = stats.rejected();
+        for (k, v) in &rejected {
+            kv(&format!("decode_errors.{k}"), v.to_string());
+        }
+        kv("decode_errors_total", stats.rejected_total().to_string());
+        kv("dds_read_errors", read_errors.to_string());
+        kv("inference_errors", inference_errors.to_string());
+        kv("publish_errors", publish_errors.to_string());
+        kv("joints_out_of_range", stats.joints_out_of_range.to_string());
+        let ms = |ns: u64| format!("{:.3}", ns as f64 / 1e6);
+        kv("latency_samples", lat.count.to_string());
+        kv("latency_p50_ms", ms(lat.p50_ns));
+        kv("latency_p99_ms", ms(lat.p99_ns));
+        kv("latency_max_ms", ms(lat.max_ns));
+        kv("object_model", self.object_model.clone());
+        kv("properties_model", self.properties_model.clone());
+        let missing: Vec<&str> = stats
+            .patch_missing
+            .iter()
+            .zip(&self.last_stats.patch_missing)
+            .zip(&self.patch_names)
+            .filter(|((a, b), _)| a > b)
+            .map(|(_, n)| n.as_str())
+            .collect();
+        kv("patches_missing", missing.join(","));
+
+        let new_input = stats.tactile_messages > self.last_stats.tactile_messages;
+        let new_drops = stats.dropped_total() + queue_dropped
+            > self.last_stats.dropped_total() + self.last_queue_dropped;
+        let new_rejects = stats.rejected_total() > self.last_stats.rejected_total();
+        let (level, message) = if !new_input {
+            (1u8, format!("no tactile input on {}", self.tactile_topic))
+        } else if new_rejects || new_drops || !missing.is_empty() {
+            (
+                1u8,
+                format!(
+                    "frames dropped or messages refused ({} frames, {} published)",
+                    stats.frames - self.last_stats.frames,
+                    published - self.last_published
+                ),
+            )
+        } else {
+            (0u8, "ok".to_string())
+        };
+        self.last = now;
+        self.last_stats = stats.clone();
+        self.last_queue_dropped = queue_dropped;
+        self.last_published = published;
+        DiagnosticArray {
+            header: Header {
+                stamp: dds::ros_time(dds::wall_ns()),
+                frame_id: String::new(),
+            },
+            status: vec![DiagnosticStatus {
+                level,
+                name: self.name.clone(),
+                message,
+                hardware_id: self.hardware_id.clone(),
+                values,
+            }],
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn queue_drops_oldest() {
+        let q = FrameQueue::new(2);
+        for i in 0..5u64 {
+            q.push(Job {
+                frame: HandFrame {
+                    stamp_ns: i,
+                    data: vec![],
+                    missing_patches: vec![],
+                },
+                received: Instant::now(),
+            });
+        }
+        assert_eq!(q.dropped(), 3);
+        q.close();
+        assert_eq!(q.pop().map(|j| j.frame.stamp_ns), Some(3));
+        assert_eq!(q.pop().map(|j| j.frame.stamp_ns), Some(4));
+        assert!(q.pop().is_none());
+    }
+
+    #[test]
+    fn classification_order() {
+        let labels: Vec<String> = ["a", "b", "c"].iter().map(|s| s.to_string()).collect();
+        let c = object_classification(Header::default(), &labels, &[0.2, 0.5, 0.3]);
+        let ids: Vec<&str> = c.results.iter().map(|r| r.class_id.as_str()).collect();
+        assert_eq!(ids, ["b", "c", "a"]);
+        let p = properties_classification(Header::default(), &[0.5; 9]);
+        assert_eq!(p.results.len(), 9);
+        assert_eq!(p.results[0].class_id, "heaviness_low");
+        assert_eq!(p.results[8].class_id, "slipperiness_high");
+        assert_eq!(argmax(&[0.1, 0.7, 0.2]), (1, 0.7));
+    }
+}

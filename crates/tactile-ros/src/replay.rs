@@ -1,0 +1,230 @@
+//! `tactile replay BAG`: a rosbag2 bag onto its recorded topics, raw CDR untouched.
+//!
+//! Message `i` is sent at `start + (log_time_i - first_log_time) / rate` on the monotonic
+//! clock: each send time comes from the schedule, never from the previous send, so timing
+//! errors do not add up over a long bag. The report gives the achieved rate (bag time over
+//! wall time) and the lateness of the sends against the schedule.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use tactile_bag::Bag;
+use tactile_msgs::rosgraph_msgs::msg::Clock;
+use tactile_msgs::{cdr::Endian, RosMessage};
+
+use crate::dds::{self, DdsOptions, RawCdr, RawWriter, Shutdown};
+use crate::stats::Summary;
+use crate::{Result, RosError};
+
+/// Options of [`replay`].
+#[derive(Debug, Clone)]
+pub struct ReplayOptions {
+    /// Speed factor; 0 plays as fast as possible.
+    pub rate: f64,
+    /// Start again at the end, until shutdown.
+    pub loop_playback: bool,
+    /// Topics to play (empty: all).
+    pub topics: Vec<String>,
+    /// Skip this much bag time from the start.
+    pub start_offset: Duration,
+    /// Publish `/clock` (rosgraph_msgs/Clock) with the bag time, before each message and at
+    /// least every `clock_period`.
+    pub clock: bool,
+    pub clock_period: Duration,
+    /// Before playing, wait until this many subscriptions are matched (summed over the
+    /// played topics), then a short settle time.
+    pub wait_for_subscribers: usize,
+    pub wait_timeout: Duration,
+    /// Topic remapping (bag topic -> published topic).
+    pub remap: BTreeMap<String, String>,
+    pub dds: DdsOptions,
+    /// Writer history depth.
+    pub depth: usize,
+}
+
+impl Default for ReplayOptions {
+    fn default() -> Self {
+        ReplayOptions {
+            rate: 1.0,
+            loop_playback: false,
+            topics: Vec::new(),
+            start_offset: Duration::ZERO,
+            clock: false,
+            clock_period: Duration::from_millis(25),
+            wait_for_subscribers: 0,
+            wait_timeout: Duration::from_secs(30),
+            remap: BTreeMap::new(),
+            dds: DdsOptions::default(),
+            depth: 1000,
+        }
+    }
+}
+
+/// What a replay did.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct ReplayReport {
+    pub messages: u64,
+    pub per_topic: BTreeMap<String, u64>,
+    pub loops: u64,
+    /// Bag time covered, seconds.
+    pub bag_seconds: f64,
+    /// Wall time of the playing (after waiting for subscribers), seconds.
+    pub wall_seconds: f64,
+    /// Bag seconds per wall second.
+    pub achieved_rate: f64,
+    /// Lateness of the sends against the schedule.
+    pub lateness: Summary,
+    pub mean_lateness_ns: u64,
+    pub skipped_topics: Vec<String>,
+}
+
+/// Plays `bag` until its end (or forever with `loop_playback`) or `shutdown`. Blocking: call
+/// it from a thread of its own (or `spawn_blocking`).
+pub fn replay(bag: &Path, opts: &ReplayOptions, shutdown: &Shutdown) -> Result<ReplayReport> {
+    let bag = Bag::open(bag)?;
+    let dp = dds::participant(&opts.dds)?;
+    let qos = dds::writer_qos(opts.depth);
+    let mut writers: Vec<Option<RawWriter>> = Vec::new();
+    let mut report = ReplayReport::default();
+    let mut selected = Vec::new();
+    for (i, t) in bag.topics().iter().enumerate() {
+        let wanted = opts.topics.is_empty() || opts.topics.iter().any(|n| *n == t.name);
+        if !wanted {
+            writers.push(None);
+            continue;
+        }
+        let name = opts.remap.get(&t.name).cloned().unwrap_or_else(|| t.name.clone());
+        match RawWriter::new(&dp, &name, &t.type_name, &qos) {
+            Ok(w) => {
+                writers.push(Some(w));
+                selected.push(i);
+            }
+            Err(e) => {
+                tracing::warn!("{}: not played: {e}", t.name);
+                report.skipped_topics.push(t.name.clone());
+                writers.push(None);
+            }
+        }
+    }
+    for t in &opts.topics {
+        if bag.topic_index(t).is_none() {
+            return Err(RosError::Config(format!("topic {t} is not in the bag")));
+        }
+    }
+    let mut clock = if opts.clock {
+        Some(RawWriter::new(
+            &dp,
+            "/clock",
+            Clock::TYPE_NAME,
+            &dds::writer_qos(10),
+        )?)
+    } else {
+        None
+    };
+
+    if opts.wait_for_subscribers > 0 {
+        let deadline = Instant::now() + opts.wait_timeout;
+        loop {
+            let matched: usize = writers.iter_mut().flatten().map(|w| w.matched()).sum();
+            if matched >= opts.wait_for_subscribers {
+                break;
+            }
+            if Instant::now() >= deadline {
+                return Err(RosError::Timeout {
+                    what: format!(
+                        "waiting for {} subscriber(s), {matched} matched",
+                        opts.wait_for_subscribers
+                    ),
+                    seconds: opts.wait_timeout.as_secs_f64(),
+                });
+            }
+            if shutdown.sleep_until(Instant::now() + Duration::from_millis(20)) {
+                return Ok(report);
+            }
+        }
+        // The peer may not have matched back yet (volatile durability): settle briefly.
+        shutdown.sleep_until(Instant::now() + Duration::from_millis(300));
+    }
+
+    let first = bag.start_time_ns().unwrap_or(0);
+    let offset = opts.start_offset.as_nanos() as u64;
+    let mut lateness = Vec::new();
+    let started = Instant::now();
+    let mut bag_ns_total = 0u64;
+    // Each loop restarts the schedule where the previous one ended.
+    let mut loop_start = started;
+    'outer: loop {
+        let mut last_rel = 0u64;
+        let mut next_clock = Instant::now();
+        for msg in bag.messages_filtered(&selected)? {
+            let msg = msg?;
+            let rel = msg.log_time_ns.saturating_sub(first);
+            if rel < offset {
+                continue;
+            }
+            let rel = rel - offset;
+            let due = if opts.rate > 0.0 {
+                loop_start + Duration::from_nanos((rel as f64 / opts.rate) as u64)
+            } else {
+                Instant::now()
+            };
+            // Keep /clock ticking through gaps.
+            if let Some(c) = clock.as_mut() {
+                while opts.rate > 0.0 && next_clock < due {
+                    if shutdown.sleep_until(next_clock) {
+                        break 'outer;
+                    }
+                    let el = next_clock.duration_since(loop_start).as_nanos() as f64 * opts.rate;
+                    publish_clock(c, first + offset + el as u64)?;
+                    next_clock += opts.clock_period;
+                }
+            }
+            if shutdown.sleep_until(due) {
+                break 'outer;
+            }
+            let now = Instant::now();
+            lateness.push(now.saturating_duration_since(due).as_nanos() as u64);
+            if let Some(c) = clock.as_mut() {
+                publish_clock(c, msg.log_time_ns)?;
+            }
+            let Some(Some(w)) = writers.get_mut(msg.topic) else {
+                continue;
+            };
+            w.write(RawCdr(msg.data))?;
+            report.messages += 1;
+            *report.per_topic.entry(w.ros_topic.clone()).or_default() += 1;
+            last_rel = rel;
+        }
+        report.loops += 1;
+        bag_ns_total += last_rel;
+        if !opts.loop_playback || shutdown.is_set() {
+            break;
+        }
+        loop_start = Instant::now();
+    }
+    let wall = started.elapsed().as_secs_f64();
+    report.bag_seconds = bag_ns_total as f64 / 1e9;
+    report.wall_seconds = wall;
+    report.achieved_rate = if wall > 0.0 {
+        report.bag_seconds / wall
+    } else {
+        0.0
+    };
+    report.mean_lateness_ns = if lateness.is_empty() {
+        0
+    } else {
+        (lateness.iter().map(|&v| v as u128).sum::<u128>() / lateness.len() as u128) as u64
+    };
+    report.lateness = Summary::of(&mut lateness);
+    // Reliable writers: give late acknowledgements a moment before the participant goes.
+    shutdown.sleep_until(Instant::now() + Duration::from_millis(200));
+    Ok(report)
+}
+
+fn publish_clock(w: &mut RawWriter, ns: u64) -> Result<()> {
+    let msg = Clock {
+        clock: dds::ros_time(ns),
+    };
+    w.write(RawCdr(msg.encode_cdr(Endian::Little)))
+}
