@@ -3,7 +3,8 @@
 //!
 //! ```text
 //! cargo run --release -p tactile-model --features mimalloc --example train_file -- \
-//!     DATA.safetensors ARCH OUT.safetensors [MAX_EPOCHS] [TRANSFER_FROM.safetensors]
+//!     DATA.safetensors ARCH OUT.safetensors [--epochs N] [--lr X] [--standardize] \
+//!     [--transfer-from OBJECT_MODEL.safetensors]
 //! ```
 
 #[cfg(feature = "mimalloc")]
@@ -19,20 +20,27 @@ use tactile_model::model::log_path_for;
 use tactile_model::{evaluate, train, Arch, Expect, Model, Task, TrainOptions, TrainSpec};
 
 fn main() -> anyhow::Result<()> {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    anyhow::ensure!(
-        args.len() >= 3,
-        "usage: DATA ARCH OUT [MAX_EPOCHS] [TRANSFER_FROM]"
-    );
+    let mut args: Vec<String> = Vec::new();
+    let mut opts = TrainOptions::default();
+    let mut standardize = false;
+    let mut transfer: Option<String> = None;
+    let mut it = std::env::args().skip(1);
+    while let Some(a) = it.next() {
+        match a.as_str() {
+            "--epochs" => opts.max_epochs = it.next().context("--epochs N")?.parse()?,
+            "--lr" => opts.learning_rate = it.next().context("--lr X")?.parse()?,
+            "--patience" => opts.patience = it.next().context("--patience N")?.parse()?,
+            "--standardize" => standardize = true,
+            "--transfer-from" => transfer = Some(it.next().context("--transfer-from MODEL")?),
+            _ => args.push(a),
+        }
+    }
+    anyhow::ensure!(args.len() == 3, "usage: DATA ARCH OUT [options]");
     let layout = Layout::default_layout()?;
     let data = Dataset::load(Path::new(&args[0]))?;
     let arch = Arch::parse(&args[1])?;
     let out = Path::new(&args[2]);
-    let mut opts = TrainOptions::default();
-    if let Some(e) = args.get(3) {
-        opts.max_epochs = e.parse().context("MAX_EPOCHS")?;
-    }
-    let source = match args.get(4) {
+    let source = match &transfer {
         Some(p) => Some(Model::load_expecting(
             Path::new(p),
             &layout,
@@ -53,7 +61,8 @@ fn main() -> anyhow::Result<()> {
     let mut spec = TrainSpec::new(arch, &data, tr, te.clone());
     spec.dataset_name = args[0].clone();
     spec.transfer_from = source.as_ref();
-    spec.transfer_name = args.get(4).cloned();
+    spec.transfer_name = transfer.clone();
+    spec.net.standardize = standardize;
     let mut log = std::fs::File::create(log_path_for(out))?;
     let trained = train(
         &layout,

@@ -165,6 +165,12 @@ pub struct NetConfig {
     pub fc1: usize,
     /// Outputs: the number of objects (softmax) or 9 properties (sigmoid).
     pub outputs: usize,
+    /// Whether the network standardises its input with per-value `input.shift` and
+    /// `input.scale` tensors (training-set mean and 1/std) before conv1. Off in the paper,
+    /// which only normalises by the full sensor range; the raw uSkin values sit on a large
+    /// per-taxel baseline, so this speeds learning up a lot.
+    #[serde(default)]
+    pub standardize: bool,
 }
 
 impl Default for NetConfig {
@@ -174,6 +180,7 @@ impl Default for NetConfig {
             channels: [14, 28, 56],
             fc1: 256,
             outputs: 20,
+            standardize: false,
         }
     }
 }
@@ -387,10 +394,18 @@ impl Plan {
         self.convs.last().map_or(0, |c| c.out_len()) + self.joints()
     }
 
-    /// Every parameter, in file order: conv layers (regions in plan order, weight then
-    /// bias), `fc1`, `out`.
+    /// Every parameter, in file order: `input.shift` and `input.scale` (if the network
+    /// standardises), conv layers (regions in plan order, weight then bias), `fc1`, `out`.
     pub fn params(&self) -> Vec<ParamSpec> {
         let mut v = Vec::new();
+        if self.config.standardize {
+            for n in ["input.shift", "input.scale"] {
+                v.push(ParamSpec {
+                    name: n.into(),
+                    shape: vec![self.frame_len],
+                });
+            }
+        }
         for c in &self.convs {
             for r in &c.regions {
                 let p = format!("{}.{}", c.prefix(), r.name);
@@ -424,9 +439,15 @@ impl Plan {
         v
     }
 
-    /// Whether a parameter belongs to a convolution layer (what transfer learning copies).
+    /// Whether a parameter belongs to the feature extractor: the convolution layers and the
+    /// input standardisation (what transfer learning copies and freezes).
     pub fn is_conv_param(name: &str) -> bool {
-        name.starts_with("conv")
+        name.starts_with("conv") || name.starts_with("input.")
+    }
+
+    /// Parameters that training updates (all but the input standardisation).
+    pub fn is_trainable(name: &str) -> bool {
+        !name.starts_with("input.")
     }
 
     pub fn param_count(&self) -> usize {

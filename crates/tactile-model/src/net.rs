@@ -231,6 +231,8 @@ impl Module for MorphConv {
 /// the output layer. [`Module::forward`] gives logits; [`MsCnn::probabilities`] applies
 /// softmax (object task) or sigmoid (properties).
 pub struct MsCnn {
+    /// `(1, frame_len)` shift and scale when the network standardises its input.
+    input: Option<(Tensor, Tensor)>,
     convs: Vec<MorphConv>,
     fc1: Linear,
     out: Linear,
@@ -250,6 +252,16 @@ impl MsCnn {
     /// Convolution layers from `conv_vb`, FC1 and output from `head_vb`; for transfer
     /// learning `conv_vb` holds the source model's constant tensors.
     pub fn new_parts(plan: &Plan, conv_vb: VarBuilder, head_vb: VarBuilder) -> Result<MsCnn> {
+        let input = if plan.config.standardize {
+            let v = conv_vb.pp("input");
+            let n = plan.frame_len;
+            Some((
+                v.get(n, "shift")?.reshape((1, n))?,
+                v.get(n, "scale")?.reshape((1, n))?,
+            ))
+        } else {
+            None
+        };
         let mut convs = Vec::new();
         for i in 0..plan.convs.len() {
             convs.push(MorphConv::new(plan, i, conv_vb.clone())?);
@@ -264,6 +276,7 @@ impl MsCnn {
         );
         let frozen = convs.iter().all(|c| c.stacked.is_some());
         Ok(MsCnn {
+            input,
             convs,
             fc1,
             out,
@@ -272,6 +285,14 @@ impl MsCnn {
             frame_len: plan.frame_len,
             frozen,
         })
+    }
+
+    /// Replaces the input standardisation with constant `shift` and `scale` `(frame_len)`
+    /// (training computes them from the training set).
+    pub fn set_input(&mut self, shift: &Tensor, scale: &Tensor) -> Result<()> {
+        let n = self.frame_len;
+        self.input = Some((shift.reshape((1, n))?, scale.reshape((1, n))?));
+        Ok(())
     }
 
     /// Conv features and joints, `(batch, fc1_in)`.
@@ -283,6 +304,10 @@ impl MsCnn {
                 self.frame_len
             );
         }
+        let xs = match &self.input {
+            Some((shift, scale)) => xs.broadcast_sub(shift)?.broadcast_mul(scale)?,
+            None => xs.clone(),
+        };
         let mut h = xs.clone();
         for c in &self.convs {
             h = c.forward(&h)?;
@@ -335,7 +360,11 @@ pub fn init_varmap(
     let mut vars = HashMap::new();
     for p in plan.params() {
         let n: usize = p.shape.iter().product();
-        let values: Vec<f32> = if p.name.ends_with(".bias") {
+        let values: Vec<f32> = if p.name == "input.shift" {
+            vec![0.0; n]
+        } else if p.name == "input.scale" {
+            vec![1.0; n]
+        } else if p.name.ends_with(".bias") {
             vec![INIT_BIAS; n]
         } else {
             (0..n)

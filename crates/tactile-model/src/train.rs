@@ -320,6 +320,34 @@ impl Adam {
     }
 }
 
+/// Per-value mean and 1/std over the samples `idx` (values that never vary get scale 1).
+pub fn standardisation(data: &Dataset, idx: &[usize], dev: &Device) -> Result<(Tensor, Tensor)> {
+    let n = data.frame_len;
+    let mut sum = vec![0f64; n];
+    let mut sq = vec![0f64; n];
+    for &i in idx {
+        for (j, &v) in data.frame(i).iter().enumerate() {
+            sum[j] += v as f64;
+            sq[j] += v as f64 * v as f64;
+        }
+    }
+    let m = idx.len().max(1) as f64;
+    let mut shift = vec![0f32; n];
+    let mut scale = vec![1f32; n];
+    for j in 0..n {
+        let mean = sum[j] / m;
+        let std = (sq[j] / m - mean * mean).max(0.0).sqrt();
+        shift[j] = mean as f32;
+        if std > 1e-6 {
+            scale[j] = (1.0 / std) as f32;
+        }
+    }
+    Ok((
+        Tensor::from_vec(shift, n, dev)?,
+        Tensor::from_vec(scale, n, dev)?,
+    ))
+}
+
 /// Mean loss and accuracy of `net` over `idx`.
 fn evaluate_net(
     net: &MsCnn,
@@ -375,18 +403,30 @@ pub fn train(
         });
     }
     let dev = Device::Cpu;
-    let config = NetConfig {
+    let mut config = NetConfig {
         arch: spec.arch,
         outputs: data.outputs(),
         ..spec.net
     };
+    if let Some(src) = spec.transfer_from {
+        // The copied feature extractor fixes the conv sizes and the input standardisation.
+        config.channels = src.info.config.channels;
+        config.standardize = src.info.config.standardize;
+    }
     let plan = Plan::generate(&config, layout)?;
     // Parameters: all trainable, or (transfer) conv constants from the source model.
     let (net, varmap, frozen) = match spec.transfer_from {
         None => {
             let vm = init_varmap(&plan, opts.seed, &dev, |_| true)?;
-            let net = MsCnn::new(&plan, VarBuilder::from_varmap(&vm, DType::F32, &dev))?;
-            (net, vm, HashMap::new())
+            let mut net = MsCnn::new(&plan, VarBuilder::from_varmap(&vm, DType::F32, &dev))?;
+            let mut constants = HashMap::new();
+            if config.standardize {
+                let (shift, scale) = standardisation(data, &spec.train, &dev)?;
+                net.set_input(&shift, &scale)?;
+                constants.insert("input.shift".to_string(), shift);
+                constants.insert("input.scale".to_string(), scale);
+            }
+            (net, vm, constants)
         }
         Some(src) => {
             let fail = |reason: String| ModelError::Transfer {
@@ -428,6 +468,7 @@ pub fn train(
         .lock()
         .unwrap_or_else(|e| e.into_inner())
         .iter()
+        .filter(|(k, _)| Plan::is_trainable(k))
         .map(|(k, v)| (k.clone(), v.clone()))
         .collect();
     named.sort_by(|a, b| a.0.cmp(&b.0));

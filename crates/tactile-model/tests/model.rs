@@ -405,6 +405,7 @@ fn training_lowers_the_loss_and_transfer_keeps_the_conv_weights() {
     let (tr, te) = TrainSpec::default_splits(&objects, false);
     let mut spec = TrainSpec::new(Arch::IV, &objects, tr, te.clone());
     spec.dataset_name = "objects".into();
+    spec.net.standardize = true;
     let mut seen = Vec::new();
     let mut log = Vec::new();
     let trained = train(
@@ -491,6 +492,12 @@ fn training_lowers_the_loss_and_transfer_keeps_the_conv_weights() {
             assert_ne!(now, values(&fresh, &p.name), "{} was not trained", p.name);
         }
     }
+    assert!(tuned.model.tensors().contains_key("input.scale"));
+    assert_ne!(
+        values(&source, "input.scale"),
+        vec![1.0; 880],
+        "fitted to the data"
+    );
     assert_eq!(
         tuned.model.info.transfer_from.as_deref(),
         Some("iv-object.safetensors")
