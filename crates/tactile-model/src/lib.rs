@@ -14,6 +14,32 @@
 //!
 //! A frame is `layout.len()` (880) `f32`: the hand map channel-major
 //! (`c * 288 + row * 16 + col`), then the joints.
+//!
+//! ```no_run
+//! # fn main() -> Result<(), Box<dyn std::error::Error>> {
+//! use std::path::Path;
+//! use tactile_layout::Layout;
+//! use tactile_model::{evaluate, train, Arch, Model, TrainOptions, TrainSpec};
+//!
+//! let layout = Layout::default_layout()?;
+//! // tactile arch IV
+//! println!("{}", tactile_model::arch_table(Arch::IV, &layout, 20)?);
+//! // tactile train --arch IV --task object --data objects.safetensors --out iv.safetensors
+//! let data = tactile_dataset::Dataset::load(Path::new("objects.safetensors"))?;
+//! let (tr, te) = TrainSpec::default_splits(&data, false);
+//! let spec = TrainSpec::new(Arch::IV, &data, tr, te.clone());
+//! let mut log = std::fs::File::create("iv.train.jsonl")?;
+//! let trained = train(&layout, &spec, &TrainOptions::default(), &mut |e| println!("{e:?}"), Some(&mut log))?;
+//! let mut model = trained.model;
+//! // tactile eval
+//! let eval = evaluate(&model, &data, &te, 1)?;
+//! model.info.metrics = eval.to_json();
+//! model.save(Path::new("iv.safetensors"))?;
+//! // the daemon
+//! let model = Model::load(Path::new("iv.safetensors"), &layout)?;
+//! let probs = model.predict(&vec![0.0; layout.len()])?;
+//! # let _ = probs; Ok(()) }
+//! ```
 
 pub mod arch;
 pub mod eval;
