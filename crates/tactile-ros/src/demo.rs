@@ -1,1 +1,321 @@
-//! demo
+//! `tactile demo`: the daemon, a replay of a labelled recording and a subscriber, in one
+//! process over loopback DDS; a line per trial and a summary.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::Ordering;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use futures::StreamExt;
+use tactile_dataset::{Manifest, TrialLabel, PROPERTY_GROUPS, PROPERTY_LEVELS};
+use tactile_msgs::tactile_msgs::msg::TactileInference;
+use tactile_msgs::RosMessage;
+
+use crate::config::NodeConfig;
+use crate::dds::{self, DdsOptions, Reliability, Shutdown};
+use crate::node::{self, argmax, NodeStatus};
+use crate::replay::{self, ReplayOptions};
+use crate::stats::Summary;
+use crate::{Result, RosError};
+
+/// Options of [`demo`].
+#[derive(Debug, Clone)]
+pub struct DemoOptions {
+    /// A folder of trial bags with trials.csv.
+    pub recording: PathBuf,
+    pub object_model: Option<PathBuf>,
+    pub properties_model: Option<PathBuf>,
+    /// Replay speed (1: recorded timing).
+    pub rate: f64,
+    /// Domain id; `None`: `ROS_DOMAIN_ID` if set, else one derived from the process id.
+    pub domain_id: Option<u16>,
+    /// Whole demo limit.
+    pub timeout: Duration,
+}
+
+/// The demo recording bundled with the repository.
+pub fn default_recording() -> PathBuf {
+    let here = PathBuf::from("models/demo");
+    if here.is_dir() {
+        return here;
+    }
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/demo")
+}
+
+/// One trial's result.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct TrialResult {
+    pub bag: String,
+    pub truth: String,
+    pub predicted: String,
+    pub confidence: f32,
+    pub properties: Vec<String>,
+    pub frames: usize,
+    pub correct: Option<bool>,
+}
+
+/// The demo's summary.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct DemoReport {
+    pub trials: Vec<TrialResult>,
+    pub frames: usize,
+    pub accuracy: Option<f64>,
+    pub latency: Summary,
+    pub node: node::NodeReport,
+    pub seconds: f64,
+}
+
+fn pick_domain(opt: Option<u16>) -> Result<u16> {
+    if let Some(d) = opt {
+        return Ok(d);
+    }
+    if std::env::var("ROS_DOMAIN_ID").is_ok_and(|v| !v.trim().is_empty()) {
+        return dds::domain_id_from_env();
+    }
+    Ok(100 + (std::process::id() % 100) as u16)
+}
+
+/// Runs the demo, printing to `out`.
+pub async fn demo(opts: &DemoOptions, out: &mut (dyn Write + Send)) -> Result<DemoReport> {
+    let started = Instant::now();
+    let manifest = Manifest::load(&opts.recording)?;
+    let domain = pick_domain(opts.domain_id)?;
+    let dds_opts = DdsOptions::loopback(Some(domain));
+    let mut config = NodeConfig {
+        object_model: opts.object_model.clone(),
+        properties_model: opts.properties_model.clone(),
+        dds: dds_opts.clone(),
+        // Replay is as fast as recorded: keep every frame.
+        queue_depth: 64,
+        ..NodeConfig::default()
+    };
+    config.qos.depth = 50;
+    let w = |out: &mut (dyn Write + Send), s: String| {
+        let _ = writeln!(out, "{s}");
+        let _ = out.flush();
+    };
+    w(
+        out,
+        format!(
+            "tactile demo: {} trial(s) from {}, DDS domain {domain} on loopback",
+            manifest.trials.len(),
+            opts.recording.display()
+        ),
+    );
+
+    // Outputs subscriber: a plain DDS reader, decoded with the project's codec.
+    let dp = dds::participant(&dds_opts)?;
+    let inference_reader = dds::raw_reader(
+        &dp,
+        "/tactile/inference",
+        TactileInference::TYPE_NAME,
+        &dds::qos_policies(Reliability::Reliable, 1000),
+    )?;
+    let received: Arc<Mutex<Vec<TactileInference>>> = Arc::default();
+    let sink = received.clone();
+    let stop_sub = Shutdown::new();
+    let stop_sub2 = stop_sub.clone();
+    let sub_task = tokio::spawn(async move {
+        let mut s = Box::pin(inference_reader.as_async_stream());
+        while !stop_sub2.is_set() {
+            match tokio::time::timeout(Duration::from_millis(50), s.next()).await {
+                Ok(Some(Ok(sample))) => {
+                    if let Ok(m) = TactileInference::decode_cdr(&sample.into_value().0) {
+                        sink.lock().unwrap_or_else(|e| e.into_inner()).push(m);
+                    }
+                }
+                Ok(None) => break,
+                _ => {}
+            }
+        }
+    });
+
+    let node_stop = Shutdown::new();
+    let status = Arc::new(NodeStatus::default());
+    let node_task = tokio::spawn(node::run(config, node_stop.clone(), status.clone()));
+
+    // Wait for our subscriber to be matched by the node's publisher.
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while status.inference_subscribers.load(Ordering::SeqCst) == 0 {
+        if node_task.is_finished() {
+            break;
+        }
+        if Instant::now() > deadline {
+            return Err(RosError::Timeout {
+                what: "the demo subscriber to match the node".into(),
+                seconds: 20.0,
+            });
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    if node_task.is_finished() {
+        return match node_task.await {
+            Ok(Err(e)) => Err(e),
+            Ok(Ok(_)) => Err(RosError::Failed("the node stopped early".into())),
+            Err(e) => Err(RosError::Failed(e.to_string())),
+        };
+    }
+
+    let replay_dp = dds::participant(&dds_opts)?;
+    let mut trials = Vec::new();
+    let mut latencies = Vec::new();
+    let mut total_frames = 0usize;
+    for (i, trial) in manifest.trials.iter().enumerate() {
+        if started.elapsed() > opts.timeout {
+            return Err(RosError::Timeout {
+                what: "the demo".into(),
+                seconds: opts.timeout.as_secs_f64(),
+            });
+        }
+        let bag = manifest.folder.join(&trial.bag);
+        let ropts = ReplayOptions {
+            rate: opts.rate,
+            // The node's two input readers.
+            wait_for_subscribers: 2,
+            wait_timeout: Duration::from_secs(20),
+            dds: dds_opts.clone(),
+            ..ReplayOptions::default()
+        };
+        let before = received.lock().unwrap_or_else(|e| e.into_inner()).len();
+        let sd = Shutdown::new();
+        let rdp = replay_dp.clone();
+        let report = tokio::task::spawn_blocking(move || replay::replay_on(&rdp, &bag, &ropts, &sd))
+            .await
+            .map_err(|e| RosError::Failed(e.to_string()))??;
+        // Drain: until no new output for 300 ms.
+        let mut last_len = usize::MAX;
+        let mut quiet_since = Instant::now();
+        loop {
+            let n = received.lock().unwrap_or_else(|e| e.into_inner()).len();
+            if n != last_len {
+                last_len = n;
+                quiet_since = Instant::now();
+            } else if quiet_since.elapsed() > Duration::from_millis(300) {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        let outs: Vec<TactileInference> =
+            received.lock().unwrap_or_else(|e| e.into_inner())[before..].to_vec();
+        let r = summarise(&trial.bag, &trial.label, &outs);
+        latencies.extend(outs.iter().map(|o| o.receive_to_publish_ns));
+        total_frames += outs.len();
+        w(
+            out,
+            format!(
+                "trial {:>2}/{}  true {:<18} predicted {:<18} confidence {:.2}  {}  ({} frames of {} messages)",
+                i + 1,
+                manifest.trials.len(),
+                r.truth,
+                r.predicted,
+                r.confidence,
+                if r.properties.is_empty() {
+                    String::new()
+                } else {
+                    r.properties.join(" ")
+                },
+                r.frames,
+                report.per_topic.get("/xServTopic").copied().unwrap_or(report.messages),
+            ),
+        );
+        trials.push(r);
+    }
+    node_stop.trigger();
+    let node_report = match node_task.await {
+        Ok(r) => r?,
+        Err(e) => return Err(RosError::Failed(e.to_string())),
+    };
+    stop_sub.trigger();
+    let _ = sub_task.await;
+    let judged: Vec<bool> = trials.iter().filter_map(|t| t.correct).collect();
+    let accuracy = (!judged.is_empty())
+        .then(|| judged.iter().filter(|&&c| c).count() as f64 / judged.len() as f64);
+    let latency = Summary::of(&mut latencies);
+    w(
+        out,
+        format!(
+            "summary: {} trials, {} frames, accuracy {}, receive-to-publish latency p50 {:.2} ms p99 {:.2} ms (max {:.2} ms), {:.1} s",
+            trials.len(),
+            total_frames,
+            accuracy
+                .map(|a| format!("{:.1} %", a * 100.0))
+                .unwrap_or_else(|| "n/a".into()),
+            latency.p50_ns as f64 / 1e6,
+            latency.p99_ns as f64 / 1e6,
+            latency.max_ns as f64 / 1e6,
+            started.elapsed().as_secs_f64()
+        ),
+    );
+    Ok(DemoReport {
+        trials,
+        frames: total_frames,
+        accuracy,
+        latency,
+        node: node_report,
+        seconds: started.elapsed().as_secs_f64(),
+    })
+}
+
+/// Averages a trial's outputs: the object with the highest mean probability, and for each
+/// property group the level with the highest mean score.
+fn summarise(bag: &str, label: &TrialLabel, outs: &[TactileInference]) -> TrialResult {
+    let mean = |get: &dyn Fn(&TactileInference) -> &[f32]| -> Vec<f32> {
+        let n = outs.first().map(|o| get(o).len()).unwrap_or(0);
+        let mut acc = vec![0f32; n];
+        for o in outs {
+            for (a, v) in acc.iter_mut().zip(get(o)) {
+                *a += v;
+            }
+        }
+        if !outs.is_empty() {
+            for a in &mut acc {
+                *a /= outs.len() as f32;
+            }
+        }
+        acc
+    };
+    let obj = mean(&|o| &o.object_probabilities);
+    let props = mean(&|o| &o.property_probabilities);
+    let labels = outs.first().map(|o| o.object_labels.clone()).unwrap_or_default();
+    let (best, conf) = argmax(&obj);
+    let predicted = labels.get(best).cloned().unwrap_or_else(|| "-".into());
+    let mut levels = [0u8; 3];
+    let properties: Vec<String> = if props.len() == 9 {
+        PROPERTY_GROUPS
+            .iter()
+            .enumerate()
+            .map(|(g, name)| {
+                let (lvl, _) = argmax(&props[g * 3..g * 3 + 3]);
+                levels[g] = lvl as u8;
+                format!("{name}={}", PROPERTY_LEVELS[lvl])
+            })
+            .collect()
+    } else {
+        Vec::new()
+    };
+    let (truth, correct) = match label {
+        TrialLabel::Object(o) => (
+            o.clone(),
+            (!labels.is_empty() && !outs.is_empty()).then(|| *o == predicted),
+        ),
+        TrialLabel::Properties(l) => (
+            PROPERTY_GROUPS
+                .iter()
+                .zip(l)
+                .map(|(g, v)| format!("{g}={}", PROPERTY_LEVELS[(*v as usize).min(2)]))
+                .collect::<Vec<_>>()
+                .join(","),
+            (props.len() == 9).then(|| levels == *l),
+        ),
+    };
+    TrialResult {
+        bag: bag.to_string(),
+        truth,
+        predicted,
+        confidence: conf,
+        properties,
+        frames: outs.len(),
+        correct,
+    }
+}

@@ -467,11 +467,19 @@ pub async fn run(
     let mut options = NodeOptions::new()
         .enable_rosout(true)
         .start_parameter_services(true)
-        .parameter_validator(Box::new(|name: &str, _| {
-            Err(format!(
-                "{name}: tactile reads its parameters at start; restart the node to change it"
-            ))
-        }));
+        .parameter_validator({
+            // The parameters show the settings the node started with; changing them at run
+            // time is refused rather than silently ignored.
+            let declared: BTreeMap<&'static str, ros2_client::parameters::ParameterValue> =
+                config.parameters().into_iter().collect();
+            Box::new(move |name: &str, value| match declared.get(name) {
+                Some(v) if v == value => Ok(()),
+                Some(_) => Err(format!(
+                    "{name}: tactile reads its parameters at start; restart the node to change it"
+                )),
+                None => Ok(()),
+            })
+        });
     for (k, v) in config.parameters() {
         options = options.declare_parameter(k, v);
     }
@@ -674,9 +682,9 @@ pub async fn run(
     drop(tactile_reader);
     drop(joint_reader);
     drop(diagnostics);
-    node.stop_spinner();
-    let _ = tokio::time::timeout(Duration::from_secs(2), spin_task).await;
+    // Dropping the node stops its spinner.
     drop(node);
+    let _ = tokio::time::timeout(Duration::from_secs(2), spin_task).await;
     drop(ctx);
     tracing::info!("tactile node stopped");
     Ok(report)

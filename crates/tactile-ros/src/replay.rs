@@ -9,6 +9,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
+use ros2_client::dds::rustdds::DomainParticipant;
 use tactile_bag::Bag;
 use tactile_msgs::rosgraph_msgs::msg::Clock;
 use tactile_msgs::{cdr::Endian, RosMessage};
@@ -82,8 +83,19 @@ pub struct ReplayReport {
 /// Plays `bag` until its end (or forever with `loop_playback`) or `shutdown`. Blocking: call
 /// it from a thread of its own (or `spawn_blocking`).
 pub fn replay(bag: &Path, opts: &ReplayOptions, shutdown: &Shutdown) -> Result<ReplayReport> {
-    let bag = Bag::open(bag)?;
     let dp = dds::participant(&opts.dds)?;
+    replay_on(&dp, bag, opts, shutdown)
+}
+
+/// [`replay`] on an existing participant (`opts.dds` is not used): several bags in a row
+/// then need no new discovery.
+pub fn replay_on(
+    dp: &DomainParticipant,
+    bag: &Path,
+    opts: &ReplayOptions,
+    shutdown: &Shutdown,
+) -> Result<ReplayReport> {
+    let bag = Bag::open(bag)?;
     let qos = dds::writer_qos(opts.depth);
     let mut writers: Vec<Option<RawWriter>> = Vec::new();
     let mut report = ReplayReport::default();
@@ -95,7 +107,7 @@ pub fn replay(bag: &Path, opts: &ReplayOptions, shutdown: &Shutdown) -> Result<R
             continue;
         }
         let name = opts.remap.get(&t.name).cloned().unwrap_or_else(|| t.name.clone());
-        match RawWriter::new(&dp, &name, &t.type_name, &qos) {
+        match RawWriter::new(dp, &name, &t.type_name, &qos) {
             Ok(w) => {
                 writers.push(Some(w));
                 selected.push(i);
@@ -114,7 +126,7 @@ pub fn replay(bag: &Path, opts: &ReplayOptions, shutdown: &Shutdown) -> Result<R
     }
     let mut clock = if opts.clock {
         Some(RawWriter::new(
-            &dp,
+            dp,
             "/clock",
             Clock::TYPE_NAME,
             &dds::writer_qos(10),

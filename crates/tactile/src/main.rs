@@ -34,13 +34,23 @@ enum Command {
     Dataset(cmd::dataset::Args),
     /// Score simple baselines (nearest centroid, linear) on a dataset.
     Baselines(cmd::dataset::BaselineArgs),
+    /// Run the ROS 2 inference node (live tactile + joint topics in, object/properties out).
+    Run(cmd::run::Args),
+    /// Play a rosbag2 bag onto its topics (raw CDR, recorded timing).
+    Replay(cmd::replay::Args),
+    /// Print the messages of a topic (YAML like `ros2 topic echo`, or --json).
+    Echo(cmd::echo::Args),
+    /// Record topics into an MCAP rosbag2 bag, optionally labelled in trials.csv.
+    Record(cmd::record::Args),
+    /// One-command demo: the node, a bundled recording and the predictions, over loopback.
+    Demo(cmd::demo::Args),
 }
 
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_env("TACTILE_LOG")
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn,rustdds=off,ros2_client=error")),
         )
         .with_writer(std::io::stderr)
         .init();
@@ -52,6 +62,11 @@ fn main() -> ExitCode {
         Command::Sim(args) => cmd::sim::run(args),
         Command::Dataset(args) => cmd::dataset::run(args),
         Command::Baselines(args) => cmd::dataset::baselines(args),
+        Command::Run(args) => cmd::run::run(args),
+        Command::Replay(args) => cmd::replay::run(args),
+        Command::Echo(args) => cmd::echo::run(args),
+        Command::Record(args) => cmd::record::run(args),
+        Command::Demo(args) => cmd::demo::run(args),
     };
     match result {
         Ok(code) => code,

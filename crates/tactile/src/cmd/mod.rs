@@ -1,8 +1,13 @@
 pub mod bag;
 pub mod dataset;
+pub mod demo;
+pub mod echo;
 pub mod frames;
 pub mod layout;
 pub mod progress;
+pub mod record;
+pub mod replay;
+pub mod run;
 pub mod sim;
 
 use std::sync::Arc;
