@@ -1,0 +1,379 @@
+//! `tactile run`, `replay`, `echo`, `record` and `demo` against DDS implementations nobody here
+//! wrote: rclpy (ROS 2 Jazzy from PyPI, Fast DDS) and Cyclone DDS's Python binding.
+//!
+//! Each test runs its processes inside a private network namespace (`unshare -n`, then
+//! `ip link set lo up`): only loopback exists there, no traffic leaves the machine and tests
+//! running at the same time cannot see each other. Where namespaces are not allowed (not
+//! root), each test gets its own ROS_DOMAIN_ID and every participant keeps to loopback.
+//! Every process runs under `timeout`, so a hang fails the test instead of stalling the run.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::atomic::{AtomicU16, Ordering};
+use std::sync::OnceLock;
+
+use common::{python, repo_root, upstream};
+use serde_json::Value;
+
+const OBJECTS: [&str; 3] = ["powder_can", "baseball", "bowl"];
+
+fn netns_available() -> bool {
+    static OK: OnceLock<bool> = OnceLock::new();
+    *OK.get_or_init(|| {
+        Command::new("unshare")
+            .args(["-n", "sh", "-c", "ip link set lo up"])
+            .status()
+            .is_ok_and(|s| s.success())
+    })
+}
+
+/// Runs a bash script in a private network namespace (or, failing that, on loopback in a
+/// domain of its own). The script sees $TACTILE, $PY, $PYDIR, $ROOT, $TACTILE_IF.
+fn run_isolated(script: &str, dir: &Path) -> (bool, String, String) {
+    static NEXT_DOMAIN: AtomicU16 = AtomicU16::new(0);
+    let mut env: Vec<(&str, String)> = vec![
+        ("TACTILE", env!("CARGO_BIN_EXE_tactile").to_string()),
+        ("PY", python().display().to_string()),
+        ("PYDIR", repo_root().join("tests/python").display().to_string()),
+        ("ROOT", repo_root().display().to_string()),
+        ("TACTILE_LOG", "warn,rustdds=off,ros2_client=error".to_string()),
+    ];
+    let prelude;
+    let mut cmd = if netns_available() {
+        prelude = "set -euo pipefail\nip link set lo up\n";
+        env.push(("ROS_DOMAIN_ID", "0".into()));
+        env.push(("TACTILE_IF", String::new()));
+        let mut c = Command::new("unshare");
+        c.args(["-n", "bash", "-c"]);
+        c
+    } else {
+        prelude = "set -euo pipefail\n";
+        let d = 150 + (std::process::id() as u16 % 40) + NEXT_DOMAIN.fetch_add(1, Ordering::SeqCst);
+        env.push(("ROS_DOMAIN_ID", d.to_string()));
+        env.push(("TACTILE_IF", "--interface loopback".into()));
+        env.push(("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST".into()));
+        env.push((
+            "CYCLONEDDS_URI",
+            "<CycloneDDS><Domain><General><Interfaces><NetworkInterface address=\"127.0.0.1\"/></Interfaces></General></Domain></CycloneDDS>".into(),
+        ));
+        let mut c = Command::new("bash");
+        c.arg("-c");
+        c
+    };
+    cmd.arg(format!("{prelude}{script}"))
+        .current_dir(dir)
+        .envs(env);
+    let out = cmd.output().expect("run test script");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// Untrained object (labels [`OBJECTS`]) and properties models in `dir`.
+fn random_models(dir: &Path) -> (PathBuf, PathBuf) {
+    use tactile_model::{Arch, Model, NetConfig};
+    let layout = tactile_layout::Layout::default_layout().unwrap();
+    let dev = candle_core::Device::Cpu;
+    let labels: Vec<String> = OBJECTS.iter().map(|s| s.to_string()).collect();
+    let obj = dir.join("random-object.safetensors");
+    let props = dir.join("random-properties.safetensors");
+    Model::new_random(
+        &layout,
+        NetConfig::new(Arch::IV, labels.len()),
+        tactile_dataset::Task::Object,
+        labels,
+        1,
+        &dev,
+    )
+    .unwrap()
+    .save(&obj)
+    .unwrap();
+    Model::new_random(
+        &layout,
+        NetConfig::new(Arch::IV, 9),
+        tactile_dataset::Task::Properties,
+        tactile_dataset::PROPERTY_LABELS
+            .iter()
+            .map(|s| s.to_string())
+            .collect(),
+        2,
+        &dev,
+    )
+    .unwrap()
+    .save(&props)
+    .unwrap();
+    (obj, props)
+}
+
+fn last_json(stdout: &str) -> Value {
+    let line = stdout
+        .lines()
+        .rev()
+        .find(|l| l.starts_with('{'))
+        .unwrap_or_else(|| panic!("no JSON line in:\n{stdout}"));
+    serde_json::from_str(line).unwrap()
+}
+
+#[test]
+fn rclpy_and_cyclone_inputs_give_contract_outputs() {
+    let dir = tempfile::tempdir().unwrap();
+    let (obj, props) = random_models(dir.path());
+    let frames = 150;
+    let script = format!(
+        r#"
+timeout 120 "$TACTILE" run $TACTILE_IF --object-model {obj} --properties-model {props} 2> run.err &
+pid=$!
+timeout 100 "$PY" "$PYDIR/hand_io.py" --frames {frames} --rate 100 --timeout 60 > hand.json 2> hand.err || {{ cat hand.err >&2; exit 1; }}
+kill -INT $pid
+wait $pid
+cat run.err >&2
+cat hand.json
+"#,
+        obj = obj.display(),
+        props = props.display()
+    );
+    let (ok, out, err) = run_isolated(&script, dir.path());
+    assert!(ok, "script failed:\n{err}\n{out}");
+    let v = last_json(&out);
+    let sent = v["sent"].as_array().unwrap();
+    let objects = v["received"]["object"].as_array().unwrap();
+    let properties = v["received"]["properties"].as_array().unwrap();
+    assert_eq!(sent.len(), frames);
+    // One output set per frame (loopback, reliable outputs, best-effort inputs: all arrive).
+    assert_eq!(objects.len(), frames, "object messages");
+    assert_eq!(properties.len(), frames, "properties messages");
+    let first_send = sent[0]["send_wall_ns"].as_u64().unwrap();
+    let mut last_stamp = 0;
+    let mut latencies = Vec::new();
+    for (i, (o, p)) in objects.iter().zip(properties).enumerate() {
+        let stamp = o["stamp_ns"].as_u64().unwrap();
+        assert_eq!(stamp, p["stamp_ns"].as_u64().unwrap(), "same frame stamp");
+        assert!(stamp > last_stamp, "stamps increase");
+        last_stamp = stamp;
+        // The frame stamp is the receive time: after the send, before the output arrived.
+        let send = sent[i]["send_wall_ns"].as_u64().unwrap();
+        let recv = o["recv_wall_ns"].as_u64().unwrap();
+        assert!(stamp >= first_send && stamp >= send.saturating_sub(5_000_000));
+        assert!(stamp <= recv, "stamp {stamp} after receive {recv}");
+        latencies.push(recv.saturating_sub(send));
+        assert_eq!(o["frame_id"], "");
+        let res = o["results"].as_array().unwrap();
+        assert_eq!(res.len(), OBJECTS.len());
+        let scores: Vec<f64> = res.iter().map(|r| r[1].as_f64().unwrap()).collect();
+        assert!(scores.windows(2).all(|w| w[0] >= w[1]), "sorted: {scores:?}");
+        assert!((scores.iter().sum::<f64>() - 1.0).abs() < 1e-4, "softmax sums to 1");
+        let mut ids: Vec<&str> = res.iter().map(|r| r[0].as_str().unwrap()).collect();
+        ids.sort();
+        let mut want = OBJECTS.to_vec();
+        want.sort();
+        assert_eq!(ids, want);
+        let pres = p["results"].as_array().unwrap();
+        let pids: Vec<&str> = pres.iter().map(|r| r[0].as_str().unwrap()).collect();
+        assert_eq!(pids, tactile_dataset::PROPERTY_LABELS);
+        assert!(pres
+            .iter()
+            .all(|r| (0.0..=1.0).contains(&r[1].as_f64().unwrap())));
+    }
+    latencies.sort();
+    eprintln!(
+        "end-to-end (Cyclone SensStream publish -> Cyclone subscriber of /tactile/object), {} frames at 100 Hz: p50 {:.2} ms p99 {:.2} ms",
+        latencies.len(),
+        latencies[latencies.len() / 2] as f64 / 1e6,
+        latencies[latencies.len() * 99 / 100] as f64 / 1e6
+    );
+    // The daemon left cleanly on SIGINT and counted every frame.
+    assert!(
+        err.contains(&format!("{frames} tactile + {frames} joint messages, {frames} frames, {frames} published")),
+        "{err}"
+    );
+}
+
+fn upstream_strings(bag: &Path) -> Vec<String> {
+    use tactile_msgs::RosMessage;
+    let b = tactile_bag::Bag::open(bag).unwrap();
+    let t = b.topic_index("/topic").unwrap();
+    b.messages_filtered(&[t])
+        .unwrap()
+        .map(|m| {
+            tactile_msgs::std_msgs::msg::String::decode_cdr(&m.unwrap().data)
+                .unwrap()
+                .data
+        })
+        .collect()
+}
+
+#[test]
+fn replay_of_upstream_bags_reaches_rclpy_untouched() {
+    for rel in ["mcap/talker", "sqlite3/talker"] {
+        let bag = upstream(rel);
+        let want = upstream_strings(&bag);
+        assert_eq!(want.len(), 10);
+        let dir = tempfile::tempdir().unwrap();
+        // sqlite3 bags open read-write: play a copy.
+        let copy = dir.path().join("bag");
+        std::fs::create_dir(&copy).unwrap();
+        for e in std::fs::read_dir(&bag).unwrap() {
+            let e = e.unwrap();
+            std::fs::copy(e.path(), copy.join(e.file_name())).unwrap();
+        }
+        let script = format!(
+            r#"
+timeout 60 "$PY" "$PYDIR/ros_listen.py" /topic --count {n} --timeout 45 > listen.json 2> listen.err &
+lp=$!
+timeout 60 "$TACTILE" replay $TACTILE_IF {bag} --rate 4 --wait-for-subscribers 1 --wait-timeout 40 --json
+wait $lp
+cat listen.json
+"#,
+            n = want.len(),
+            bag = copy.display()
+        );
+        let (ok, out, err) = run_isolated(&script, dir.path());
+        assert!(ok, "{rel}: script failed:\n{err}\n{out}");
+        let got = last_json(&out);
+        let data: Vec<String> = got["data"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_str().unwrap().to_string())
+            .collect();
+        assert_eq!(data, want, "{rel}: rclpy received exactly the bag's strings");
+        let report: Value = out
+            .lines()
+            .filter(|l| l.contains("achieved_rate"))
+            .map(|l| serde_json::from_str(l).unwrap())
+            .next()
+            .unwrap();
+        assert_eq!(report["per_topic"]["/topic"], 10);
+        assert_eq!(report["per_topic"]["/rosout"], 10);
+        let rate = report["achieved_rate"].as_f64().unwrap();
+        assert!((rate - 4.0).abs() < 0.2, "{rel}: achieved rate {rate}");
+        assert!(report["lateness"]["max_ns"].as_u64().unwrap() < 50_000_000);
+    }
+}
+
+#[test]
+fn replay_daemon_echo_end_to_end() {
+    let dir = tempfile::tempdir().unwrap();
+    let (obj, props) = random_models(dir.path());
+    let bag = repo_root().join("models/demo/bowl_00");
+    let script = format!(
+        r#"
+timeout 120 "$TACTILE" run $TACTILE_IF --object-model {obj} --properties-model {props} --publish-hand-frame 2> run.err &
+rp=$!
+timeout 90 "$TACTILE" echo $TACTILE_IF /tactile/object --json --count 20 --timeout 80 > object.jsonl &
+ep=$!
+timeout 90 "$TACTILE" echo $TACTILE_IF /diagnostics --json --count 2 --timeout 80 > diag.jsonl &
+dp=$!
+timeout 90 "$TACTILE" echo $TACTILE_IF /tactile/inference --count 1 --timeout 80 > inference.yaml &
+ip=$!
+sleep 3
+timeout 90 "$TACTILE" replay $TACTILE_IF {bag} --wait-for-subscribers 2 --wait-timeout 60
+wait $ep $dp $ip
+kill -TERM $rp
+wait $rp
+cat run.err >&2
+"#,
+        obj = obj.display(),
+        props = props.display(),
+        bag = bag.display()
+    );
+    let (ok, out, err) = run_isolated(&script, dir.path());
+    assert!(ok, "script failed:\n{err}\n{out}");
+    let objects = std::fs::read_to_string(dir.path().join("object.jsonl")).unwrap();
+    let lines: Vec<Value> = objects
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 20);
+    for l in &lines {
+        assert_eq!(l["results"].as_array().unwrap().len(), 3);
+        assert!(l["header"]["stamp"]["sec"].as_i64().unwrap() > 1_600_000_000);
+    }
+    let diag = std::fs::read_to_string(dir.path().join("diag.jsonl")).unwrap();
+    let d: Value = serde_json::from_str(diag.lines().last().unwrap()).unwrap();
+    let status = &d["status"][0];
+    let keys: Vec<&str> = status["values"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|kv| kv["key"].as_str().unwrap())
+        .collect();
+    for k in [
+        "tactile_rate_hz",
+        "joint_rate_hz",
+        "frames_made",
+        "dropped_total",
+        "decode_errors_total",
+        "latency_p50_ms",
+        "latency_p99_ms",
+        "latency_max_ms",
+        "object_model",
+        "properties_model",
+    ] {
+        assert!(keys.contains(&k), "diagnostics has {k}: {keys:?}");
+    }
+    let yaml = std::fs::read_to_string(dir.path().join("inference.yaml")).unwrap();
+    assert!(yaml.contains("object_labels:") && yaml.contains("receive_to_publish_ns:"), "{yaml}");
+    assert!(yaml.trim_end().ends_with("---"), "{yaml}");
+    assert!(err.contains("90 tactile"), "{err}");
+}
+
+#[test]
+fn record_then_read_back_with_rosbags() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = upstream("mcap/talker");
+    let want = upstream_strings(&bag);
+    std::fs::write(dir.path().join("trials.csv"), "bag,object\n").unwrap();
+    let script = format!(
+        r#"
+timeout 60 "$TACTILE" record $TACTILE_IF rec --topics /topic --type /topic:=std_msgs/msg/String --max-messages 10 --duration 50 --label object=talker --reliable &
+rp=$!
+timeout 60 "$TACTILE" replay $TACTILE_IF {bag} --topics /topic --rate 5 --wait-for-subscribers 1 --wait-timeout 40
+wait $rp
+"$TACTILE" bag info rec
+"$PY" "$PYDIR/dump_bag.py" rec
+"#,
+        bag = bag.display()
+    );
+    let (ok, out, err) = run_isolated(&script, dir.path());
+    assert!(ok, "script failed:\n{err}\n{out}");
+    assert!(out.contains("std_msgs/msg/String"), "{out}");
+    let lines: Vec<Value> = out
+        .lines()
+        .filter(|l| l.starts_with('{'))
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines[0]["bag"]["message_count"], 10, "{out}");
+    let data: Vec<String> = lines[1..]
+        .iter()
+        .map(|l| l["message"]["data"].as_str().unwrap().to_string())
+        .collect();
+    assert_eq!(data, want);
+    let csv = std::fs::read_to_string(dir.path().join("trials.csv")).unwrap();
+    assert_eq!(csv, "bag,object\nrec,talker\n");
+}
+
+#[test]
+fn demo_runs_with_given_models() {
+    let dir = tempfile::tempdir().unwrap();
+    let (obj, props) = random_models(dir.path());
+    let script = format!(
+        r#"
+timeout 100 "$TACTILE" demo --object-model {obj} --properties-model {props} --rate 3 --json --domain-id ${{ROS_DOMAIN_ID}}
+"#,
+        obj = obj.display(),
+        props = props.display()
+    );
+    let (ok, out, err) = run_isolated(&script, dir.path());
+    assert!(ok, "demo failed:\n{err}\n{out}");
+    let trial_lines = out.lines().filter(|l| l.starts_with("trial ")).count();
+    assert_eq!(trial_lines, 6, "{out}");
+    assert!(out.contains("summary: 6 trials, 540 frames"), "{out}");
+    let report = last_json(&out);
+    assert_eq!(report["frames"], 540);
+    assert!(report["accuracy"].as_f64().is_some());
+}
