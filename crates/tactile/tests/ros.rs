@@ -377,3 +377,25 @@ timeout 100 "$TACTILE" demo --object-model {obj} --properties-model {props} --ra
     assert_eq!(report["frames"], 540);
     assert!(report["accuracy"].as_f64().is_some());
 }
+
+#[test]
+fn replay_validate_exit_status_follows_the_threshold() {
+    let dir = tempfile::tempdir().unwrap();
+    let (obj, props) = random_models(dir.path());
+    let script = format!(
+        r#"
+v="$ROOT/launch-scripts/replay-validate"
+timeout 100 "$v" "$ROOT/models/demo" --threshold 0 --rate 4 --object-model {obj} --properties-model {props} > pass.txt
+if timeout 100 "$v" "$ROOT/models/demo" --threshold 1.01 --rate 4 --object-model {obj} --properties-model {props} > fail.txt; then
+    echo "threshold 1.01 passed" >&2; exit 1
+fi
+cat pass.txt fail.txt
+"#,
+        obj = obj.display(),
+        props = props.display()
+    );
+    let (ok, out, err) = run_isolated(&script, dir.path());
+    assert!(ok, "script failed:\n{err}\n{out}");
+    assert!(out.contains("threshold 0.000: PASS"), "{out}");
+    assert!(out.contains("threshold 1.010: FAIL"), "{out}");
+}
