@@ -25,8 +25,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     Model::new_random(&layout, cfg, Task::Object, labels, 1, &dev)?
         .save(&out.join("random-object.safetensors"))?;
     let props = PROPERTY_LABELS.iter().map(|s| s.to_string()).collect();
-    Model::new_random(&layout, NetConfig::new(Arch::IV, 9), Task::Properties, props, 2, &dev)?
-        .save(&out.join("random-properties.safetensors"))?;
+    Model::new_random(
+        &layout,
+        NetConfig::new(Arch::IV, 9),
+        Task::Properties,
+        props,
+        2,
+        &dev,
+    )?
+    .save(&out.join("random-properties.safetensors"))?;
     println!("{}", out.display());
     Ok(())
 }

@@ -95,7 +95,8 @@ impl NodeConfig {
     /// Reads a TOML config file (every key optional).
     pub fn from_toml_file(path: &Path) -> Result<NodeConfig> {
         let text = std::fs::read_to_string(path).map_err(|e| RosError::io(path, e))?;
-        NodeConfig::from_toml(&text).map_err(|e| RosError::Config(format!("{}: {e}", path.display())))
+        NodeConfig::from_toml(&text)
+            .map_err(|e| RosError::Config(format!("{}: {e}", path.display())))
     }
 
     pub fn from_toml(text: &str) -> std::result::Result<NodeConfig, String> {
@@ -198,7 +199,11 @@ impl NodeConfig {
     pub fn parameters(&self) -> Vec<(&'static str, ParameterValue)> {
         let s = |v: &str| ParameterValue::String(v.to_string());
         let p = |v: &Option<PathBuf>| {
-            ParameterValue::String(v.as_ref().map(|p| p.display().to_string()).unwrap_or_default())
+            ParameterValue::String(
+                v.as_ref()
+                    .map(|p| p.display().to_string())
+                    .unwrap_or_default(),
+            )
         };
         vec![
             ("layout", s(&self.layout)),
@@ -207,7 +212,10 @@ impl NodeConfig {
             ("properties_model", p(&self.properties_model)),
             ("tactile_topic", s(&self.tactile_topic)),
             ("joint_topic", s(&self.joint_topic)),
-            ("max_joint_age_ms", ParameterValue::Double(self.max_joint_age_ms)),
+            (
+                "max_joint_age_ms",
+                ParameterValue::Double(self.max_joint_age_ms),
+            ),
             (
                 "missing_patch",
                 s(match self.missing_patch {
@@ -228,9 +236,15 @@ impl NodeConfig {
                 "interfaces",
                 ParameterValue::StringArray(self.dds.interfaces.clone()),
             ),
-            ("publish_hand_frame", ParameterValue::Boolean(self.publish_hand_frame)),
+            (
+                "publish_hand_frame",
+                ParameterValue::Boolean(self.publish_hand_frame),
+            ),
             ("frame_id", s(&self.frame_id)),
-            ("queue_depth", ParameterValue::Integer(self.queue_depth as i64)),
+            (
+                "queue_depth",
+                ParameterValue::Integer(self.queue_depth as i64),
+            ),
             (
                 "diagnostics_period_s",
                 ParameterValue::Double(self.diagnostics_period_s),
@@ -322,6 +336,8 @@ mod tests {
         assert_eq!(c.dds.interfaces, vec!["127.0.0.1".to_string()]);
         assert_eq!(c.topic("/xServTopic"), "/left/xServTopic");
         assert_eq!(c.topic("tactile/object"), "/left/tactile/object");
-        assert!(c.apply_ros_args(&["--ros-args".into(), "-p".into(), "x:=1".into()]).is_err());
+        assert!(c
+            .apply_ros_args(&["--ros-args".into(), "-p".into(), "x:=1".into()])
+            .is_err());
     }
 }

@@ -171,9 +171,7 @@ pub fn dds_topic_name(ros_topic: &str) -> String {
 
 /// The ROS topic of a DDS topic (`rt/a/b` -> `/a/b`); `None` for non-ROS topics.
 pub fn ros_topic_name(dds_topic: &str) -> Option<String> {
-    dds_topic
-        .strip_prefix("rt/")
-        .map(|rest| format!("/{rest}"))
+    dds_topic.strip_prefix("rt/").map(|rest| format!("/{rest}"))
 }
 
 /// The ROS type of a DDS type name: `pkg::msg::dds_::Name_` -> `pkg/msg/Name`.
@@ -417,7 +415,8 @@ impl RawWriter {
     pub fn matched(&mut self) -> usize {
         while let Some(s) = self.le.try_recv_status() {
             if let rustdds::dds::statusevents::DataWriterStatus::PublicationMatched {
-                current, ..
+                current,
+                ..
             } = s
             {
                 self.matched_le = current.count();
@@ -480,8 +479,7 @@ impl Shutdown {
 pub fn shutdown_on_signals() -> Result<Shutdown> {
     use tokio::signal::unix::{signal, SignalKind};
     let s = Shutdown::new();
-    let mut int =
-        signal(SignalKind::interrupt()).map_err(|e| RosError::io("SIGINT handler", e))?;
+    let mut int = signal(SignalKind::interrupt()).map_err(|e| RosError::io("SIGINT handler", e))?;
     let mut term =
         signal(SignalKind::terminate()).map_err(|e| RosError::io("SIGTERM handler", e))?;
     let flag = s.clone();

@@ -180,9 +180,10 @@ pub async fn demo(opts: &DemoOptions, out: &mut (dyn Write + Send)) -> Result<De
         let before = received.lock().unwrap_or_else(|e| e.into_inner()).len();
         let sd = Shutdown::new();
         let rdp = replay_dp.clone();
-        let report = tokio::task::spawn_blocking(move || replay::replay_on(&rdp, &bag, &ropts, &sd))
-            .await
-            .map_err(|e| RosError::Failed(e.to_string()))??;
+        let report =
+            tokio::task::spawn_blocking(move || replay::replay_on(&rdp, &bag, &ropts, &sd))
+                .await
+                .map_err(|e| RosError::Failed(e.to_string()))??;
         // Drain: until no new output for 300 ms.
         let mut last_len = usize::MAX;
         let mut quiet_since = Instant::now();
@@ -277,7 +278,10 @@ fn summarise(bag: &str, label: &TrialLabel, outs: &[TactileInference]) -> TrialR
     };
     let obj = mean(&|o| &o.object_probabilities);
     let props = mean(&|o| &o.property_probabilities);
-    let labels = outs.first().map(|o| o.object_labels.clone()).unwrap_or_default();
+    let labels = outs
+        .first()
+        .map(|o| o.object_labels.clone())
+        .unwrap_or_default();
     let (best, conf) = argmax(&obj);
     let predicted = labels.get(best).cloned().unwrap_or_else(|| "-".into());
     let mut levels = [0u8; 3];

@@ -97,8 +97,7 @@ pub fn format_message(type_name: &str, cdr: &[u8], json: bool) -> Result<String>
     if json {
         serde_json::to_string(&value).map_err(|e| RosError::Failed(e.to_string()))
     } else {
-        let yaml =
-            serde_yaml_ng::to_string(&value).map_err(|e| RosError::Failed(e.to_string()))?;
+        let yaml = serde_yaml_ng::to_string(&value).map_err(|e| RosError::Failed(e.to_string()))?;
         Ok(format!("{}---", yaml))
     }
 }
@@ -138,7 +137,12 @@ pub async fn echo(opts: &EchoOptions, out: &mut dyn Write, shutdown: &Shutdown) 
     let type_name = match &opts.type_name {
         Some(t) => t.clone(),
         None => {
-            let (dp2, t2, to, sd) = (dp.clone(), topic.clone(), opts.discovery_timeout, shutdown.clone());
+            let (dp2, t2, to, sd) = (
+                dp.clone(),
+                topic.clone(),
+                opts.discovery_timeout,
+                shutdown.clone(),
+            );
             tokio::task::spawn_blocking(move || discover_type(&dp2, &t2, to, &sd))
                 .await
                 .map_err(|e| RosError::Failed(e.to_string()))??
@@ -194,11 +198,11 @@ mod tests {
 
     #[test]
     fn formats_known_and_unknown() {
-        let b = RosString {
-            data: "hi".into(),
-        }
-        .encode_cdr(Endian::Little);
-        assert_eq!(format_message("std_msgs/msg/String", &b, false).unwrap(), "data: hi\n---");
+        let b = RosString { data: "hi".into() }.encode_cdr(Endian::Little);
+        assert_eq!(
+            format_message("std_msgs/msg/String", &b, false).unwrap(),
+            "data: hi\n---"
+        );
         assert_eq!(
             format_message("std_msgs/msg/String", &b, true).unwrap(),
             "{\"data\":\"hi\"}"

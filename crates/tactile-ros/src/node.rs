@@ -87,14 +87,13 @@ impl Models {
     /// Loads the configured models, or the bundled ones (`models/*object*.safetensors`,
     /// `models/*properties*.safetensors`) when none is configured.
     pub fn load(config: &NodeConfig, layout: &Layout) -> Result<Models> {
-        let (obj_path, prop_path) = if config.object_model.is_none()
-            && config.properties_model.is_none()
-        {
-            let dir = models_dir();
-            (find_model(&dir, "object"), find_model(&dir, "properties"))
-        } else {
-            (config.object_model.clone(), config.properties_model.clone())
-        };
+        let (obj_path, prop_path) =
+            if config.object_model.is_none() && config.properties_model.is_none() {
+                let dir = models_dir();
+                (find_model(&dir, "object"), find_model(&dir, "properties"))
+            } else {
+                (config.object_model.clone(), config.properties_model.clone())
+            };
         if obj_path.is_none() && prop_path.is_none() {
             return Err(RosError::Config(format!(
                 "no model: none configured (object_model, properties_model) and none in {}",
@@ -110,12 +109,17 @@ impl Models {
         let mut property_index = Vec::new();
         if let Some(p) = &properties {
             for want in PROPERTY_LABELS {
-                let i = p.model.labels().iter().position(|l| l == want).ok_or_else(|| {
-                    RosError::Config(format!(
-                        "{}: the properties model has no output {want:?}",
-                        p.path.display()
-                    ))
-                })?;
+                let i = p
+                    .model
+                    .labels()
+                    .iter()
+                    .position(|l| l == want)
+                    .ok_or_else(|| {
+                        RosError::Config(format!(
+                            "{}: the properties model has no output {want:?}",
+                            p.path.display()
+                        ))
+                    })?;
                 property_index.push(i);
             }
         }
@@ -483,12 +487,13 @@ pub async fn run(
     for (k, v) in config.parameters() {
         options = options.declare_parameter(k, v);
     }
-    let node_name = NodeName::new(&dds::absolute(&config.namespace), &config.node_name).map_err(
-        |e| RosError::Name {
-            name: format!("{}/{}", config.namespace, config.node_name),
-            reason: format!("{e:?}"),
-        },
-    )?;
+    let node_name =
+        NodeName::new(&dds::absolute(&config.namespace), &config.node_name).map_err(|e| {
+            RosError::Name {
+                name: format!("{}/{}", config.namespace, config.node_name),
+                reason: format!("{e:?}"),
+            }
+        })?;
     let mut node = ctx
         .new_node(node_name, options)
         .map_err(|e| RosError::dds("node", format!("{e:?}")))?;
@@ -552,7 +557,11 @@ pub async fn run(
     )?;
 
     let model_ids = (
-        models.object.as_ref().map(|m| m.id.clone()).unwrap_or_default(),
+        models
+            .object
+            .as_ref()
+            .map(|m| m.id.clone())
+            .unwrap_or_default(),
         models
             .properties
             .as_ref()
@@ -584,7 +593,10 @@ pub async fn run(
     );
 
     let mut diag = Diagnostics {
-        name: format!("{}: inference", node.fully_qualified_name().trim_start_matches('/')),
+        name: format!(
+            "{}: inference",
+            node.fully_qualified_name().trim_start_matches('/')
+        ),
         hardware_id: layout.name().to_string(),
         tactile_topic: tactile_topic.clone(),
         joint_topic: joint_topic.clone(),
@@ -725,7 +737,11 @@ impl Diagnostics {
         let dt = now.duration_since(self.last).as_secs_f64().max(1e-9);
         let (lat, inference_errors, publish_errors) = {
             let mut s = lock(shared);
-            (s.latencies.take_period(), s.inference_errors, s.publish_errors)
+            (
+                s.latencies.take_period(),
+                s.inference_errors,
+                s.publish_errors,
+            )
         };
         let rate = |now: u64, before: u64| format!("{:.1}", now.saturating_sub(before) as f64 / dt);
         let mut values = Vec::new();

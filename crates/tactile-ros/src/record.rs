@@ -112,9 +112,9 @@ pub async fn record(opts: &RecordOptions, shutdown: &Shutdown) -> Result<RecordR
     }
     let mut streams: SelectAll<Pin<Box<dyn Stream<Item = Item> + Send + '_>>> = SelectAll::new();
     for (i, r) in readers.iter().enumerate() {
-        streams.push(Box::pin(r.as_async_stream().filter_map(move |s| async move {
-            s.ok().map(|s| (i, s.into_value()))
-        })));
+        streams.push(Box::pin(r.as_async_stream().filter_map(
+            move |s| async move { s.ok().map(|s| (i, s.into_value())) },
+        )));
     }
     let mut report = RecordReport::default();
     let deadline = opts.duration.map(|d| tokio::time::Instant::now() + d);
@@ -125,8 +125,7 @@ pub async fn record(opts: &RecordOptions, shutdown: &Shutdown) -> Result<RecordR
         {
             break;
         }
-        let Ok(next) = tokio::time::timeout(Duration::from_millis(50), streams.next()).await
-        else {
+        let Ok(next) = tokio::time::timeout(Duration::from_millis(50), streams.next()).await else {
             continue;
         };
         let Some((i, raw)) = next else { break };
@@ -223,7 +222,10 @@ mod tests {
     fn labels_follow_the_header() {
         let d = tempfile::tempdir().unwrap();
         let l = vec![("object".to_string(), "apple".to_string())];
-        assert_eq!(trials_line(d.path(), &d.path().join("t1"), &l).unwrap(), "t1,apple");
+        assert_eq!(
+            trials_line(d.path(), &d.path().join("t1"), &l).unwrap(),
+            "t1,apple"
+        );
         std::fs::write(
             d.path().join("trials.csv"),
             "bag,heaviness,softness,slipperiness\n",

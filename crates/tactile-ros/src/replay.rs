@@ -101,12 +101,16 @@ pub fn replay_on(
     let mut report = ReplayReport::default();
     let mut selected = Vec::new();
     for (i, t) in bag.topics().iter().enumerate() {
-        let wanted = opts.topics.is_empty() || opts.topics.iter().any(|n| *n == t.name);
+        let wanted = opts.topics.is_empty() || opts.topics.contains(&t.name);
         if !wanted {
             writers.push(None);
             continue;
         }
-        let name = opts.remap.get(&t.name).cloned().unwrap_or_else(|| t.name.clone());
+        let name = opts
+            .remap
+            .get(&t.name)
+            .cloned()
+            .unwrap_or_else(|| t.name.clone());
         match RawWriter::new(dp, &name, &t.type_name, &qos) {
             Ok(w) => {
                 writers.push(Some(w));

@@ -36,9 +36,15 @@ fn run_isolated(script: &str, dir: &Path) -> (bool, String, String) {
     let mut env: Vec<(&str, String)> = vec![
         ("TACTILE", env!("CARGO_BIN_EXE_tactile").to_string()),
         ("PY", python().display().to_string()),
-        ("PYDIR", repo_root().join("tests/python").display().to_string()),
+        (
+            "PYDIR",
+            repo_root().join("tests/python").display().to_string(),
+        ),
         ("ROOT", repo_root().display().to_string()),
-        ("TACTILE_LOG", "warn,rustdds=off,ros2_client=error".to_string()),
+        (
+            "TACTILE_LOG",
+            "warn,rustdds=off,ros2_client=error".to_string(),
+        ),
     ];
     let prelude;
     let mut cmd = if netns_available() {
@@ -164,8 +170,14 @@ cat hand.json
         let res = o["results"].as_array().unwrap();
         assert_eq!(res.len(), OBJECTS.len());
         let scores: Vec<f64> = res.iter().map(|r| r[1].as_f64().unwrap()).collect();
-        assert!(scores.windows(2).all(|w| w[0] >= w[1]), "sorted: {scores:?}");
-        assert!((scores.iter().sum::<f64>() - 1.0).abs() < 1e-4, "softmax sums to 1");
+        assert!(
+            scores.windows(2).all(|w| w[0] >= w[1]),
+            "sorted: {scores:?}"
+        );
+        assert!(
+            (scores.iter().sum::<f64>() - 1.0).abs() < 1e-4,
+            "softmax sums to 1"
+        );
         let mut ids: Vec<&str> = res.iter().map(|r| r[0].as_str().unwrap()).collect();
         ids.sort();
         let mut want = OBJECTS.to_vec();
@@ -187,7 +199,9 @@ cat hand.json
     );
     // The daemon left cleanly on SIGINT and counted every frame.
     assert!(
-        err.contains(&format!("{frames} tactile + {frames} joint messages, {frames} frames, {frames} published")),
+        err.contains(&format!(
+            "{frames} tactile + {frames} joint messages, {frames} frames, {frames} published"
+        )),
         "{err}"
     );
 }
@@ -240,7 +254,10 @@ cat listen.json
             .iter()
             .map(|v| v.as_str().unwrap().to_string())
             .collect();
-        assert_eq!(data, want, "{rel}: rclpy received exactly the bag's strings");
+        assert_eq!(
+            data, want,
+            "{rel}: rclpy received exactly the bag's strings"
+        );
         let report: Value = out
             .lines()
             .filter(|l| l.contains("achieved_rate"))
@@ -317,7 +334,10 @@ cat run.err >&2
         assert!(keys.contains(&k), "diagnostics has {k}: {keys:?}");
     }
     let yaml = std::fs::read_to_string(dir.path().join("inference.yaml")).unwrap();
-    assert!(yaml.contains("object_labels:") && yaml.contains("receive_to_publish_ns:"), "{yaml}");
+    assert!(
+        yaml.contains("object_labels:") && yaml.contains("receive_to_publish_ns:"),
+        "{yaml}"
+    );
     assert!(yaml.trim_end().ends_with("---"), "{yaml}");
     assert!(err.contains("90 tactile"), "{err}");
 }

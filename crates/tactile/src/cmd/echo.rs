@@ -43,7 +43,9 @@ pub fn run(args: Args) -> Result<ExitCode> {
             Reliability::BestEffort
         },
         discovery_timeout: Duration::from_secs_f64(args.timeout.unwrap_or(10.0).clamp(0.1, 3600.0)),
-        timeout: args.timeout.map(|t| Duration::from_secs_f64(t.clamp(0.0, 1e9))),
+        timeout: args
+            .timeout
+            .map(|t| Duration::from_secs_f64(t.clamp(0.0, 1e9))),
         dds: args.dds.options(),
     };
     let rt = super::run::runtime()?;
