@@ -186,239 +186,39 @@ const fn mat(conform: f32, creep_s: f32, mu: f32) -> Material {
 const NONE: Texture = Texture::None;
 
 /// The 20 recognition objects of the paper's Fig. 3(a), in its order.
+#[rustfmt::skip]
 pub fn recognition_objects() -> Vec<ObjectSpec> {
     use Body::*;
     use Profile::*;
-    let bottle = |profile, length, waist| Elongated {
-        profile,
-        length,
-        waist,
-        texture: NONE,
-    };
+    use Texture::{Bumps, Cubes, Lumps, Ridges, Seam};
+    let side = |profile, length, waist, texture| Elongated { profile, length, waist, texture };
+    let o = |name, body, mass_g, material| ObjectSpec { name, body, mass_g, material };
     vec![
-        ObjectSpec {
-            name: "bottle_l_spheric",
-            body: bottle(Circle { r: 40.0 }, 220.0, 0.0),
-            mass_g: 62.0,
-            material: mat(0.15, 1.2, 0.45),
-        },
-        ObjectSpec {
-            name: "bottle_l_cornered",
-            body: bottle(
-                RoundedRect {
-                    a: 38.0,
-                    b: 38.0,
-                    rc: 9.0,
-                },
-                220.0,
-                0.0,
-            ),
-            mass_g: 64.0,
-            material: mat(0.15, 1.2, 0.45),
-        },
-        ObjectSpec {
-            name: "bottle_s_spheric",
-            body: bottle(Circle { r: 27.0 }, 150.0, 0.0),
-            mass_g: 24.0,
-            material: mat(0.18, 1.0, 0.45),
-        },
-        ObjectSpec {
-            name: "bottle_s_cornered",
-            body: bottle(
-                RoundedRect {
-                    a: 26.0,
-                    b: 26.0,
-                    rc: 6.0,
-                },
-                150.0,
-                0.0,
-            ),
-            mass_g: 25.0,
-            material: mat(0.18, 1.0, 0.45),
-        },
-        ObjectSpec {
-            name: "bottle_m_spheric",
-            body: bottle(Circle { r: 33.0 }, 190.0, 0.0),
-            mass_g: 40.0,
-            material: mat(0.16, 1.1, 0.45),
-        },
-        ObjectSpec {
-            name: "bottle_m_waisted",
-            body: bottle(Circle { r: 33.0 }, 190.0, 7.0),
-            mass_g: 41.0,
-            material: mat(0.16, 1.1, 0.45),
-        },
-        ObjectSpec {
-            name: "powder_can",
-            body: Elongated {
-                profile: Circle { r: 50.0 },
-                length: 125.0,
-                waist: 0.0,
-                texture: NONE,
-            },
-            mass_g: 180.0,
-            material: mat(0.03, 2.0, 0.6),
-        },
-        ObjectSpec {
-            name: "pringles",
-            body: Elongated {
-                profile: Circle { r: 37.0 },
-                length: 230.0,
-                waist: 0.0,
-                texture: Texture::Ridges {
-                    spacing: 9.0,
-                    amp: -0.35,
-                    width: 1.5,
-                    across: false,
-                },
-            },
-            mass_g: 190.0,
-            material: mat(0.04, 2.0, 0.6),
-        },
-        ObjectSpec {
-            name: "hand_model",
-            body: Elongated {
-                profile: Oval { a: 42.0, b: 22.0 },
-                length: 180.0,
-                waist: 0.0,
-                texture: Texture::Ridges {
-                    spacing: 19.0,
-                    amp: 3.0,
-                    width: 8.0,
-                    across: true,
-                },
-            },
-            mass_g: 120.0,
-            material: mat(0.3, 0.8, 0.9),
-        },
-        ObjectSpec {
-            name: "styrofoam_dice_pack",
-            body: Box {
-                half: [45.0, 30.0, 25.0],
-                rc: 4.0,
-                texture: Texture::Cubes {
-                    size: 11.0,
-                    amp: 1.6,
-                },
-            },
-            mass_g: 20.0,
-            material: mat(0.45, 0.6, 0.55),
-        },
-        ObjectSpec {
-            name: "snack_pack",
-            body: Box {
-                half: [70.0, 50.0, 25.0],
-                rc: 12.0,
-                texture: Texture::Lumps {
-                    size: 14.0,
-                    amp: 3.0,
-                },
-            },
-            mass_g: 45.0,
-            material: mat(0.7, 0.7, 0.35),
-        },
-        ObjectSpec {
-            name: "solid_dice_pack",
-            body: Box {
-                half: [45.0, 30.0, 25.0],
-                rc: 4.0,
-                texture: Texture::Cubes {
-                    size: 11.0,
-                    amp: 1.6,
-                },
-            },
-            mass_g: 160.0,
-            material: mat(0.05, 1.5, 0.4),
-        },
-        ObjectSpec {
-            name: "tuna_can",
-            body: Disc { r: 43.0, h: 36.0 },
-            mass_g: 170.0,
-            material: mat(0.02, 2.0, 0.35),
-        },
-        ObjectSpec {
-            name: "large_can",
-            body: Elongated {
-                profile: Circle { r: 52.0 },
-                length: 150.0,
-                waist: 0.0,
-                texture: Texture::Ridges {
-                    spacing: 8.0,
-                    amp: -0.6,
-                    width: 2.5,
-                    across: true,
-                },
-            },
-            mass_g: 400.0,
-            material: mat(0.02, 2.0, 0.35),
-        },
-        ObjectSpec {
-            name: "spam_can",
-            body: Box {
-                half: [50.0, 28.0, 40.0],
-                rc: 8.0,
-                texture: NONE,
-            },
-            mass_g: 340.0,
-            material: mat(0.02, 2.0, 0.35),
-        },
-        ObjectSpec {
-            name: "bowl",
-            body: Bowl { r: 80.0 },
-            mass_g: 110.0,
-            material: mat(0.03, 2.0, 0.4),
-        },
-        ObjectSpec {
-            name: "clipper",
-            body: Box {
-                half: [75.0, 20.0, 14.0],
-                rc: 5.0,
-                texture: Texture::Bumps {
-                    spacing: 6.0,
-                    amp: 0.4,
-                },
-            },
-            mass_g: 130.0,
-            material: mat(0.05, 1.5, 0.5),
-        },
-        ObjectSpec {
-            name: "baseball",
-            body: Sphere {
-                r: 37.0,
-                texture: Texture::Seam {
-                    amp: 0.9,
-                    width: 2.0,
-                    curvature: 0.05,
-                },
-            },
-            mass_g: 145.0,
-            material: mat(0.05, 1.5, 0.8),
-        },
-        ObjectSpec {
-            name: "soccer_ball",
-            body: Sphere {
-                r: 70.0,
-                texture: Texture::Ridges {
-                    spacing: 38.0,
-                    amp: -1.2,
-                    width: 3.0,
-                    across: true,
-                },
-            },
-            mass_g: 160.0,
-            material: mat(0.35, 0.9, 0.75),
-        },
-        ObjectSpec {
-            name: "spray_bottle",
-            body: Elongated {
-                profile: Oval { a: 32.0, b: 24.0 },
-                length: 200.0,
-                waist: 3.0,
-                texture: NONE,
-            },
-            mass_g: 90.0,
-            material: mat(0.12, 1.2, 0.3),
-        },
+        // Empty plastic bottles: thin walls that give under the fingers.
+        o("bottle_l_spheric", side(Circle { r: 45.0 }, 220.0, 0.0, NONE), 62.0, mat(0.3, 1.2, 0.45)),
+        o("bottle_l_cornered", side(RoundedRect { a: 42.0, b: 42.0, rc: 9.0 }, 220.0, 0.0, NONE), 64.0, mat(0.3, 1.2, 0.45)),
+        o("bottle_s_spheric", side(Circle { r: 27.0 }, 150.0, 0.0, NONE), 24.0, mat(0.18, 1.0, 0.45)),
+        o("bottle_s_cornered", side(RoundedRect { a: 26.0, b: 26.0, rc: 6.0 }, 150.0, 0.0, NONE), 25.0, mat(0.18, 1.0, 0.45)),
+        o("bottle_m_spheric", side(Circle { r: 33.0 }, 190.0, 0.0, NONE), 40.0, mat(0.16, 1.1, 0.45)),
+        o("bottle_m_waisted", side(Circle { r: 33.0 }, 190.0, 7.0, NONE), 41.0, mat(0.16, 1.1, 0.45)),
+        // Cardboard and metal tubes: stiff; the Pringles tube has fine grooves along it.
+        o("powder_can", side(Circle { r: 60.0 }, 125.0, 0.0, NONE), 180.0, mat(0.1, 1.5, 0.6)),
+        o("pringles", side(Circle { r: 37.0 }, 230.0, 0.0, Ridges { spacing: 9.0, amp: -0.9, width: 2.0, across: false }), 190.0, mat(0.03, 2.0, 0.7)),
+        // A rubber hand: finger-like ridges across its length.
+        o("hand_model", side(Oval { a: 42.0, b: 22.0 }, 180.0, 0.0, Ridges { spacing: 19.0, amp: 3.0, width: 8.0, across: true }), 120.0, mat(0.3, 0.8, 0.9)),
+        // Packs: a film over loose content.
+        o("styrofoam_dice_pack", Box { half: [45.0, 30.0, 25.0], rc: 4.0, texture: Cubes { size: 15.0, amp: 1.2 } }, 20.0, mat(0.6, 0.6, 0.8)),
+        o("snack_pack", Box { half: [70.0, 50.0, 25.0], rc: 12.0, texture: Lumps { size: 14.0, amp: 3.0 } }, 45.0, mat(0.7, 0.7, 0.35)),
+        o("solid_dice_pack", Box { half: [40.0, 28.0, 22.0], rc: 4.0, texture: Cubes { size: 9.0, amp: 2.2 } }, 160.0, mat(0.04, 1.5, 0.4)),
+        // Metal cans.
+        o("tuna_can", Disc { r: 43.0, h: 36.0 }, 170.0, mat(0.02, 2.0, 0.35)),
+        o("large_can", side(Circle { r: 52.0 }, 150.0, 0.0, Ridges { spacing: 8.0, amp: -1.2, width: 3.0, across: true }), 400.0, mat(0.02, 2.0, 0.35)),
+        o("spam_can", Box { half: [50.0, 28.0, 40.0], rc: 8.0, texture: NONE }, 340.0, mat(0.02, 2.0, 0.35)),
+        o("bowl", Bowl { r: 62.0 }, 110.0, mat(0.03, 2.0, 0.4)),
+        o("clipper", Box { half: [75.0, 20.0, 14.0], rc: 5.0, texture: Bumps { spacing: 6.0, amp: 0.4 } }, 130.0, mat(0.05, 1.5, 0.5)),
+        o("baseball", Sphere { r: 37.0, texture: Seam { amp: 0.9, width: 2.0, curvature: 0.05 } }, 145.0, mat(0.05, 1.5, 0.8)),
+        o("soccer_ball", Sphere { r: 70.0, texture: Ridges { spacing: 38.0, amp: -1.2, width: 3.0, across: true } }, 160.0, mat(0.35, 0.9, 0.75)),
+        o("spray_bottle", side(Oval { a: 32.0, b: 24.0 }, 200.0, 3.0, NONE), 90.0, mat(0.12, 1.2, 0.3)),
     ]
 }
 

@@ -40,9 +40,9 @@ impl TaxelSensor {
                 rng.random_range(18_000.0..40_000.0),
             ],
             sensitivity: [
-                3_200.0 * gauss(rng, 0.3).exp(),
-                3_200.0 * gauss(rng, 0.3).exp(),
-                5_500.0 * gauss(rng, 0.25).exp(),
+                8_000.0 * gauss(rng, 0.3).exp(),
+                8_000.0 * gauss(rng, 0.3).exp(),
+                16_000.0 * gauss(rng, 0.25).exp(),
             ],
             crosstalk,
         }

@@ -39,9 +39,9 @@ pub enum Motion {
 /// Grid step (mm) of the pressure field on a patch.
 const GRID: f32 = 2.0;
 /// Spread of the skin: each taxel integrates the pressure field with this Gaussian, mm.
-const SKIN_SIGMA: f32 = 2.6;
+const SKIN_SIGMA: f32 = 1.8;
 /// Contact stiffness of skin and a stiff object, N / mm^1.5 per mm².
-const K_AREA: f32 = 0.03;
+const K_AREA: f32 = 0.015;
 /// Tangential stiffness of a sticking contact, N/mm.
 const K_SHEAR: f32 = 0.5;
 const GRAVITY: f32 = 9.81e-3; // N per gram
@@ -181,7 +181,11 @@ fn local_surface(
 ) -> LocalSurface {
     let salt = rng.random::<u32>();
     let phase = (u(rng, 0.0, 60.0), u(rng, 0.0, 60.0));
-    let origin = (gauss(rng, 3.0), gauss(rng, 3.0));
+    // Where the feature sits on the patch: anywhere near the middle.
+    let origin = (
+        gauss(rng, 3.5).clamp(-6.0, 6.0),
+        gauss(rng, 3.5).clamp(-6.0, 6.0),
+    );
     let any_theta = u(rng, 0.0, PI);
     let (kind, theta, texture) = match *body {
         Body::Elongated {
@@ -222,9 +226,9 @@ fn local_surface(
             if chance(rng, 0.5) {
                 (
                     LocalKind::Face {
-                        ex: u(rng, 2.0, 20.0),
+                        ex: u(rng, 1.0, 12.0),
                         ey: r,
-                        rc: 1.5,
+                        rc: 1.0,
                     },
                     any_theta,
                     Texture::None,
@@ -242,7 +246,7 @@ fn local_surface(
             }
         }
         Body::Bowl { r } => {
-            if chance(rng, 0.7) {
+            if chance(rng, 0.55) {
                 (LocalKind::Sphere { r }, any_theta, Texture::None)
             } else {
                 (
@@ -278,7 +282,7 @@ pub fn plan(
     let r = body.grasp_radius();
     let nf = hand.fingers.len();
     let thumb = hand.thumb;
-    let grip = u(rng, 0.65, 1.45);
+    let grip = u(rng, 0.8, 1.25);
     let roll = u(rng, 0.0, TAU);
     let x0 = gauss(rng, 16.0);
     let mut contacts = Vec::new();
@@ -313,7 +317,7 @@ pub fn plan(
         };
         // Wrap angle of each segment around a cylinder of radius r (+ skin).
         let wrap = |len: f32| 2.0 * (len / (2.0 * (r + 9.0))).atan();
-        let noise = 0.07;
+        let noise = 0.05;
         let j0 = if f == thumb {
             1.05 + gauss(rng, 0.08)
         } else {
@@ -353,7 +357,7 @@ pub fn plan(
         }
         // Segments that touch, tip (0) to palm (3).
         let n_seg = hand.fingers[f].len();
-        let axis_tilt = gauss(rng, 0.14);
+        let axis_tilt = gauss(rng, 0.35);
         let x_c = if f == thumb {
             -x0 * 0.6
         } else {
@@ -363,32 +367,23 @@ pub fn plan(
         for s in (0..n_seg).rev() {
             let len = segs[s.min(3)];
             phi += wrap(len) * 0.5;
-            let touches = match motion {
-                Motion::Squish => {
-                    if f == thumb {
-                        s <= 1 || (s == 2 && r > 34.0)
-                    } else if body.is_elongated() {
-                        match s {
-                            0 => r < 44.0 || chance(rng, 0.45),
-                            1 => r < 48.0 || chance(rng, 0.7),
-                            2 => true,
-                            _ => r > 29.0 || chance(rng, 0.5),
-                        }
-                    } else {
-                        match s {
-                            0 | 1 => true,
-                            2 => r > 38.0 && chance(rng, 0.75),
-                            _ => r > 58.0 && chance(rng, 0.6),
-                        }
-                    }
-                }
-                Motion::PinchToPower => match s {
-                    0 => true,
-                    1 => true,
-                    2 => r > 26.0 || chance(rng, 0.5),
-                    _ => r > 36.0 && chance(rng, 0.7),
+            // Which segments touch depends on the grasp far more than on the object: the
+            // size only tilts the odds.
+            let big = ((r - 25.0) / 35.0).clamp(0.0, 1.0);
+            let p_touch = match motion {
+                Motion::Squish => match s {
+                    0 => 0.95 - 0.1 * big,
+                    1 => 0.95,
+                    2 => 0.85 + 0.1 * big,
+                    _ => 0.75 + 0.2 * big,
                 },
-            } && !chance(rng, 0.07);
+                Motion::PinchToPower => match s {
+                    0 | 1 => 0.95,
+                    2 => 0.7 + 0.2 * big,
+                    _ => 0.45 + 0.35 * big,
+                },
+            };
+            let touches = chance(rng, p_touch);
             let contact_phi = phi;
             phi += wrap(len) * 0.5;
             if !touches {
@@ -397,7 +392,7 @@ pub fn plan(
             let geom = hand.fingers[f][s];
             let surface = local_surface(&body, rng, contact_phi, x_c, axis_tilt);
             let soft = object.material.conform;
-            let base_force = u(rng, 1.0, 2.6) * grip * (1.0 - 0.3 * soft);
+            let base_force = u(rng, 1.4, 2.3) * grip * (1.0 - 0.3 * soft);
             let force = match motion {
                 Motion::Squish => base_force,
                 Motion::PinchToPower => base_force + object.mass_g * GRAVITY * 0.25,
