@@ -169,6 +169,18 @@ def main():
         time.sleep(0.05)
     time.sleep(1.0)  # the peers match back (volatile durability)
 
+    def joint_state():
+        js = JointState()
+        now = time.time_ns()
+        js.header.stamp.sec, js.header.stamp.nanosec = now // 10**9, now % 10**9
+        js.name = list(JOINTS)
+        js.position = [0.1 + 0.01 * k for k in range(16)]
+        return js
+
+    # A first joint state well before the first tactile message: the two come over different
+    # DDS implementations and may arrive in either order.
+    jpub.publish(joint_state())
+    time.sleep(0.02)
     sent = []
     period = 1.0 / args.rate
     t0 = time.monotonic()
@@ -176,12 +188,7 @@ def main():
         due = t0 + i * period
         while time.monotonic() < due:
             time.sleep(max(0.0, min(0.001, due - time.monotonic())))
-        js = JointState()
-        now = time.time_ns()
-        js.header.stamp.sec, js.header.stamp.nanosec = now // 10**9, now % 10**9
-        js.name = list(JOINTS)
-        js.position = [0.1 + 0.01 * k for k in range(16)]
-        jpub.publish(js)
+        jpub.publish(joint_state())
         time.sleep(0.003)
         msg = sens_stream(i, rng)
         sent.append({"send_wall_ns": time.time_ns()})
