@@ -129,6 +129,41 @@ impl Models {
             property_index,
         })
     }
+    /// Object probabilities (in the object model's label order) and the nine property
+    /// probabilities (in the contract's order) of one frame: the daemon's forward pass, also
+    /// used by `tactile infer`.
+    #[allow(clippy::type_complexity)]
+    pub fn predict(
+        &self,
+        frame: &[f32],
+    ) -> std::result::Result<(Option<Vec<f32>>, Option<Vec<f32>>), String> {
+        let obj = {
+            let _s = tracing::debug_span!("forward", task = "object").entered();
+            self.object
+                .as_ref()
+                .map(|m| m.model.predict(frame))
+                .transpose()
+                .map_err(|e| e.to_string())?
+        };
+        let props =
+            {
+                let _s = tracing::debug_span!("forward", task = "properties").entered();
+                match &self.properties {
+                    Some(m) => {
+                        let p = m.model.predict(frame).map_err(|e| e.to_string())?;
+                        let mut out = Vec::with_capacity(PROPERTY_LABELS.len());
+                        for &i in &self.property_index {
+                            out.push(p.get(i).copied().ok_or_else(|| {
+                                format!("properties model gave {} outputs", p.len())
+                            })?);
+                        }
+                        Some(out)
+                    }
+                    None => None,
+                }
+            };
+        Ok((obj, props))
+    }
 }
 
 /// What the node reports to its caller while and after it runs.
@@ -276,34 +311,10 @@ impl Inference {
             stamp: dds::ros_time(job.frame.stamp_ns),
             frame_id: self.frame_id.clone(),
         };
-        let obj = {
-            let _s = tracing::debug_span!("forward", task = "object").entered();
-            self.models
-                .object
-                .as_ref()
-                .map(|m| m.model.predict(&job.frame.data))
-                .transpose()
-                .map_err(|e| InferFail::Model(e.to_string()))?
-        };
-        let props = {
-            let _s = tracing::debug_span!("forward", task = "properties").entered();
-            match &self.models.properties {
-                Some(m) => {
-                    let p = m
-                        .model
-                        .predict(&job.frame.data)
-                        .map_err(|e| InferFail::Model(e.to_string()))?;
-                    let mut out = Vec::with_capacity(PROPERTY_LABELS.len());
-                    for &i in &self.models.property_index {
-                        out.push(p.get(i).copied().ok_or_else(|| {
-                            InferFail::Model(format!("properties model gave {} outputs", p.len()))
-                        })?);
-                    }
-                    Some(out)
-                }
-                None => None,
-            }
-        };
+        let (obj, props) = self
+            .models
+            .predict(&job.frame.data)
+            .map_err(InferFail::Model)?;
         let _s = tracing::debug_span!("publish").entered();
         let mut inference = TactileInference {
             header: header.clone(),
