@@ -113,6 +113,8 @@ def main():
     ap.add_argument("--frames", type=int, default=50)
     ap.add_argument("--rate", type=float, default=100.0)
     ap.add_argument("--timeout", type=float, default=60.0)
+    ap.add_argument("--empty", type=int, default=0,
+                    help="then publish this many SensStream with no sensors (dropped: missing_patches)")
     args = ap.parse_args()
     domain = int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)
     rng = random.Random(5)
@@ -193,6 +195,10 @@ def main():
         msg = sens_stream(i, rng)
         sent.append({"send_wall_ns": time.time_ns()})
         tpub.write(msg)
+
+    for _ in range(args.empty):
+        tpub.write(SensStream(sensors=[]))
+        time.sleep(0.01)
 
     # Wait for the outputs.
     end = time.monotonic() + 10.0

@@ -133,7 +133,7 @@ fn rclpy_and_cyclone_inputs_give_contract_outputs() {
         r#"
 timeout 120 "$TACTILE" run $TACTILE_IF --object-model {obj} --properties-model {props} 2> run.err &
 pid=$!
-timeout 100 "$PY" "$PYDIR/hand_io.py" --frames {frames} --rate 100 --timeout 60 > hand.json 2> hand.err || {{ cat hand.err >&2; exit 1; }}
+timeout 100 "$PY" "$PYDIR/hand_io.py" --frames {frames} --rate 100 --timeout 60 --empty 3 > hand.json 2> hand.err || {{ cat hand.err >&2; exit 1; }}
 kill -INT $pid
 wait $pid
 cat run.err >&2
@@ -199,7 +199,9 @@ cat hand.json
     );
     // The daemon left cleanly on SIGINT and counted every frame.
     // (one joint state more than frames: the publisher sends a first one ahead)
-    assert!(err.contains(&format!("{frames} tactile + ")), "{err}");
+    assert!(err.contains(&format!("{} tactile + ", frames + 3)), "{err}");
+    // An all-empty SensStream decodes, but every patch is missing: dropped and counted.
+    assert!(err.contains("dropped {\"missing_patches\": 3}"), "{err}");
     assert!(
         err.contains(&format!("{frames} frames, {frames} published")),
         "{err}"
@@ -280,17 +282,21 @@ fn replay_daemon_echo_end_to_end() {
     let bag = repo_root().join("models/demo/bowl_00");
     let script = format!(
         r#"
-timeout 120 "$TACTILE" run $TACTILE_IF --object-model {obj} --properties-model {props} --publish-hand-frame 2> run.err &
+timeout 120 "$TACTILE" run $TACTILE_IF --object-model {obj} --properties-model {props} --ros-args -r __ns:=/left -p publish_hand_frame:=true 2> run.err &
 rp=$!
-timeout 90 "$TACTILE" echo $TACTILE_IF /tactile/object --json --count 20 --timeout 80 > object.jsonl &
-ep=$!
+timeout 90 "$TACTILE" echo $TACTILE_IF /left/tactile/object --json --count 20 --timeout 80 > object.jsonl &
+op=$!
+timeout 90 "$TACTILE" echo $TACTILE_IF /left/tactile/hand_frame --json --count 1 --timeout 80 > hand_frame.jsonl &
+hp=$!
+timeout 90 "$TACTILE" echo $TACTILE_IF /clock --type rosgraph_msgs/msg/Clock --json --count 5 --timeout 80 > clock.jsonl &
+cp=$!
 timeout 90 "$TACTILE" echo $TACTILE_IF /diagnostics --json --count 2 --timeout 80 > diag.jsonl &
 dp=$!
-timeout 90 "$TACTILE" echo $TACTILE_IF /tactile/inference --count 1 --timeout 80 > inference.yaml &
+timeout 90 "$TACTILE" echo $TACTILE_IF /left/tactile/inference --count 1 --timeout 80 > inference.yaml &
 ip=$!
 sleep 3
-timeout 90 "$TACTILE" replay $TACTILE_IF {bag} --wait-for-subscribers 2 --wait-timeout 60
-wait $ep $dp $ip
+timeout 90 "$TACTILE" replay $TACTILE_IF {bag} --clock --wait-for-subscribers 2 --wait-timeout 60
+wait $op $hp $cp $dp $ip
 kill -TERM $rp
 wait $rp
 cat run.err >&2
@@ -334,6 +340,33 @@ cat run.err >&2
     ] {
         assert!(keys.contains(&k), "diagnostics has {k}: {keys:?}");
     }
+    let hf: Value = serde_json::from_str(
+        std::fs::read_to_string(dir.path().join("hand_frame.jsonl"))
+            .unwrap()
+            .lines()
+            .next()
+            .unwrap(),
+    )
+    .unwrap();
+    assert_eq!(hf["data"].as_array().unwrap().len(), 880);
+    assert_eq!(hf["layout"], "allegro-uskin");
+    // /clock carries the bag time (2023, the simulator's epoch), not the wall clock.
+    let clock: Vec<i64> = std::fs::read_to_string(dir.path().join("clock.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| {
+            serde_json::from_str::<Value>(l).unwrap()["clock"]["sec"]
+                .as_i64()
+                .unwrap()
+        })
+        .collect();
+    assert_eq!(clock.len(), 5);
+    assert!(
+        clock
+            .iter()
+            .all(|&s| (1_700_000_000..1_700_100_000).contains(&s)),
+        "{clock:?}"
+    );
     let yaml = std::fs::read_to_string(dir.path().join("inference.yaml")).unwrap();
     assert!(
         yaml.contains("object_labels:") && yaml.contains("receive_to_publish_ns:"),
