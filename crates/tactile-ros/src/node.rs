@@ -604,6 +604,7 @@ pub async fn run(
     );
 
     let mut diag = Diagnostics {
+        stale: StaleTracker::new(&layout),
         name: format!(
             "{}: inference",
             node.fully_qualified_name().trim_start_matches('/')
@@ -636,6 +637,7 @@ pub async fn run(
                     let raw = sample.into_value();
                     let _s = tracing::debug_span!("decode", input = "tactile", bytes = raw.0.len()).entered();
                     if driver.on_tactile_into(stamp, &raw.0, &mut frame).is_ok() {
+                        diag.stale.observe(&frame.data);
                         queue.push(Job { frame: frame.clone(), received });
                     }
                 }
@@ -721,7 +723,63 @@ impl<M: tactile_msgs::RosMessage> RosType for M {
     const TYPE: &'static str = M::TYPE_NAME;
 }
 
+/// Finds patches whose values did not change at all over a period (a dead or stuck sensor:
+/// a live uSkin patch always shows some noise).
+struct StaleTracker {
+    /// Frame indices of each patch's taxel values.
+    indices: Vec<Vec<usize>>,
+    prev: Vec<f32>,
+    changed: Vec<bool>,
+    frames: u64,
+}
+
+impl StaleTracker {
+    fn new(layout: &Layout) -> StaleTracker {
+        let indices = (0..layout.patches().len())
+            .map(|p| {
+                let n = layout.patches()[p].taxels();
+                (0..layout.channels().len())
+                    .flat_map(|c| (0..n).map(move |t| (c, t)))
+                    .map(|(c, t)| layout.taxel_index(p, t, c))
+                    .collect()
+            })
+            .collect();
+        StaleTracker {
+            indices,
+            prev: Vec::new(),
+            changed: vec![false; layout.patches().len()],
+            frames: 0,
+        }
+    }
+    fn observe(&mut self, frame: &[f32]) {
+        if self.prev.len() == frame.len() {
+            for (p, idx) in self.indices.iter().enumerate() {
+                if !self.changed[p] {
+                    self.changed[p] = idx.iter().any(|&i| frame.get(i) != self.prev.get(i));
+                }
+            }
+        }
+        self.prev.clear();
+        self.prev.extend_from_slice(frame);
+        self.frames += 1;
+    }
+    /// Patches unchanged since the last call (needs two frames in the period), then resets.
+    fn take_stale(&mut self) -> Vec<usize> {
+        let stale = if self.frames >= 2 {
+            (0..self.changed.len())
+                .filter(|&p| !self.changed[p])
+                .collect()
+        } else {
+            Vec::new()
+        };
+        self.changed.fill(false);
+        self.frames = u64::from(!self.prev.is_empty());
+        stale
+    }
+}
+
 struct Diagnostics {
+    stale: StaleTracker,
     name: String,
     hardware_id: String,
     tactile_topic: String,
@@ -810,6 +868,13 @@ impl Diagnostics {
             .map(|(_, n)| n.as_str())
             .collect();
         kv("patches_missing", missing.join(","));
+        let stale: Vec<&str> = self
+            .stale
+            .take_stale()
+            .into_iter()
+            .filter_map(|p| self.patch_names.get(p).map(String::as_str))
+            .collect();
+        kv("patches_stale", stale.join(","));
 
         let new_input = stats.tactile_messages > self.last_stats.tactile_messages;
         let new_drops = stats.dropped_total() + queue_dropped
@@ -817,6 +882,11 @@ impl Diagnostics {
         let new_rejects = stats.rejected_total() > self.last_stats.rejected_total();
         let (level, message) = if !new_input {
             (1u8, format!("no tactile input on {}", self.tactile_topic))
+        } else if !stale.is_empty() {
+            (
+                1u8,
+                format!("patches unchanged for a period: {}", stale.join(",")),
+            )
         } else if new_rejects || new_drops || !missing.is_empty() {
             (
                 1u8,
@@ -871,6 +941,21 @@ mod tests {
         assert_eq!(q.pop().map(|j| j.frame.stamp_ns), Some(3));
         assert_eq!(q.pop().map(|j| j.frame.stamp_ns), Some(4));
         assert!(q.pop().is_none());
+    }
+
+    #[test]
+    fn stale_patches() {
+        let layout = Layout::default_layout().unwrap();
+        let mut t = StaleTracker::new(&layout);
+        let mut f = vec![0.5f32; layout.len()];
+        t.observe(&f);
+        // Only patch 0 changes.
+        f[layout.taxel_index(0, 3, 2)] = 0.6;
+        t.observe(&f);
+        let stale = t.take_stale();
+        assert_eq!(stale.len(), layout.patches().len() - 1);
+        assert!(!stale.contains(&0));
+        assert!(t.take_stale().is_empty(), "one frame is not enough to tell");
     }
 
     #[test]
