@@ -15,6 +15,18 @@
 //! (equation (1) of the paper with P = 0, S = 1), so a 4x4 phalanx gets a 2x2 filter and a
 //! 6x4 fingertip a 4x2 filter, both giving 3x3, and architecture I's first layer turns the
 //! 18x16x3 hand map into 10x8x14.
+//!
+//! The paper's Fig. 5(b) parameter table is a figure, not text, so channel counts
+//! ([`NetConfig::default`]: 14, 28, 56; FC1 256) and most output sizes are this project's
+//! choice. Where the text names a filter, the generator gives it: architecture I conv1 9x9
+//! (18x16x3 -> 10x8x14); patch conv1 2x2 (phalanx) and 4x2 (fingertip) -> 3x3; architecture
+//! IV conv2 (4, 2) for the thumb (and (7, 2) for the four-patch fingers), conv3 3x3;
+//! architecture VI conv3 2x2; architecture VII ends with a 4x2 filter (the paper writes
+//! 2 x 4). Two remarks of the text are not reproduced: a (2, 3) filter for the thumb
+//! phalanges in architecture II and a (2, 2) filter for the thumb tip in architecture III
+//! conv2 imply a thumb placement on the hand map the text does not describe; here the thumb
+//! is padded with zeros on top, as in the input hand map, and its filters equal the other
+//! fingers'.
 
 use std::fmt;
 
