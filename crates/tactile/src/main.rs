@@ -3,6 +3,10 @@
 
 mod cmd;
 
+/// candle allocates per operation; mimalloc about doubles training and inference speed.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
@@ -34,6 +38,14 @@ enum Command {
     Dataset(cmd::dataset::Args),
     /// Score simple baselines (nearest centroid, linear) on a dataset.
     Baselines(cmd::dataset::BaselineArgs),
+    /// Print the MS-CNN architectures I..IX: layers, shapes, parameter counts.
+    Arch(cmd::model::ArchArgs),
+    /// Train an MS-CNN (or fine-tune one by transfer) on a dataset file.
+    Train(cmd::model::TrainArgs),
+    /// Evaluate a model on a dataset as the paper measured it.
+    Eval(cmd::model::EvalArgs),
+    /// Predictions for every frame of a bag, through the daemon's code path.
+    Infer(cmd::model::InferArgs),
     /// Run the ROS 2 inference node (live tactile + joint topics in, object/properties out).
     Run(cmd::run::Args),
     /// Play a rosbag2 bag onto its topics (raw CDR, recorded timing).
@@ -49,8 +61,9 @@ enum Command {
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_env("TACTILE_LOG")
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn,rustdds=off,ros2_client=error")),
+            tracing_subscriber::EnvFilter::try_from_env("TACTILE_LOG").unwrap_or_else(|_| {
+                tracing_subscriber::EnvFilter::new("warn,rustdds=off,ros2_client=error")
+            }),
         )
         .with_writer(std::io::stderr)
         .init();
@@ -62,6 +75,10 @@ fn main() -> ExitCode {
         Command::Sim(args) => cmd::sim::run(args),
         Command::Dataset(args) => cmd::dataset::run(args),
         Command::Baselines(args) => cmd::dataset::baselines(args),
+        Command::Arch(args) => cmd::model::arch(args),
+        Command::Train(args) => cmd::model::train_cmd(args),
+        Command::Eval(args) => cmd::model::eval(args),
+        Command::Infer(args) => cmd::model::infer(args),
         Command::Run(args) => cmd::run::run(args),
         Command::Replay(args) => cmd::replay::run(args),
         Command::Echo(args) => cmd::echo::run(args),

@@ -4,6 +4,7 @@ pub mod demo;
 pub mod echo;
 pub mod frames;
 pub mod layout;
+pub mod model;
 pub mod progress;
 pub mod record;
 pub mod replay;

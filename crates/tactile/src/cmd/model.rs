@@ -1,0 +1,345 @@
+//! `tactile arch`, `train`, `eval` and `infer`: the MS-CNN family of crates/tactile-model.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{bail, Context, Result};
+use tactile_dataset::{Dataset, Task, PROPERTY_LABELS};
+use tactile_driver::{Driver, DriverConfig};
+use tactile_model::model::log_path_for;
+use tactile_model::{arch_table, evaluate, train, Arch, Expect, Model, TrainOptions, TrainSpec};
+use tactile_ros::node::{argmax, Models};
+use tactile_ros::NodeConfig;
+
+use super::sim::parse_task;
+use super::LayoutArgs;
+
+/// Prints each architecture's layers with shapes and parameter counts (the paper's Fig. 5(b)).
+#[derive(Debug, clap::Args)]
+pub struct ArchArgs {
+    /// I..IX (or 1..9); all nine when left out.
+    name: Option<String>,
+    /// Outputs of the network: object (20 classes) or properties (9 labels).
+    #[arg(long, value_parser = parse_task, default_value = "object")]
+    task: Task,
+    /// Number of object classes (object task).
+    #[arg(long, default_value_t = 20)]
+    classes: usize,
+    #[command(flatten)]
+    layout: LayoutArgs,
+}
+
+pub fn arch(args: ArchArgs) -> Result<ExitCode> {
+    let (layout, _) = args.layout.load()?;
+    let outputs = match args.task {
+        Task::Object => args.classes,
+        Task::Properties => PROPERTY_LABELS.len(),
+    };
+    let archs = match &args.name {
+        Some(n) => vec![Arch::parse(n)?],
+        None => Arch::ALL.to_vec(),
+    };
+    let mut out = std::io::stdout().lock();
+    for (i, a) in archs.iter().enumerate() {
+        if i > 0 {
+            writeln!(out)?;
+        }
+        write!(out, "{}", arch_table(*a, &layout, outputs)?)?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Trains an MS-CNN on a dataset file; writes the model and a per-epoch JSON-lines log
+/// beside it (MODEL.log.jsonl).
+#[derive(Debug, clap::Args)]
+pub struct TrainArgs {
+    /// I..IX.
+    #[arg(long, default_value = "IV")]
+    arch: String,
+    /// Must match the dataset's task.
+    #[arg(long, value_parser = parse_task)]
+    task: Task,
+    #[arg(long)]
+    data: PathBuf,
+    #[arg(long)]
+    out: PathBuf,
+    /// Upper bound on epochs (training stops early when the held-out loss stops improving).
+    #[arg(long, default_value_t = TrainOptions::default().max_epochs)]
+    epochs: usize,
+    /// Epochs without a held-out improvement before stopping.
+    #[arg(long, default_value_t = TrainOptions::default().patience)]
+    patience: usize,
+    /// Initialisation and shuffling seed.
+    #[arg(long, default_value_t = TrainOptions::default().seed)]
+    seed: u64,
+    /// Adam step size (the paper's 1e-4 by default).
+    #[arg(long, default_value_t = TrainOptions::default().learning_rate)]
+    lr: f64,
+    /// Standardise inputs with the training split's per-value mean and spread (stored in the
+    /// model, frozen by transfer).
+    #[arg(long)]
+    standardize: bool,
+    /// Copy and freeze the convolution layers of this trained recognition model; FC1 and the
+    /// output start fresh; trains on the transfer split.
+    #[arg(long)]
+    transfer_from: Option<PathBuf>,
+    #[command(flatten)]
+    layout: LayoutArgs,
+}
+
+pub fn train_cmd(args: TrainArgs) -> Result<ExitCode> {
+    let (layout, _) = args.layout.load()?;
+    let arch = Arch::parse(&args.arch)?;
+    let data = Dataset::load(&args.data)?;
+    if data.task != args.task {
+        bail!(
+            "{}: a {} dataset, but --task {}",
+            args.data.display(),
+            data.task,
+            args.task
+        );
+    }
+    let source = match &args.transfer_from {
+        Some(p) => Some(Model::load_expecting(
+            p,
+            &layout,
+            Expect {
+                arch: Some(arch),
+                task: Some(Task::Object),
+            },
+            &candle_core::Device::Cpu,
+        )?),
+        None => None,
+    };
+    let (tr, te) = TrainSpec::default_splits(&data, source.is_some());
+    if tr.is_empty() || te.is_empty() {
+        bail!("{}: an empty train or held-out split", args.data.display());
+    }
+    let opts = TrainOptions {
+        max_epochs: args.epochs,
+        patience: args.patience,
+        seed: args.seed,
+        learning_rate: args.lr,
+        ..TrainOptions::default()
+    };
+    let mut spec = TrainSpec::new(arch, &data, tr.clone(), te.clone());
+    spec.dataset_name = file_name(&args.data);
+    spec.transfer_from = source.as_ref();
+    spec.transfer_name = args.transfer_from.as_deref().map(file_name);
+    spec.net.standardize = args.standardize;
+    eprintln!(
+        "train: architecture {arch}, {} task, {} train / {} held-out samples{}",
+        data.task,
+        tr.len(),
+        te.len(),
+        if source.is_some() {
+            ", convolutions transferred and frozen"
+        } else {
+            ""
+        }
+    );
+    let log_path = log_path_for(&args.out);
+    let mut log = std::fs::File::create(&log_path)
+        .with_context(|| format!("creating {}", log_path.display()))?;
+    let trained = train(
+        &layout,
+        &spec,
+        &opts,
+        &mut |r| {
+            eprintln!(
+                "epoch {:>4}  loss {:.4}  acc {:6.2} %  | held-out loss {:.4}  acc {:6.2} %  | {:>5.0} samples/s  {:>6.0} s{}",
+                r.epoch,
+                r.train_loss,
+                r.train_accuracy * 100.0,
+                r.heldout_loss,
+                r.heldout_accuracy * 100.0,
+                r.samples_per_s,
+                r.elapsed_s,
+                if r.best { "  best" } else { "" }
+            )
+        },
+        Some(&mut log),
+    )?;
+    let mut model = trained.model;
+    let eval = evaluate(&model, &data, &te, opts.seed)?;
+    model.info.metrics = eval.to_json();
+    model.save(&args.out)?;
+    eprintln!(
+        "train: best epoch {} of {} ({}); held-out accuracy {:.2} %; wrote {} and {}",
+        trained.best_epoch,
+        trained.history.len(),
+        if trained.stopped_early {
+            "stopped early"
+        } else {
+            "epoch budget reached"
+        },
+        eval.accuracy_percent(),
+        args.out.display(),
+        log_path.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+fn file_name(p: &Path) -> String {
+    p.file_name().map_or_else(
+        || p.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    )
+}
+
+/// Evaluates a model on a dataset's test split as the paper measured it.
+#[derive(Debug, clap::Args)]
+pub struct EvalArgs {
+    #[arg(long)]
+    model: PathBuf,
+    #[arg(long)]
+    data: PathBuf,
+    /// Split to evaluate on (default: test, or transfer_test for a transferred model).
+    #[arg(long)]
+    split: Option<String>,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    #[arg(long)]
+    json: bool,
+    #[command(flatten)]
+    layout: LayoutArgs,
+}
+
+pub fn eval(args: EvalArgs) -> Result<ExitCode> {
+    let (layout, _) = args.layout.load()?;
+    let model = Model::load(&args.model, &layout)?;
+    let data = Dataset::load(&args.data)?;
+    if data.task != model.task() {
+        bail!(
+            "{} is a {} model, {} a {} dataset",
+            args.model.display(),
+            model.task(),
+            args.data.display(),
+            data.task
+        );
+    }
+    let split = args.split.clone().unwrap_or_else(|| {
+        if model.info.transfer_from.is_some() {
+            "transfer_test".into()
+        } else {
+            "test".into()
+        }
+    });
+    let idx = data.split(&split);
+    if idx.is_empty() {
+        bail!("{}: no samples in split {split:?}", args.data.display());
+    }
+    let e = evaluate(&model, &data, &idx, args.seed)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&e.to_json())?);
+    } else {
+        println!(
+            "model {} on {} ({split}, {} samples)",
+            args.model.display(),
+            args.data.display(),
+            idx.len()
+        );
+        print!("{e}");
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Predictions for every frame of a bag, through the daemon's own driver and forward pass.
+#[derive(Debug, clap::Args)]
+pub struct InferArgs {
+    bag: PathBuf,
+    /// Model files (an object and/or a properties model); default: the bundled ones.
+    #[arg(long = "model")]
+    models: Vec<PathBuf>,
+    /// One JSON object per frame instead of a line of text.
+    #[arg(long)]
+    jsonl: bool,
+    #[command(flatten)]
+    layout: LayoutArgs,
+}
+
+pub fn infer(args: InferArgs) -> Result<ExitCode> {
+    let (layout, preset) = args.layout.load()?;
+    let mut config = NodeConfig::default();
+    for path in &args.models {
+        let m = Model::load(path, &layout)?;
+        match m.task() {
+            Task::Object => config.object_model = Some(path.clone()),
+            Task::Properties => config.properties_model = Some(path.clone()),
+        }
+    }
+    let models = Models::load(&config, &layout)?;
+    let bag =
+        tactile_bag::Bag::open(&args.bag).with_context(|| format!("bag {}", args.bag.display()))?;
+    let tactile = bag.topic_index(&preset.tactile_topic).with_context(|| {
+        format!(
+            "bag {} has no topic {}",
+            args.bag.display(),
+            preset.tactile_topic
+        )
+    })?;
+    let joints = bag.topic_index(&preset.joint_topic);
+    let mut driver = Driver::new(layout.clone(), &preset, DriverConfig::default())?;
+    let wanted: Vec<usize> = std::iter::once(tactile).chain(joints).collect();
+    let mut out = std::io::BufWriter::new(std::io::stdout().lock());
+    let object_labels: Vec<String> = models
+        .object
+        .as_ref()
+        .map(|m| m.model.labels().to_vec())
+        .unwrap_or_default();
+    let mut frames = 0u64;
+    for m in bag.messages_filtered(&wanted)? {
+        let m = m?;
+        if m.topic != tactile {
+            let _ = driver.on_joint_state(m.log_time_ns, &m.data);
+            continue;
+        }
+        let Ok(frame) = driver.on_tactile(m.log_time_ns, &m.data) else {
+            continue;
+        };
+        let (obj, props) = models.predict(&frame.data).map_err(anyhow::Error::msg)?;
+        frames += 1;
+        let best = obj.as_ref().map(|p| argmax(p));
+        if args.jsonl {
+            let line = serde_json::json!({
+                "stamp_ns": frame.stamp_ns,
+                "object": best.map(|(i, _)| object_labels.get(i).cloned().unwrap_or_default()),
+                "confidence": best.map(|(_, c)| c),
+                "object_probabilities": obj,
+                "object_labels": object_labels,
+                "properties": props,
+                "property_labels": PROPERTY_LABELS,
+            });
+            writeln!(out, "{line}")?;
+        } else {
+            let mut line = format!("{}", frame.stamp_ns);
+            if let Some((i, c)) = best {
+                line.push_str(&format!(
+                    "  {} {:.3}",
+                    object_labels.get(i).map_or("?", String::as_str),
+                    c
+                ));
+            }
+            if let Some(p) = &props {
+                let guesses: Vec<String> = (0..3)
+                    .map(|g| {
+                        let lv = (0..3)
+                            .max_by(|&a, &b| p[g * 3 + a].total_cmp(&p[g * 3 + b]))
+                            .unwrap_or(0);
+                        PROPERTY_LABELS[g * 3 + lv].to_string()
+                    })
+                    .collect();
+                line.push_str(&format!("  {}", guesses.join(" ")));
+            }
+            writeln!(out, "{line}")?;
+        }
+    }
+    out.flush()?;
+    eprint!(
+        "{}",
+        super::frames::summary(driver.stats(), 0.0).replace(" in 0.000 s (0 frames/s)", "")
+    );
+    eprintln!("infer: {frames} frames predicted");
+    Ok(ExitCode::SUCCESS)
+}
