@@ -2,9 +2,9 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 2972461148
+    nanoseconds: 2970599926
   starting_time:
-    nanoseconds_since_epoch: 1700004000001007882
+    nanoseconds_since_epoch: 1700004000001273438
   message_count: 388
   topics_with_message_count:
   - topic_metadata:
@@ -58,9 +58,9 @@ rosbag2_bagfile_information:
   files:
   - path: baseball_00_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1700004000001007882
+      nanoseconds_since_epoch: 1700004000001273438
     duration:
-      nanoseconds: 2972461148
+      nanoseconds: 2970599926
     message_count: 388
   custom_data:
     generator: tactile sim 0.1.0 (synthetic data, not a recording)

@@ -2,9 +2,9 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 2972421284
+    nanoseconds: 2972760312
   starting_time:
-    nanoseconds_since_epoch: 1700005000000832456
+    nanoseconds_since_epoch: 1700005000000540506
   message_count: 388
   topics_with_message_count:
   - topic_metadata:
@@ -58,9 +58,9 @@ rosbag2_bagfile_information:
   files:
   - path: baseball_01_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1700005000000832456
+      nanoseconds_since_epoch: 1700005000000540506
     duration:
-      nanoseconds: 2972421284
+      nanoseconds: 2972760312
     message_count: 388
   custom_data:
     generator: tactile sim 0.1.0 (synthetic data, not a recording)

@@ -2,9 +2,9 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 2971459309
+    nanoseconds: 2970470309
   starting_time:
-    nanoseconds_since_epoch: 1700002000000673952
+    nanoseconds_since_epoch: 1700002000000888595
   message_count: 388
   topics_with_message_count:
   - topic_metadata:
@@ -58,9 +58,9 @@ rosbag2_bagfile_information:
   files:
   - path: bowl_00_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1700002000000673952
+      nanoseconds_since_epoch: 1700002000000888595
     duration:
-      nanoseconds: 2971459309
+      nanoseconds: 2970470309
     message_count: 388
   custom_data:
     generator: tactile sim 0.1.0 (synthetic data, not a recording)

@@ -2,9 +2,9 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 2971781395
+    nanoseconds: 2970796535
   starting_time:
-    nanoseconds_since_epoch: 1700003000000795032
+    nanoseconds_since_epoch: 1700003000000442841
   message_count: 388
   topics_with_message_count:
   - topic_metadata:
@@ -58,9 +58,9 @@ rosbag2_bagfile_information:
   files:
   - path: bowl_01_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1700003000000795032
+      nanoseconds_since_epoch: 1700003000000442841
     duration:
-      nanoseconds: 2971781395
+      nanoseconds: 2970796535
     message_count: 388
   custom_data:
     generator: tactile sim 0.1.0 (synthetic data, not a recording)

@@ -2,9 +2,9 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 2971076645
+    nanoseconds: 2973038972
   starting_time:
-    nanoseconds_since_epoch: 1700000000000370497
+    nanoseconds_since_epoch: 1700000000000451914
   message_count: 388
   topics_with_message_count:
   - topic_metadata:
@@ -58,9 +58,9 @@ rosbag2_bagfile_information:
   files:
   - path: powder_can_00_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1700000000000370497
+      nanoseconds_since_epoch: 1700000000000451914
     duration:
-      nanoseconds: 2971076645
+      nanoseconds: 2973038972
     message_count: 388
   custom_data:
     generator: tactile sim 0.1.0 (synthetic data, not a recording)

@@ -2,9 +2,9 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 2970793884
+    nanoseconds: 2970264924
   starting_time:
-    nanoseconds_since_epoch: 1700001000000924854
+    nanoseconds_since_epoch: 1700001000001480868
   message_count: 388
   topics_with_message_count:
   - topic_metadata:
@@ -58,9 +58,9 @@ rosbag2_bagfile_information:
   files:
   - path: powder_can_01_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1700001000000924854
+      nanoseconds_since_epoch: 1700001000001480868
     duration:
-      nanoseconds: 2970793884
+      nanoseconds: 2970264924
     message_count: 388
   custom_data:
     generator: tactile sim 0.1.0 (synthetic data, not a recording)
