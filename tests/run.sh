@@ -12,4 +12,4 @@ echo "== python venv for cross-implementation tests" >&2
 TACTILE_PYTHON=$(tests/python/ensure-venv.sh)
 export TACTILE_PYTHON
 echo "== cargo test" >&2
-cargo test --workspace "$@"
+cargo test --workspace --no-fail-fast "$@"

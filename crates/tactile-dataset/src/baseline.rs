@@ -276,11 +276,11 @@ mod tests {
             ]),
             provenance: Provenance::default(),
         };
-        let s = baselines(&ds, 20, 1);
+        let s = baselines(&ds, 300, 1);
         assert!(s.nearest_centroid.unwrap() > 0.9, "{s:?}");
         assert!(s.linear > 0.9, "{s:?}");
         ds.classes.shuffle(&mut rng);
-        let s = baselines(&ds, 20, 1);
+        let s = baselines(&ds, 300, 1);
         assert!(s.linear < 0.7, "{s:?}");
     }
 }
