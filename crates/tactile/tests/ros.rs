@@ -115,6 +115,21 @@ fn random_models(dir: &Path) -> (PathBuf, PathBuf) {
     (obj, props)
 }
 
+/// Tactile messages in the demo recording's bags (all of them, or one).
+fn demo_tactile_messages(only: Option<&str>) -> u64 {
+    let dir = repo_root().join("models/demo");
+    let m = tactile_dataset::Manifest::load(&dir).unwrap();
+    m.trials
+        .iter()
+        .filter(|t| only.is_none_or(|o| o == t.bag))
+        .map(|t| {
+            let b = tactile_bag::Bag::open(dir.join(&t.bag)).unwrap();
+            let i = b.topic_index("/xServTopic").unwrap();
+            b.topics()[i].message_count
+        })
+        .sum()
+}
+
 fn last_json(stdout: &str) -> Value {
     let line = stdout
         .lines()
@@ -373,7 +388,8 @@ cat run.err >&2
         "{yaml}"
     );
     assert!(yaml.trim_end().ends_with("---"), "{yaml}");
-    assert!(err.contains("90 tactile"), "{err}");
+    let n = demo_tactile_messages(Some("bowl_00"));
+    assert!(err.contains(&format!("{n} tactile")), "{err}");
 }
 
 #[test]
@@ -428,11 +444,15 @@ timeout 100 "$TACTILE" demo --object-model {obj} --properties-model {props} --ra
     assert_eq!(trial_lines, 6, "{out}");
     assert!(out.contains("summary: 6 trials, "), "{out}");
     let report = last_json(&out);
-    // 540 tactile messages; the first of a trial may come before any joint state of that
-    // trial (then it is dropped and counted: no_joint_state / stale_joint_state).
+    // The first tactile message of a trial may come before any joint state of that trial
+    // (then it is dropped and counted: no_joint_state / stale_joint_state).
+    let total = demo_tactile_messages(None);
     let frames = report["frames"].as_u64().unwrap();
-    assert!((530..=540).contains(&frames), "{frames} frames");
-    assert_eq!(report["node"]["tactile_messages"], 540);
+    assert!(
+        frames + 10 >= total && frames <= total,
+        "{frames} frames of {total}"
+    );
+    assert_eq!(report["node"]["tactile_messages"], total);
     let dropped: u64 = report["node"]["dropped"]
         .as_object()
         .unwrap()
@@ -443,7 +463,7 @@ timeout 100 "$TACTILE" demo --object-model {obj} --properties-model {props} --ra
     let node_frames = report["node"]["frames"].as_u64().unwrap();
     assert_eq!(
         node_frames + dropped,
-        540,
+        total,
         "every message made a frame or was counted"
     );
     assert_eq!(

@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 2972760312
+    nanoseconds: 2991628253
   starting_time:
-    nanoseconds_since_epoch: 1700005000000540506
-  message_count: 388
+    nanoseconds_since_epoch: 1700005007180564263
+  message_count: 390
   topics_with_message_count:
   - topic_metadata:
       name: /xServTopic
@@ -50,7 +50,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: ''
-    message_count: 298
+    message_count: 300
   compression_format: ''
   compression_mode: ''
   relative_file_paths:
@@ -58,10 +58,10 @@ rosbag2_bagfile_information:
   files:
   - path: baseball_01_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1700005000000540506
+      nanoseconds_since_epoch: 1700005007180564263
     duration:
-      nanoseconds: 2972760312
-    message_count: 388
+      nanoseconds: 2991628253
+    message_count: 390
   custom_data:
     generator: tactile sim 0.1.0 (synthetic data, not a recording)
     object: baseball

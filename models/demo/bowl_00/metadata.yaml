@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 2970470309
+    nanoseconds: 2999288079
   starting_time:
-    nanoseconds_since_epoch: 1700002000000888595
-  message_count: 388
+    nanoseconds_since_epoch: 1700002007506865358
+  message_count: 391
   topics_with_message_count:
   - topic_metadata:
       name: /xServTopic
@@ -28,7 +28,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: ''
-    message_count: 90
+    message_count: 91
   - topic_metadata:
       name: /joint_states
       type: sensor_msgs/msg/JointState
@@ -50,7 +50,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: ''
-    message_count: 298
+    message_count: 300
   compression_format: ''
   compression_mode: ''
   relative_file_paths:
@@ -58,10 +58,10 @@ rosbag2_bagfile_information:
   files:
   - path: bowl_00_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1700002000000888595
+      nanoseconds_since_epoch: 1700002007506865358
     duration:
-      nanoseconds: 2970470309
-    message_count: 388
+      nanoseconds: 2999288079
+    message_count: 391
   custom_data:
     generator: tactile sim 0.1.0 (synthetic data, not a recording)
     object: bowl

@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 2973038972
+    nanoseconds: 2998644411
   starting_time:
-    nanoseconds_since_epoch: 1700000000000451914
-  message_count: 388
+    nanoseconds_since_epoch: 1700000007440430638
+  message_count: 391
   topics_with_message_count:
   - topic_metadata:
       name: /xServTopic
@@ -28,7 +28,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: ''
-    message_count: 90
+    message_count: 91
   - topic_metadata:
       name: /joint_states
       type: sensor_msgs/msg/JointState
@@ -50,7 +50,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: ''
-    message_count: 298
+    message_count: 300
   compression_format: ''
   compression_mode: ''
   relative_file_paths:
@@ -58,10 +58,10 @@ rosbag2_bagfile_information:
   files:
   - path: powder_can_00_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1700000000000451914
+      nanoseconds_since_epoch: 1700000007440430638
     duration:
-      nanoseconds: 2973038972
-    message_count: 388
+      nanoseconds: 2998644411
+    message_count: 391
   custom_data:
     generator: tactile sim 0.1.0 (synthetic data, not a recording)
     object: powder_can

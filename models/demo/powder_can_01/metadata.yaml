@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 2970264924
+    nanoseconds: 2999062000
   starting_time:
-    nanoseconds_since_epoch: 1700001000001480868
-  message_count: 388
+    nanoseconds_since_epoch: 1700001006639901297
+  message_count: 390
   topics_with_message_count:
   - topic_metadata:
       name: /xServTopic
@@ -50,7 +50,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: ''
-    message_count: 298
+    message_count: 300
   compression_format: ''
   compression_mode: ''
   relative_file_paths:
@@ -58,10 +58,10 @@ rosbag2_bagfile_information:
   files:
   - path: powder_can_01_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1700001000001480868
+      nanoseconds_since_epoch: 1700001006639901297
     duration:
-      nanoseconds: 2970264924
-    message_count: 388
+      nanoseconds: 2999062000
+    message_count: 390
   custom_data:
     generator: tactile sim 0.1.0 (synthetic data, not a recording)
     object: powder_can
