@@ -495,3 +495,46 @@ cat pass.txt fail.txt
     assert!(out.contains("threshold 0.000: PASS"), "{out}");
     assert!(out.contains("threshold 1.010: FAIL"), "{out}");
 }
+
+#[test]
+fn overload_drops_the_oldest_frames_and_counts_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let (obj, props) = random_models(dir.path());
+    let bag = repo_root().join("models/demo/baseball_00");
+    // Queue depth 1 and the bag as fast as possible: frames come faster than inference.
+    let script = format!(
+        r#"
+timeout 120 "$TACTILE" run $TACTILE_IF --object-model {obj} --properties-model {props} --queue-depth 1 --qos reliable --qos-depth 1000 2> run.err &
+rp=$!
+timeout 90 "$TACTILE" replay $TACTILE_IF {bag} --rate 0 --wait-for-subscribers 2 --wait-timeout 60
+sleep 2
+kill -INT $rp
+wait $rp
+cat run.err >&2
+"#,
+        obj = obj.display(),
+        props = props.display(),
+        bag = bag.display()
+    );
+    let (ok, out, err) = run_isolated(&script, dir.path());
+    assert!(ok, "script failed:\n{err}\n{out}");
+    let line = err
+        .lines()
+        .find(|l| l.starts_with("tactile run:"))
+        .unwrap_or_else(|| panic!("{err}"));
+    let num = |after: &str| -> u64 {
+        let rest = &line[line.find(after).unwrap() + after.len()..];
+        rest.trim_start_matches([' ', ':'])
+            .split(|c: char| !c.is_ascii_digit())
+            .next()
+            .unwrap()
+            .parse()
+            .unwrap()
+    };
+    let frames = num("joint messages, ");
+    let published = num("frames, ");
+    assert!(line.contains("queue_full"), "{line}");
+    let queue_full = num("\"queue_full\"");
+    assert!(queue_full > 0 && published > 0, "{line}");
+    assert_eq!(published + queue_full, frames, "{line}");
+}
