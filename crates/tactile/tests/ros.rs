@@ -538,3 +538,30 @@ cat run.err >&2
     assert!(queue_full > 0 && published > 0, "{line}");
     assert_eq!(published + queue_full, frames, "{line}");
 }
+
+#[test]
+fn settings_are_ros_parameters_seen_by_rclpy() {
+    let dir = tempfile::tempdir().unwrap();
+    let (obj, _) = random_models(dir.path());
+    let script = format!(
+        r#"
+timeout 90 "$TACTILE" run $TACTILE_IF --object-model {obj} --ros-args -p max_joint_age_ms:=20.0 -p publish_hand_frame:=true -r __node:=hand -r __ns:=/left 2> run.err &
+rp=$!
+timeout 60 "$PY" "$PYDIR/ros_params.py" /left/hand --set max_joint_age_ms=30
+kill -INT $rp
+wait $rp
+"#,
+        obj = obj.display()
+    );
+    let (ok, out, err) = run_isolated(&script, dir.path());
+    assert!(ok, "script failed:\n{err}\n{out}");
+    let v = last_json(&out);
+    let values = &v["values"];
+    assert_eq!(values["max_joint_age_ms"], 20.0);
+    assert_eq!(values["publish_hand_frame"], true);
+    assert_eq!(values["layout"], "allegro-uskin");
+    assert_eq!(values["qos_reliability"], "best-effort");
+    assert_eq!(values["object_model"], obj.display().to_string());
+    // Changing a setting at run time is refused, not silently ignored.
+    assert_eq!(v["set"]["successful"], false, "{v}");
+}
