@@ -205,7 +205,7 @@ pub async fn demo(opts: &DemoOptions, out: &mut (dyn Write + Send)) -> Result<De
         w(
             out,
             format!(
-                "trial {:>2}/{}  true {:<18} predicted {:<18} confidence {:.2}  {}  ({} frames of {} messages)",
+                "trial {:>2}/{}  true {:<18} predicted {:<18} confidence {:.2}  {}({} frames of {} messages)",
                 i + 1,
                 manifest.trials.len(),
                 r.truth,
@@ -214,7 +214,7 @@ pub async fn demo(opts: &DemoOptions, out: &mut (dyn Write + Send)) -> Result<De
                 if r.properties.is_empty() {
                     String::new()
                 } else {
-                    r.properties.join(" ")
+                    format!("{}  ", r.properties.join(" "))
                 },
                 r.frames,
                 report.per_topic.get("/xServTopic").copied().unwrap_or(report.messages),
