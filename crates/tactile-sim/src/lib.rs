@@ -62,7 +62,12 @@ pub type Result<T> = std::result::Result<T, SimError>;
 #[derive(Debug, Clone)]
 pub struct SimOptions {
     pub task: Task,
+    /// Seeds the trials (poses, grips, noise).
     pub seed: u64,
+    /// Seeds the hand: each taxel's baseline, sensitivity and crosstalk. One physical hand
+    /// keeps them across recordings, and a model is trained for one hand, so new trials for
+    /// an existing model keep this and change `seed`.
+    pub hand_seed: u64,
     /// Trials per object; default 30 (object) or 2 (properties), the paper's counts.
     pub trials_per_object: Option<usize>,
     /// Only these objects (names), in catalogue order.
@@ -82,6 +87,7 @@ impl SimOptions {
         SimOptions {
             task,
             seed: 1,
+            hand_seed: 1,
             trials_per_object: None,
             objects: None,
             max_steps: None,
@@ -193,7 +199,7 @@ pub fn simulate(
     let hand = HandGeom::new(layout);
     let fields: Vec<PatchField> = hand.patches.iter().map(PatchField::new).collect();
     // The same physical hand for every trial of a seed: fixed taxel characteristics.
-    let mut hand_rng = ChaCha8Rng::seed_from_u64(stream_seed(opts.seed, 1, 0));
+    let mut hand_rng = ChaCha8Rng::seed_from_u64(stream_seed(opts.hand_seed, 1, 0));
     let sensors: Vec<Vec<TaxelSensor>> = hand
         .patches
         .iter()
@@ -318,6 +324,7 @@ impl Ctx<'_> {
         custom.insert("task".to_string(), opts.task.to_string());
         custom.insert("object".to_string(), subject.spec.name.to_string());
         custom.insert("seed".to_string(), opts.seed.to_string());
+        custom.insert("hand_seed".to_string(), opts.hand_seed.to_string());
         let path = out.join(bag_name(subject, k));
         let mut writer = BagWriter::create(
             &path,

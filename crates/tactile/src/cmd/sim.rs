@@ -18,8 +18,13 @@ pub struct Args {
     /// Output folder (created; must be absent or empty).
     #[arg(long)]
     out: PathBuf,
+    /// Seeds the trials: poses, grips, noise.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Seeds the hand: every taxel's baseline, sensitivity and crosstalk. Keep it to make new
+    /// trials for a model trained on this hand (the bundled models: 1).
+    #[arg(long, default_value_t = 1)]
+    hand_seed: u64,
     /// Trials per object (default: the paper's, 30 or 2).
     #[arg(long)]
     trials: Option<usize>,
@@ -56,6 +61,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
     let (layout, preset) = args.layout.load()?;
     let mut opts = SimOptions::new(args.task, layout, preset);
     opts.seed = args.seed;
+    opts.hand_seed = args.hand_seed;
     opts.trials_per_object = args.trials;
     opts.objects = args.objects;
     opts.max_steps = args.max_steps;
