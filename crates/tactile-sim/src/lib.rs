@@ -219,8 +219,9 @@ pub fn simulate(
     let total = jobs.len();
     let next = AtomicUsize::new(0);
     let done = AtomicUsize::new(0);
-    let results: Vec<Mutex<Option<Result<(u64, u64)>>>> =
-        (0..total).map(|_| Mutex::new(None)).collect();
+    // Per trial, once written: its (tactile, joint) message counts.
+    type Slot = Mutex<Option<Result<(u64, u64)>>>;
+    let results: Vec<Slot> = (0..total).map(|_| Mutex::new(None)).collect();
     let ctx = Ctx {
         opts,
         hand: &hand,

@@ -512,14 +512,14 @@ impl TrialPlan {
             Motion::Squish => {
                 let c = smoothstep(t / self.t_close);
                 let a = self.activity(t);
-                for i in 0..n {
-                    q[i] = self.open[i] + (self.closed[i] - self.open[i]) * c;
+                for (i, qi) in q.iter_mut().enumerate() {
+                    *qi = self.open[i] + (self.closed[i] - self.open[i]) * c;
                     let f = i / 4;
                     let w = TAU * self.rub_hz * t + f as f32 * 1.3;
                     if i % 4 == 0 {
-                        q[i] += a * 0.09 * w.sin();
+                        *qi += a * 0.09 * w.sin();
                     } else {
-                        q[i] += a * 0.025 * (w + i as f32).sin();
+                        *qi += a * 0.025 * (w + i as f32).sin();
                     }
                 }
             }
@@ -527,9 +527,9 @@ impl TrialPlan {
                 let to_pinch = smoothstep((t - (self.t_contact - 1.5)) / 1.5);
                 let to_power =
                     smoothstep((t - self.t_power) / (self.t_hold - self.t_power).max(0.2));
-                for i in 0..n {
+                for (i, qi) in q.iter_mut().enumerate() {
                     let pinch = self.open[i] + (self.pinch[i] - self.open[i]) * to_pinch;
-                    q[i] = pinch + (self.closed[i] - pinch) * to_power;
+                    *qi = pinch + (self.closed[i] - pinch) * to_power;
                 }
             }
         }

@@ -229,7 +229,7 @@ fn sample_stream(i: u32) -> SensStream {
                         z: 32_000 + k * 7,
                     })
                     .collect(),
-                forces: if i % 2 == 0 {
+                forces: if i.is_multiple_of(2) {
                     Vec::new()
                 } else {
                     vec![Forces {

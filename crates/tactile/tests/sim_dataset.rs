@@ -97,7 +97,7 @@ fn recognition_corpus_to_dataset_counts_and_splits() {
             .collect();
         steps.dedup();
         assert_eq!(steps.len(), 25);
-        assert!(steps.iter().all(|&s| s >= 10 && s < 260), "{steps:?}");
+        assert!(steps.iter().all(|s| (10..260).contains(s)), "{steps:?}");
     }
     // The same seed gives the same dataset file, byte for byte.
     let again = tmp.path().join("again.safetensors");
