@@ -151,7 +151,8 @@ fn write_frame_json(line: &mut Vec<u8>, frame: &HandFrame) {
     let mut num = ryu::Buffer::new();
     line.clear();
     line.extend_from_slice(b"{\"stamp_ns\":");
-    line.extend_from_slice(itoa_u64(frame.stamp_ns).as_bytes());
+    // Writing into a Vec cannot fail.
+    let _ = write!(line, "{}", frame.stamp_ns);
     line.extend_from_slice(b",\"frame\":[");
     for (i, v) in frame.data.iter().enumerate() {
         if i > 0 {
@@ -166,10 +167,6 @@ fn write_frame_json(line: &mut Vec<u8>, frame: &HandFrame) {
         }
     }
     line.extend_from_slice(b"]}\n");
-}
-
-fn itoa_u64(v: u64) -> String {
-    v.to_string()
 }
 
 /// The stderr summary: frames made, messages rejected by reason, frames dropped by reason.
