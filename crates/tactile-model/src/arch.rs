@@ -382,6 +382,39 @@ impl Plan {
             in_channels = out_channels;
             prev_level = level;
         }
+        // The sizes come from a model file's config: refuse any whose size arithmetic (layer
+        // outputs, parameter counts) would overflow, so the unchecked sums below cannot.
+        let sizes_fit = || -> Option<()> {
+            let mut total = 0usize;
+            let mut conv_out = 0usize;
+            for c in &convs {
+                let cells = c.out_cells();
+                conv_out = c
+                    .regions
+                    .len()
+                    .checked_mul(cells)?
+                    .checked_mul(c.out_channels)?;
+                for r in &c.regions {
+                    let k = c.in_channels.checked_mul(r.fh)?.checked_mul(r.fw)?;
+                    let params = c.out_channels.checked_mul(k)?.checked_add(c.out_channels)?;
+                    total = total.checked_add(params)?;
+                }
+            }
+            let fc1_in = conv_out.checked_add(layout.len().saturating_sub(layout.map_len()))?;
+            let fc1 = config.fc1.checked_mul(fc1_in)?.checked_add(config.fc1)?;
+            let out = config
+                .outputs
+                .checked_mul(config.fc1)?
+                .checked_add(config.outputs)?;
+            total.checked_add(fc1)?.checked_add(out)?;
+            Some(())
+        };
+        if sizes_fit().is_none() {
+            return Err(bad(format!(
+                "channels {:?}, FC1 width {} and outputs {} are too large",
+                config.channels, config.fc1, config.outputs
+            )));
+        }
         Ok(Plan {
             config: *config,
             layout_name: layout.name().to_string(),
@@ -735,6 +768,32 @@ mod tests {
 
     fn layout() -> Layout {
         Layout::default_layout().unwrap()
+    }
+
+    #[test]
+    fn sizes_that_overflow_are_refused() {
+        // A model file's config may carry any usize; the plan's size arithmetic must not
+        // overflow (a panic in debug builds).
+        let layout = layout();
+        for config in [
+            NetConfig {
+                channels: [14, 28, usize::MAX / 2],
+                ..NetConfig::default()
+            },
+            NetConfig {
+                fc1: usize::MAX / 3,
+                ..NetConfig::default()
+            },
+            NetConfig {
+                outputs: usize::MAX,
+                ..NetConfig::default()
+            },
+        ] {
+            assert!(matches!(
+                Plan::generate(&config, &layout),
+                Err(ModelError::Architecture { .. })
+            ));
+        }
     }
 
     #[test]
