@@ -139,7 +139,8 @@ pub fn qos_profile(reliability: Reliability, depth: usize) -> ros2_client::QosPr
     ros2_client::QosProfile::subscription_default()
         .reliability(r)
         .history(ros2_client::qos::History::KeepLast {
-            depth: depth.max(1),
+            // DDS depths are i32 (ros2-client casts with `as`): clamp rather than wrap.
+            depth: depth.clamp(1, i32::MAX as usize),
         })
 }
 
@@ -156,7 +157,7 @@ pub fn writer_qos(depth: usize) -> QosPolicies {
             max_blocking_time: rustdds::Duration::from_millis(100),
         })
         .history(policy::History::KeepLast {
-            depth: depth.max(1) as i32,
+            depth: i32::try_from(depth.max(1)).unwrap_or(i32::MAX),
         })
         .build()
 }
@@ -513,6 +514,24 @@ pub fn ros_time(ns: u64) -> tactile_msgs::builtin_interfaces::msg::Time {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn huge_depths_clamp_instead_of_wrapping() {
+        // `-p qos_depth:=3000000000` is a valid usize; as i32 it wrapped negative.
+        for q in [
+            qos_policies(Reliability::BestEffort, 3_000_000_000),
+            writer_qos(usize::MAX),
+        ] {
+            assert_eq!(
+                q.history(),
+                Some(policy::History::KeepLast { depth: i32::MAX })
+            );
+        }
+        assert_eq!(
+            writer_qos(0).history(),
+            Some(policy::History::KeepLast { depth: 1 })
+        );
+    }
 
     #[test]
     fn names() {

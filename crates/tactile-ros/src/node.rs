@@ -620,7 +620,7 @@ pub async fn run(
         last_queue_dropped: 0,
         last_published: 0,
     };
-    let period = Duration::from_secs_f64(config.diagnostics_period_s.clamp(0.05, 3600.0));
+    let period = diagnostics_period(config.diagnostics_period_s)?;
     let mut diag_tick = tokio::time::interval(period);
     diag_tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     let mut match_tick = tokio::time::interval(Duration::from_millis(100));
@@ -713,6 +713,17 @@ pub async fn run(
     drop(ctx);
     tracing::info!("tactile node stopped");
     Ok(report)
+}
+
+/// The `/diagnostics` period from `diagnostics_period_s`, clamped to 0.05 s ..= 1 h; NaN
+/// (which `clamp` keeps, and `Duration::from_secs_f64` panics on) is refused.
+fn diagnostics_period(seconds: f64) -> Result<Duration> {
+    if seconds.is_nan() {
+        return Err(RosError::Config(format!(
+            "parameter diagnostics_period_s: bad value {seconds}"
+        )));
+    }
+    Ok(Duration::from_secs_f64(seconds.clamp(0.05, 3600.0)))
 }
 
 /// Type names of the generated messages, for typed publishers.
@@ -922,6 +933,20 @@ impl Diagnostics {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn diagnostics_period_refuses_nan() {
+        // `-p diagnostics_period_s:=nan` parses as f64 NaN.
+        assert!(matches!(
+            diagnostics_period(f64::NAN),
+            Err(RosError::Config(_))
+        ));
+        assert_eq!(
+            diagnostics_period(f64::INFINITY).ok(),
+            Some(Duration::from_secs(3600))
+        );
+        assert_eq!(diagnostics_period(1.0).ok(), Some(Duration::from_secs(1)));
+    }
 
     #[test]
     fn queue_drops_oldest() {

@@ -140,7 +140,11 @@ pub fn replay_on(
     };
 
     if opts.wait_for_subscribers > 0 {
-        let deadline = Instant::now() + opts.wait_timeout;
+        let deadline = Instant::now()
+            .checked_add(opts.wait_timeout)
+            .ok_or_else(|| {
+                RosError::Config(format!("wait timeout {:?} is too long", opts.wait_timeout))
+            })?;
         loop {
             let matched: usize = writers.iter_mut().flatten().map(|w| w.matched()).sum();
             if matched >= opts.wait_for_subscribers {
@@ -164,7 +168,7 @@ pub fn replay_on(
     }
 
     let first = bag.start_time_ns().unwrap_or(0);
-    let offset = opts.start_offset.as_nanos() as u64;
+    let offset = u64::try_from(opts.start_offset.as_nanos()).unwrap_or(u64::MAX);
     let mut lateness = Vec::new();
     let started = Instant::now();
     let mut bag_ns_total = 0u64;
@@ -192,7 +196,7 @@ pub fn replay_on(
                         break 'outer;
                     }
                     let el = next_clock.duration_since(loop_start).as_nanos() as f64 * opts.rate;
-                    publish_clock(c, first + offset + el as u64)?;
+                    publish_clock(c, clock_stamp(first, offset, el))?;
                     next_clock += opts.clock_period;
                 }
             }
@@ -213,7 +217,7 @@ pub fn replay_on(
             last_rel = rel;
         }
         report.loops += 1;
-        bag_ns_total += last_rel;
+        bag_ns_total = bag_ns_total.saturating_add(last_rel);
         if !opts.loop_playback || shutdown.is_set() {
             break;
         }
@@ -238,9 +242,28 @@ pub fn replay_on(
     Ok(report)
 }
 
+/// The `/clock` time `el` bag nanoseconds after the (offset) start; log times come from the
+/// bag, so the sum saturates rather than overflows.
+fn clock_stamp(first: u64, offset: u64, el: f64) -> u64 {
+    first.saturating_add(offset).saturating_add(el as u64)
+}
+
 fn publish_clock(w: &mut RawWriter, ns: u64) -> Result<()> {
     let msg = Clock {
         clock: dds::ros_time(ns),
     };
     w.write(RawCdr(msg.encode_cdr(Endian::Little)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn clock_stamp_saturates() {
+        // A metadata.yaml may give a starting time near u64::MAX.
+        assert_eq!(clock_stamp(u64::MAX - 5, 10, 1e3), u64::MAX);
+        assert_eq!(clock_stamp(1, 2, f64::INFINITY), u64::MAX);
+        assert_eq!(clock_stamp(100, 20, 3.0), 123);
+    }
 }
