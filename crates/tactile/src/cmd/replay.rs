@@ -55,10 +55,12 @@ pub fn run(args: Args) -> Result<ExitCode> {
         rate: args.rate,
         loop_playback: args.loop_playback,
         topics: args.topics.clone(),
-        start_offset: Duration::from_secs_f64(args.start_offset),
+        start_offset: Duration::try_from_secs_f64(args.start_offset)
+            .map_err(|e| anyhow::anyhow!("--start-offset: {e}"))?,
         clock: args.clock,
         wait_for_subscribers: args.wait_for_subscribers,
-        wait_timeout: Duration::from_secs_f64(args.wait_timeout),
+        wait_timeout: Duration::try_from_secs_f64(args.wait_timeout)
+            .map_err(|e| anyhow::anyhow!("--wait-timeout: {e}"))?,
         remap: args.remap.iter().cloned().collect(),
         dds: args.dds.options(),
         ..ReplayOptions::default()
