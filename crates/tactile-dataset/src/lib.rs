@@ -257,14 +257,7 @@ impl Dataset {
             path: path.to_path_buf(),
             reason,
         };
-        let st = safetensors::SafeTensors::deserialize(bytes)
-            .map_err(|e| bad(format!("invalid safetensors: {e}")))?;
-        let (_, header) = safetensors::SafeTensors::read_metadata(bytes)
-            .map_err(|e| bad(format!("invalid safetensors: {e}")))?;
-        let meta = header
-            .metadata()
-            .clone()
-            .ok_or_else(|| bad("no __metadata__".into()))?;
+        let (st, meta) = st::parse(bytes).map_err(bad)?;
         let get = |k: &str| {
             meta.get(k)
                 .cloned()

@@ -126,6 +126,28 @@ fn json<T: serde::Serialize + ?Sized>(v: &T) -> String {
     serde_json::to_string(v).unwrap_or_default()
 }
 
+/// Parses safetensors bytes and their `__metadata__` (a file without one is refused): the
+/// first step of reading a dataset or a model file. The error is the reason, in words.
+pub fn parse(
+    bytes: &[u8],
+) -> std::result::Result<
+    (
+        safetensors::SafeTensors<'_>,
+        std::collections::HashMap<String, String>,
+    ),
+    String,
+> {
+    let st = safetensors::SafeTensors::deserialize(bytes)
+        .map_err(|e| format!("invalid safetensors: {e}"))?;
+    let (_, header) = safetensors::SafeTensors::read_metadata(bytes)
+        .map_err(|e| format!("invalid safetensors: {e}"))?;
+    let meta = header
+        .metadata()
+        .clone()
+        .ok_or_else(|| "no __metadata__".to_string())?;
+    Ok((st, meta))
+}
+
 /// Writes a safetensors file atomically (a temporary file beside it, then a rename).
 pub fn write_file(
     path: &Path,

@@ -283,14 +283,7 @@ impl Model {
             path: path.to_path_buf(),
             reason,
         };
-        let st = safetensors::SafeTensors::deserialize(bytes)
-            .map_err(|e| bad(format!("invalid safetensors: {e}")))?;
-        let (_, header) = safetensors::SafeTensors::read_metadata(bytes)
-            .map_err(|e| bad(format!("invalid safetensors: {e}")))?;
-        let meta = header
-            .metadata()
-            .clone()
-            .ok_or_else(|| bad("no __metadata__".into()))?;
+        let (st, meta) = tactile_dataset::st::parse(bytes).map_err(bad)?;
         let info = ModelInfo::from_metadata(&meta, path)?;
         let mismatch = |what: &'static str, expected: String, found: String| {
             Err(ModelError::Mismatch {
