@@ -102,6 +102,19 @@ pub fn format_message(type_name: &str, cdr: &[u8], json: bool) -> Result<String>
     }
 }
 
+/// [`discover_type`] off the async threads.
+pub async fn discover_type_blocking(
+    dp: &ros2_client::dds::rustdds::DomainParticipant,
+    topic: &str,
+    timeout: Duration,
+    shutdown: &Shutdown,
+) -> Result<String> {
+    let (dp, topic, shutdown) = (dp.clone(), topic.to_string(), shutdown.clone());
+    tokio::task::spawn_blocking(move || discover_type(&dp, &topic, timeout, &shutdown))
+        .await
+        .map_err(|e| RosError::Failed(e.to_string()))?
+}
+
 /// The ROS type of `topic` from DDS discovery, waiting up to `timeout`.
 pub fn discover_type(
     dp: &ros2_client::dds::rustdds::DomainParticipant,
@@ -136,17 +149,7 @@ pub async fn echo(opts: &EchoOptions, out: &mut dyn Write, shutdown: &Shutdown) 
     let topic = dds::absolute(&opts.topic);
     let type_name = match &opts.type_name {
         Some(t) => t.clone(),
-        None => {
-            let (dp2, t2, to, sd) = (
-                dp.clone(),
-                topic.clone(),
-                opts.discovery_timeout,
-                shutdown.clone(),
-            );
-            tokio::task::spawn_blocking(move || discover_type(&dp2, &t2, to, &sd))
-                .await
-                .map_err(|e| RosError::Failed(e.to_string()))??
-        }
+        None => discover_type_blocking(&dp, &topic, opts.discovery_timeout, shutdown).await?,
     };
     let reader = dds::raw_reader(
         &dp,

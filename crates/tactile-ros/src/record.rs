@@ -11,7 +11,7 @@ use futures::stream::{SelectAll, Stream, StreamExt};
 use tactile_bag::{BagWriter, TopicSpec, WriteOptions};
 
 use crate::dds::{self, DdsOptions, RawCdr, Reliability, Shutdown};
-use crate::echo::discover_type;
+use crate::echo::discover_type_blocking;
 use crate::{Result, RosError};
 
 /// Options of [`record`].
@@ -83,17 +83,7 @@ pub async fn record(opts: &RecordOptions, shutdown: &Shutdown) -> Result<RecordR
         let topic = dds::absolute(t);
         let ty = match opts.types.get(t).or_else(|| opts.types.get(&topic)) {
             Some(ty) => ty.clone(),
-            None => {
-                let (dp2, t2, to, sd) = (
-                    dp.clone(),
-                    topic.clone(),
-                    opts.discovery_timeout,
-                    shutdown.clone(),
-                );
-                tokio::task::spawn_blocking(move || discover_type(&dp2, &t2, to, &sd))
-                    .await
-                    .map_err(|e| RosError::Failed(e.to_string()))??
-            }
+            None => discover_type_blocking(&dp, &topic, opts.discovery_timeout, shutdown).await?,
         };
         types.push((topic, ty));
     }
