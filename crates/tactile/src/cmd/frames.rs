@@ -131,7 +131,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
         return broken_pipe_or(e);
     }
     let elapsed = started.elapsed().as_secs_f64();
-    eprint!("{}", summary(driver.stats(), elapsed));
+    eprint!("{}", summary(driver.stats(), Some(elapsed)));
     if let Some(e) = read_error {
         return Err(anyhow::Error::new(e).context(format!("bag {}", args.bag.display())));
     }
@@ -169,8 +169,9 @@ fn write_frame_json(line: &mut Vec<u8>, frame: &HandFrame) {
     line.extend_from_slice(b"]}\n");
 }
 
-/// The stderr summary: frames made, messages rejected by reason, frames dropped by reason.
-pub fn summary(stats: &DriverStats, elapsed_s: f64) -> String {
+/// The stderr summary: frames made, messages rejected by reason, frames dropped by reason,
+/// and the decode rate when the time taken is given.
+pub fn summary(stats: &DriverStats, elapsed_s: Option<f64>) -> String {
     let fmt = |m: std::collections::BTreeMap<&'static str, u64>| {
         if m.is_empty() {
             "none".to_string()
@@ -181,13 +182,19 @@ pub fn summary(stats: &DriverStats, elapsed_s: f64) -> String {
                 .join(", ")
         }
     };
-    let rate = if elapsed_s > 0.0 {
-        stats.frames as f64 / elapsed_s
-    } else {
-        0.0
+    let timing = match elapsed_s {
+        Some(e) => {
+            let rate = if e > 0.0 {
+                stats.frames as f64 / e
+            } else {
+                0.0
+            };
+            format!(" in {e:.3} s ({rate:.0} frames/s)")
+        }
+        None => String::new(),
     };
     format!(
-        "frames: {} made from {} {} and {} {} messages in {:.3} s ({:.0} frames/s)\n\
+        "frames: {} made from {} {} and {} {} messages{}\n\
          rejected: {} ({})\n\
          dropped: {} ({})\n\
          joints out of range: {}\n",
@@ -196,8 +203,7 @@ pub fn summary(stats: &DriverStats, elapsed_s: f64) -> String {
         Input::Tactile,
         stats.joint_messages,
         Input::Joints,
-        elapsed_s,
-        rate,
+        timing,
         stats.rejected_total(),
         fmt(stats.rejected()),
         stats.dropped_total(),

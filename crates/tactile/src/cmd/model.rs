@@ -336,10 +336,7 @@ pub fn infer(args: InferArgs) -> Result<ExitCode> {
         }
     }
     out.flush()?;
-    eprint!(
-        "{}",
-        super::frames::summary(driver.stats(), 0.0).replace(" in 0.000 s (0 frames/s)", "")
-    );
+    eprint!("{}", super::frames::summary(driver.stats(), None));
     eprintln!("infer: {frames} frames predicted");
     Ok(ExitCode::SUCCESS)
 }
