@@ -283,8 +283,7 @@ pub fn build(
     // Decode and sample the trials on `threads` workers; results land by trial index.
     let done = std::sync::atomic::AtomicUsize::new(0);
     let next = std::sync::atomic::AtomicUsize::new(0);
-    type Sampled = Result<(Vec<(usize, HandFrame)>, DriverStats, usize)>;
-    let mut results: Vec<Option<Sampled>> = (0..total).map(|_| None).collect();
+    type Sampled = Result<(Vec<(usize, HandFrame)>, DriverStats)>;
     let slots: Vec<std::sync::Mutex<Option<Sampled>>> =
         (0..total).map(|_| std::sync::Mutex::new(None)).collect();
     std::thread::scope(|s| {
@@ -296,26 +295,12 @@ pub fn build(
                 }
                 let trial = &manifest.trials[i];
                 let r = decode_trial(folder, &trial.bag, opts).map(|t| {
-                    let n = t.frames.len();
                     let steps = sample_trial(task, i, &t.frames, opts);
-                    let mut frames = t.frames;
                     let picked = steps
                         .into_iter()
-                        .map(|s| {
-                            (
-                                s,
-                                std::mem::replace(
-                                    &mut frames[s],
-                                    HandFrame {
-                                        stamp_ns: 0,
-                                        data: Vec::new(),
-                                        missing_patches: Vec::new(),
-                                    },
-                                ),
-                            )
-                        })
+                        .map(|s| (s, t.frames[s].clone()))
                         .collect();
-                    (picked, t.stats, n)
+                    (picked, t.stats)
                 });
                 if let Ok(mut slot) = slots[i].lock() {
                     *slot = Some(r);
@@ -325,9 +310,9 @@ pub fn build(
             });
         }
     });
-    for (i, slot) in slots.into_iter().enumerate() {
-        results[i] = slot.into_inner().ok().flatten();
-    }
+    let results = slots
+        .into_iter()
+        .map(|slot| slot.into_inner().ok().flatten());
 
     let layout = &opts.layout;
     let object_labels = manifest.object_labels();
@@ -363,9 +348,9 @@ pub fn build(
         Task::Properties => opts.property_samples,
     };
     let mut synthetic = true;
-    for (i, r) in results.into_iter().enumerate() {
+    for (i, r) in results.enumerate() {
         let trial = &manifest.trials[i];
-        let (picked, stats, n_frames) = match r {
+        let (picked, stats) = match r {
             Some(r) => r?,
             None => {
                 return Err(DatasetError::Trial {
@@ -384,7 +369,6 @@ pub fn build(
         if picked.len() < want {
             report.short_trials.push((trial.bag.clone(), picked.len()));
         }
-        let _ = n_frames;
         for (step, frame) in picked {
             ds.frames.extend_from_slice(&frame.data);
             ds.trial.push(i as u32);
