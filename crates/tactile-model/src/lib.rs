@@ -9,6 +9,8 @@
 //!   `new(.., vb)`; the `vb` names are the safetensors keys.
 //! - [`train`](mod@train): Adam, batch 100, early stop on held-out loss, transfer learning.
 //! - [`model`]: the self-describing model file and the inference API the daemon uses.
+//! - [`fast`]: the batch-1 inference path `Model::predict` runs (packed weights, no
+//!   per-frame allocation, AVX2 kernel), checked against the candle graph.
 //! - [`eval`]: the paper's metrics (accuracy over 10 draws of 1 500, per-class error,
 //!   confusion, property accuracy, ROC AUC).
 //!
@@ -43,6 +45,7 @@
 
 pub mod arch;
 pub mod eval;
+pub mod fast;
 pub mod model;
 pub mod net;
 pub mod train;
@@ -51,6 +54,7 @@ use std::path::PathBuf;
 
 pub use arch::{arch_table, Arch, ArchTable, Level, NetConfig, Plan};
 pub use eval::{evaluate, roc_auc, Evaluation};
+pub use fast::{Backend, FastNet, FastScratch, WeightFormat};
 pub use model::{Expect, Model, ModelInfo, FORMAT};
 pub use net::{MorphConv, MsCnn};
 pub use tactile_dataset::Task;

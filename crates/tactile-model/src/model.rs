@@ -20,6 +20,7 @@
 
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
+use std::sync::Mutex;
 
 use candle_core::{Device, Module, Tensor};
 use serde::{Deserialize, Serialize};
@@ -27,6 +28,7 @@ use tactile_dataset::st::{self, TensorOut};
 use tactile_layout::Layout;
 
 use crate::arch::{Arch, NetConfig, Plan};
+use crate::fast::{Backend, FastNet, FastScratch, WeightFormat};
 use crate::net::{const_builder, MsCnn};
 use crate::{ModelError, Result, Task};
 
@@ -169,6 +171,12 @@ pub struct Model {
     net: MsCnn,
     tensors: HashMap<String, Tensor>,
     device: Device,
+    /// What [`Model::predict`] and [`Model::predict_batch`] run.
+    backend: Backend,
+    /// The packed batch-1 network and its buffers (one caller at a time; others get a
+    /// buffer of their own).
+    fast: FastNet,
+    scratch: Mutex<FastScratch>,
 }
 
 impl Model {
@@ -202,13 +210,66 @@ impl Model {
             }
         }
         let net = MsCnn::new(&plan, const_builder(tensors.clone(), device))?;
+        let fast = Model::pack(&plan, &tensors, info.task, WeightFormat::F32)?;
+        let scratch = Mutex::new(fast.scratch());
         Ok(Model {
             info,
             plan,
             net,
             tensors,
             device: device.clone(),
+            backend: Backend::default(),
+            fast,
+            scratch,
         })
+    }
+
+    fn pack(
+        plan: &Plan,
+        tensors: &HashMap<String, Tensor>,
+        task: Task,
+        format: WeightFormat,
+    ) -> Result<FastNet> {
+        let param = |name: &str| -> Result<Vec<f32>> {
+            let t = tensors.get(name).ok_or_else(|| ModelError::Architecture {
+                arch: plan.config.arch,
+                reason: format!("no tensor {name}"),
+            })?;
+            Ok(t.flatten_all()?.to_vec1::<f32>()?)
+        };
+        FastNet::new(plan, param, task == Task::Object, format)
+    }
+
+    /// The same model running `backend` for [`Model::predict`] and
+    /// [`Model::predict_batch`] (default [`Backend::Fast`]).
+    pub fn with_backend(mut self, backend: Backend) -> Result<Model> {
+        if let Some(format) = backend.weight_format() {
+            if format != self.fast.format() {
+                self.fast = Model::pack(&self.plan, &self.tensors, self.info.task, format)?;
+                self.scratch = Mutex::new(self.fast.scratch());
+            }
+        }
+        self.backend = backend;
+        Ok(self)
+    }
+
+    pub fn backend(&self) -> Backend {
+        self.backend
+    }
+
+    /// The packed batch-1 network (its weight format follows the backend).
+    pub fn fast_net(&self) -> &FastNet {
+        &self.fast
+    }
+
+    /// Probabilities of one frame into `probs` (as many values as labels) through the fast
+    /// path, whatever the backend: allocates nothing unless another thread is inside the
+    /// same model at the same moment.
+    pub fn predict_into(&self, frame: &[f32], probs: &mut [f32]) -> Result<()> {
+        match self.scratch.try_lock() {
+            Ok(mut s) => self.fast.forward(frame, &mut s, probs),
+            Err(_) => self.fast.forward(frame, &mut self.fast.scratch(), probs),
+        }
     }
 
     /// A freshly initialised (untrained) model: seeded truncated-normal weights, as training
@@ -410,6 +471,11 @@ impl Model {
     /// Probabilities for one frame (`frame_len` values): softmax over the objects or the
     /// nine sigmoid property scores, in label order.
     pub fn predict(&self, frame: &[f32]) -> Result<Vec<f32>> {
+        if self.backend != Backend::Candle {
+            let mut probs = vec![0.0; self.fast.outputs()];
+            self.predict_into(frame, &mut probs)?;
+            return Ok(probs);
+        }
         Ok(self
             .predict_batch(frame)?
             .into_iter()
@@ -419,6 +485,21 @@ impl Model {
 
     /// Probabilities for `frames.len() / frame_len` frames laid end to end.
     pub fn predict_batch(&self, frames: &[f32]) -> Result<Vec<Vec<f32>>> {
+        let n = self.plan.frame_len;
+        if frames.is_empty() || !frames.len().is_multiple_of(n) {
+            return Err(ModelError::FrameLen {
+                expected: n,
+                got: frames.len(),
+            });
+        }
+        if self.backend != Backend::Candle {
+            return frames.chunks_exact(n).map(|f| self.predict(f)).collect();
+        }
+        self.predict_batch_candle(frames)
+    }
+
+    /// [`Model::predict_batch`] through the candle graph, whatever the backend.
+    pub fn predict_batch_candle(&self, frames: &[f32]) -> Result<Vec<Vec<f32>>> {
         let n = self.plan.frame_len;
         if frames.is_empty() || !frames.len().is_multiple_of(n) {
             return Err(ModelError::FrameLen {

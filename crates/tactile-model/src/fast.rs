@@ -1,0 +1,801 @@
+//! The batch-1 inference path: the same network as [`MsCnn`](crate::net::MsCnn), computed
+//! without candle.
+//!
+//! Candle pays per operation: a tensor allocation, a dispatch, and for the matmuls a split
+//! over every thread, for maps of 9 to 80 cells. At batch 1 that overhead is most of the
+//! time. [`FastNet`] is built once from the model's tensors: every layer's weights are packed
+//! into the order the kernel reads them, the gather tables of every convolution are
+//! precomputed, and a [`FastScratch`] holds every intermediate, so a forward pass allocates
+//! nothing.
+//!
+//! Every layer (each convolution region, FC1, the output layer) is one affine map
+//! `y = b + W x` followed by ReLU (not the output layer). The convolutions gather one output
+//! cell's receptive field into a column `x` (taps outermost, then input channels; padding
+//! cells read 0, exactly like the candle path's `index_select` sentinel) and apply the
+//! region's filters to it. `W` is packed k-major in panels of at most [`PANEL`] outputs:
+//! panel `p` holds, for each input `k`, the panel's outputs contiguously, so the kernel
+//! streams the weights once, front to back, keeping the panel's accumulators in registers.
+//!
+//! Activations are laid out `(region, cell, channel)`, which is candle's region-major layout
+//! for one sample and FC1's input order.
+//!
+//! Weights are kept in `f32` ([`WeightFormat::F32`]) or rounded to bf16
+//! ([`WeightFormat::Bf16`]: the upper half of the f32, rounded to nearest even; the kernel
+//! widens it back to f32 and accumulates in f32): half the bytes, for the FC1 weights that
+//! dominate the memory traffic. Activations stay f32 in both.
+//!
+//! The kernel has an AVX2 + FMA version (chosen at run time with
+//! `is_x86_feature_detected!`) and a portable one; tests compare both, and the whole net,
+//! against the candle path.
+
+use crate::arch::{Arch, Plan};
+use crate::{ModelError, Result};
+
+/// Most outputs one panel holds: 8 AVX2 registers of accumulators.
+pub const PANEL: usize = 64;
+/// Lanes of one AVX2 register.
+const LANES: usize = 8;
+/// Gather sentinel: the cell is zero padding.
+const PAD: u32 = u32::MAX;
+
+/// Which forward pass a [`Model`](crate::Model) runs for `predict`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Backend {
+    /// [`FastNet`] with f32 weights: the same numbers as candle within rounding.
+    #[default]
+    Fast,
+    /// [`FastNet`] with bf16 weights (see [`WeightFormat::Bf16`]).
+    FastBf16,
+    /// The candle graph ([`MsCnn`](crate::net::MsCnn)), as in training.
+    Candle,
+}
+
+impl Backend {
+    pub const ALL: [Backend; 3] = [Backend::Fast, Backend::FastBf16, Backend::Candle];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Backend::Fast => "fast",
+            Backend::FastBf16 => "fast-bf16",
+            Backend::Candle => "candle",
+        }
+    }
+
+    /// `fast`, `fast-bf16` or `candle`.
+    pub fn parse(s: &str) -> Option<Backend> {
+        Backend::ALL.into_iter().find(|b| b.as_str() == s)
+    }
+
+    /// The weight format of the fast path, `None` for candle.
+    pub fn weight_format(self) -> Option<WeightFormat> {
+        match self {
+            Backend::Fast => Some(WeightFormat::F32),
+            Backend::FastBf16 => Some(WeightFormat::Bf16),
+            Backend::Candle => None,
+        }
+    }
+}
+
+impl std::fmt::Display for Backend {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.pad(self.as_str())
+    }
+}
+
+/// How the packed weights are stored.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum WeightFormat {
+    /// As trained.
+    #[default]
+    F32,
+    /// Rounded to bfloat16 (8 bits of mantissa), widened to f32 in the kernel.
+    Bf16,
+}
+
+impl WeightFormat {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            WeightFormat::F32 => "f32",
+            WeightFormat::Bf16 => "bf16",
+        }
+    }
+}
+
+/// Packed weight storage of one affine map.
+#[derive(Debug, Clone)]
+enum Weights {
+    F32(Vec<f32>),
+    Bf16(Vec<u16>),
+}
+
+/// `f32` -> bf16 bits, rounded to nearest even (NaN stays NaN).
+pub fn bf16_bits(v: f32) -> u16 {
+    let b = v.to_bits();
+    if v.is_nan() {
+        return ((b >> 16) as u16) | 0x40;
+    }
+    let round = 0x7fff + ((b >> 16) & 1);
+    (b.wrapping_add(round) >> 16) as u16
+}
+
+/// bf16 bits -> `f32` (exact).
+pub fn bf16_to_f32(h: u16) -> f32 {
+    f32::from_bits((h as u32) << 16)
+}
+
+/// `y = b + W x` (optionally ReLU) with `W` packed for the kernel: `k` inputs, `n` outputs.
+#[derive(Debug, Clone)]
+pub struct Affine {
+    k: usize,
+    n: usize,
+    /// Panels: `(start output, width padded to LANES)`; panel data is `k * width` values,
+    /// panels one after the other.
+    panels: Vec<(usize, usize)>,
+    weights: Weights,
+    /// Bias padded per panel (`width` values each).
+    bias: Vec<f32>,
+}
+
+impl Affine {
+    /// From a row-major `(n, k)` weight (`w[o * k + i]`, candle's `Linear` layout) and `n`
+    /// biases.
+    pub fn from_rows(w: &[f32], b: &[f32], n: usize, k: usize, format: WeightFormat) -> Affine {
+        Affine::build(n, k, format, |o, i| w[o * k + i], b)
+    }
+
+    /// `weight(o, i)` gives output `o`'s weight for input `i`.
+    fn build(
+        n: usize,
+        k: usize,
+        format: WeightFormat,
+        weight: impl Fn(usize, usize) -> f32,
+        b: &[f32],
+    ) -> Affine {
+        let mut panels = Vec::new();
+        let mut start = 0;
+        while start < n {
+            let width = (n - start).min(PANEL).div_ceil(LANES) * LANES;
+            panels.push((start, width));
+            start += PANEL;
+        }
+        let total: usize = panels.iter().map(|(_, w)| k * w).sum();
+        let mut packed = Vec::with_capacity(total);
+        let mut bias = Vec::new();
+        for &(s, width) in &panels {
+            for i in 0..k {
+                for j in 0..width {
+                    let o = s + j;
+                    packed.push(if o < n { weight(o, i) } else { 0.0 });
+                }
+            }
+            for j in 0..width {
+                bias.push(b.get(s + j).copied().unwrap_or(0.0));
+            }
+        }
+        let weights = match format {
+            WeightFormat::F32 => Weights::F32(packed),
+            WeightFormat::Bf16 => Weights::Bf16(packed.iter().map(|&v| bf16_bits(v)).collect()),
+        };
+        Affine {
+            k,
+            n,
+            panels,
+            weights,
+            bias,
+        }
+    }
+
+    pub fn inputs(&self) -> usize {
+        self.k
+    }
+    pub fn outputs(&self) -> usize {
+        self.n
+    }
+    /// Bytes of packed weights.
+    pub fn weight_bytes(&self) -> usize {
+        match &self.weights {
+            Weights::F32(v) => v.len() * 4,
+            Weights::Bf16(v) => v.len() * 2,
+        }
+    }
+
+    /// `out = b + W x`, then ReLU if `relu`. `x.len()` must be `k`, `out.len()` `n`.
+    pub fn apply(&self, x: &[f32], out: &mut [f32], relu: bool, kernel: Kernel) {
+        assert!(
+            x.len() == self.k && out.len() == self.n,
+            "affine map of {} -> {} given {} -> {}",
+            self.k,
+            self.n,
+            x.len(),
+            out.len()
+        );
+        let mut offset = 0;
+        let mut bias_at = 0;
+        for &(start, width) in &self.panels {
+            let len = self.k * width;
+            let bias = &self.bias[bias_at..bias_at + width];
+            let dst = &mut out[start..(start + width).min(self.n)];
+            match &self.weights {
+                Weights::F32(w) => panel(kernel, &w[offset..offset + len], x, bias, dst, relu),
+                Weights::Bf16(w) => panel(kernel, &w[offset..offset + len], x, bias, dst, relu),
+            }
+            offset += len;
+            bias_at += width;
+        }
+    }
+}
+
+/// Which implementation of the panel kernel runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kernel {
+    /// Plain Rust, any target.
+    Portable,
+    /// AVX2 + FMA intrinsics; only constructed where the CPU has both.
+    #[cfg(target_arch = "x86_64")]
+    Avx2Fma,
+}
+
+impl Kernel {
+    /// The fastest kernel this CPU runs.
+    pub fn detect() -> Kernel {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
+                return Kernel::Avx2Fma;
+            }
+        }
+        Kernel::Portable
+    }
+
+    /// Every kernel this CPU runs (for tests).
+    pub fn available() -> Vec<Kernel> {
+        let mut v = vec![Kernel::Portable];
+        #[cfg(target_arch = "x86_64")]
+        if Kernel::detect() == Kernel::Avx2Fma {
+            v.push(Kernel::Avx2Fma);
+        }
+        v
+    }
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Kernel::Portable => "portable",
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx2Fma => "avx2+fma",
+        }
+    }
+}
+
+/// A packed weight element the kernels read.
+trait PackedWeight: Copy {
+    fn widen(self) -> f32;
+}
+impl PackedWeight for f32 {
+    #[inline(always)]
+    fn widen(self) -> f32 {
+        self
+    }
+}
+impl PackedWeight for u16 {
+    #[inline(always)]
+    fn widen(self) -> f32 {
+        bf16_to_f32(self)
+    }
+}
+
+/// One panel: `dst[j] = bias[j] + sum_i x[i] * w[i * width + j]` for `j < dst.len()`, where
+/// `width = bias.len()` (a multiple of [`LANES`], at most [`PANEL`]) and
+/// `w.len() == x.len() * width`.
+fn panel<W: AvxLoad>(kernel: Kernel, w: &[W], x: &[f32], bias: &[f32], dst: &mut [f32], relu: bool) {
+    let width = bias.len();
+    assert!(
+        width % LANES == 0
+            && (LANES..=PANEL).contains(&width)
+            && w.len() == x.len() * width
+            && dst.len() <= width,
+        "panel shape"
+    );
+    match kernel {
+        Kernel::Portable => panel_portable(w, x, bias, dst, relu),
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `Kernel::Avx2Fma` is only returned by `Kernel::detect` when the CPU has
+        // AVX2 and FMA; the shapes were checked above, which is all `avx2` relies on.
+        Kernel::Avx2Fma => unsafe { avx2::panel(w, x, bias, dst, relu) },
+    }
+}
+
+fn panel_portable<W: PackedWeight>(w: &[W], x: &[f32], bias: &[f32], dst: &mut [f32], relu: bool) {
+    let width = bias.len();
+    let mut acc = [0f32; PANEL];
+    acc[..width].copy_from_slice(bias);
+    for (&xv, row) in x.iter().zip(w.chunks_exact(width)) {
+        for (a, &wv) in acc[..width].iter_mut().zip(row) {
+            *a += xv * wv.widen();
+        }
+    }
+    for (d, &a) in dst.iter_mut().zip(&acc) {
+        *d = if relu { a.max(0.0) } else { a };
+    }
+}
+
+/// Weight types the AVX2 kernel can load 8 at a time as f32.
+#[cfg(target_arch = "x86_64")]
+trait AvxLoad: PackedWeight {
+    /// Loads `LANES` weights from `p` widened to f32.
+    ///
+    /// # Safety
+    /// `p..p + LANES` must be readable; the CPU must have AVX2.
+    unsafe fn load8(p: *const Self) -> std::arch::x86_64::__m256;
+}
+#[cfg(not(target_arch = "x86_64"))]
+trait AvxLoad: PackedWeight {}
+#[cfg(not(target_arch = "x86_64"))]
+impl<T: PackedWeight> AvxLoad for T {}
+
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    //! The panel kernel with AVX2 + FMA: the panel's accumulators (`width / 8` registers,
+    //! at most 8) stay in registers while the weights stream past once.
+    use std::arch::x86_64::*;
+
+    use super::{AvxLoad, LANES, PANEL};
+
+    impl AvxLoad for f32 {
+        #[inline(always)]
+        unsafe fn load8(p: *const f32) -> __m256 {
+            _mm256_loadu_ps(p)
+        }
+    }
+    impl AvxLoad for u16 {
+        #[inline(always)]
+        unsafe fn load8(p: *const u16) -> __m256 {
+            // bf16 -> f32: zero-extend to 32 bits and shift into the upper half.
+            let h = _mm_loadu_si128(p as *const __m128i);
+            _mm256_castsi256_ps(_mm256_slli_epi32(_mm256_cvtepu16_epi32(h), 16))
+        }
+    }
+
+    /// # Safety
+    /// The CPU has AVX2 and FMA; `bias.len()` is a multiple of 8 in `8..=64`,
+    /// `w.len() == x.len() * bias.len()`, `dst.len() <= bias.len()` (checked by the caller).
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn panel<W: AvxLoad>(
+        w: &[W],
+        x: &[f32],
+        bias: &[f32],
+        dst: &mut [f32],
+        relu: bool,
+    ) {
+        match bias.len() / LANES {
+            1 => panel_n::<W, 1>(w, x, bias, dst, relu),
+            2 => panel_n::<W, 2>(w, x, bias, dst, relu),
+            3 => panel_n::<W, 3>(w, x, bias, dst, relu),
+            4 => panel_n::<W, 4>(w, x, bias, dst, relu),
+            5 => panel_n::<W, 5>(w, x, bias, dst, relu),
+            6 => panel_n::<W, 6>(w, x, bias, dst, relu),
+            7 => panel_n::<W, 7>(w, x, bias, dst, relu),
+            _ => panel_n::<W, 8>(w, x, bias, dst, relu),
+        }
+    }
+
+    /// `NV` registers of accumulators. Narrow panels (`NV <= 4`) keep two sets, for even
+    /// and odd inputs, so that enough FMAs are in flight to hide their latency.
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn panel_n<W: AvxLoad, const NV: usize>(
+        w: &[W],
+        x: &[f32],
+        bias: &[f32],
+        dst: &mut [f32],
+        relu: bool,
+    ) {
+        let width = NV * LANES;
+        let mut acc = [_mm256_setzero_ps(); NV];
+        let mut acc2 = [_mm256_setzero_ps(); NV];
+        for (v, a) in acc.iter_mut().enumerate() {
+            *a = _mm256_loadu_ps(bias.as_ptr().add(v * LANES));
+        }
+        let mut p = w.as_ptr();
+        let mut rest = x;
+        if NV <= 4 {
+            while let [x0, x1, tail @ ..] = rest {
+                let b0 = _mm256_set1_ps(*x0);
+                let b1 = _mm256_set1_ps(*x1);
+                for v in 0..NV {
+                    acc[v] = _mm256_fmadd_ps(b0, W::load8(p.add(v * LANES)), acc[v]);
+                    acc2[v] = _mm256_fmadd_ps(b1, W::load8(p.add(width + v * LANES)), acc2[v]);
+                }
+                p = p.add(2 * width);
+                rest = tail;
+            }
+        }
+        for &xv in rest {
+            let b = _mm256_set1_ps(xv);
+            for v in 0..NV {
+                acc[v] = _mm256_fmadd_ps(b, W::load8(p.add(v * LANES)), acc[v]);
+            }
+            p = p.add(width);
+        }
+        let mut out = [0f32; PANEL];
+        let zero = _mm256_setzero_ps();
+        for v in 0..NV {
+            let mut a = _mm256_add_ps(acc[v], acc2[v]);
+            if relu {
+                a = _mm256_max_ps(a, zero);
+            }
+            _mm256_storeu_ps(out.as_mut_ptr().add(v * LANES), a);
+        }
+        dst.copy_from_slice(&out[..dst.len()]);
+    }
+}
+
+/// One convolution layer: per region an [`Affine`] over the gathered column.
+#[derive(Debug, Clone)]
+struct FastConv {
+    /// Per region: its filters (`k = taps * in_channels` inputs, `out_channels` outputs).
+    regions: Vec<Affine>,
+    /// Output cells per region.
+    out_cells: usize,
+    out_channels: usize,
+    /// Per region, per output cell, `k` source indices into the layer's input buffer
+    /// (`PAD`: zero padding), concatenated over regions.
+    gather: Vec<u32>,
+}
+
+impl FastConv {
+    fn out_len(&self) -> usize {
+        self.regions.len() * self.out_cells * self.out_channels
+    }
+}
+
+/// The whole network, packed for batch-1 inference.
+#[derive(Debug, Clone)]
+pub struct FastNet {
+    arch: Arch,
+    /// Per-value shift and scale when the network standardises its input.
+    standardize: Option<(Vec<f32>, Vec<f32>)>,
+    convs: Vec<FastConv>,
+    fc1: Affine,
+    out: Affine,
+    frame_len: usize,
+    map_len: usize,
+    softmax: bool,
+    format: WeightFormat,
+    kernel: Kernel,
+}
+
+/// Every intermediate of one forward pass, allocated once per [`FastNet`] shape.
+#[derive(Debug, Clone)]
+pub struct FastScratch {
+    /// The (standardised) frame.
+    input: Vec<f32>,
+    /// Output of conv1 and conv2.
+    acts: [Vec<f32>; 2],
+    /// conv3 output then the joints: FC1's input.
+    features: Vec<f32>,
+    /// One gathered column.
+    column: Vec<f32>,
+    hidden: Vec<f32>,
+}
+
+impl FastNet {
+    /// Packs the network of `plan` from its parameters; `param(name)` gives a parameter's
+    /// values flattened row-major (the shapes of [`Plan::params`]). `softmax` picks the
+    /// output function (object task) over sigmoid (properties).
+    pub fn new(
+        plan: &Plan,
+        param: impl Fn(&str) -> Result<Vec<f32>>,
+        softmax: bool,
+        format: WeightFormat,
+    ) -> Result<FastNet> {
+        let bad = |reason: String| ModelError::Architecture {
+            arch: plan.config.arch,
+            reason,
+        };
+        let sized = |name: &str, len: usize| -> Result<Vec<f32>> {
+            let v = param(name)?;
+            if v.len() != len {
+                return Err(bad(format!("{name} has {} values, expected {len}", v.len())));
+            }
+            Ok(v)
+        };
+        let standardize = if plan.config.standardize {
+            Some((
+                sized("input.shift", plan.frame_len)?,
+                sized("input.scale", plan.frame_len)?,
+            ))
+        } else {
+            None
+        };
+        let mut convs = Vec::with_capacity(plan.convs.len());
+        for (li, c) in plan.convs.iter().enumerate() {
+            let mut regions = Vec::with_capacity(c.regions.len());
+            let mut gather = Vec::new();
+            let ic = c.in_channels;
+            for r in &c.regions {
+                let name = format!("{}.{}", c.prefix(), r.name);
+                let taps = r.fh * r.fw;
+                let w = sized(&format!("{name}.weight"), c.out_channels * ic * taps)?;
+                let b = sized(&format!("{name}.bias"), c.out_channels)?;
+                // Candle's (out, in, fh, fw) -> column index (tap, in).
+                let k = taps * ic;
+                regions.push(Affine::build(
+                    c.out_channels,
+                    k,
+                    format,
+                    |o, kk| {
+                        let (t, i) = (kk / ic, kk % ic);
+                        w[(o * ic + i) * taps + t]
+                    },
+                    &b,
+                ));
+                for oy in 0..r.out_h {
+                    for ox in 0..r.out_w {
+                        for t in 0..taps {
+                            let (ky, kx) = (t / r.fw, t % r.fw);
+                            let cell = r.cells[(oy + ky) * r.in_w + ox + kx];
+                            for i in 0..ic {
+                                gather.push(match cell {
+                                    None => PAD,
+                                    Some((src, y, x)) => {
+                                        let (src, y, x) = (src as usize, y as usize, x as usize);
+                                        let idx = if li == 0 {
+                                            let p = &plan.input[src];
+                                            i * plan.plane_len + (p.row + y) * plan.map_cols + p.col + x
+                                        } else {
+                                            let prev = &plan.convs[li - 1];
+                                            let pr = &prev.regions[src];
+                                            ((src * prev.out_cells()) + y * pr.out_w + x) * ic + i
+                                        };
+                                        u32::try_from(idx).map_err(|_| {
+                                            bad("a gather index does not fit 32 bits".into())
+                                        })?
+                                    }
+                                });
+                            }
+                        }
+                    }
+                }
+            }
+            convs.push(FastConv {
+                regions,
+                out_cells: c.out_cells(),
+                out_channels: c.out_channels,
+                gather,
+            });
+        }
+        let (fc1_n, outputs, fin) = (plan.config.fc1, plan.config.outputs, plan.fc1_in());
+        let fc1 = Affine::from_rows(
+            &sized("fc1.weight", fc1_n * fin)?,
+            &sized("fc1.bias", fc1_n)?,
+            fc1_n,
+            fin,
+            format,
+        );
+        let out = Affine::from_rows(
+            &sized("out.weight", outputs * fc1_n)?,
+            &sized("out.bias", outputs)?,
+            outputs,
+            fc1_n,
+            format,
+        );
+        Ok(FastNet {
+            arch: plan.config.arch,
+            standardize,
+            convs,
+            fc1,
+            out,
+            frame_len: plan.frame_len,
+            map_len: plan.map_len,
+            softmax,
+            format,
+            kernel: Kernel::detect(),
+        })
+    }
+
+    /// The same network with another kernel (tests compare them).
+    pub fn with_kernel(mut self, kernel: Kernel) -> FastNet {
+        self.kernel = kernel;
+        self
+    }
+
+    pub fn kernel(&self) -> Kernel {
+        self.kernel
+    }
+    pub fn format(&self) -> WeightFormat {
+        self.format
+    }
+    pub fn frame_len(&self) -> usize {
+        self.frame_len
+    }
+    pub fn outputs(&self) -> usize {
+        self.out.outputs()
+    }
+    /// Bytes of packed weights of all layers.
+    pub fn weight_bytes(&self) -> usize {
+        self.convs
+            .iter()
+            .flat_map(|c| c.regions.iter())
+            .map(Affine::weight_bytes)
+            .sum::<usize>()
+            + self.fc1.weight_bytes()
+            + self.out.weight_bytes()
+    }
+
+    /// Buffers for [`FastNet::forward`].
+    pub fn scratch(&self) -> FastScratch {
+        let act = |i: usize| vec![0.0; self.convs.get(i).map_or(0, FastConv::out_len)];
+        FastScratch {
+            input: vec![0.0; self.frame_len],
+            acts: [act(0), act(1)],
+            features: vec![0.0; self.fc1.inputs()],
+            column: vec![
+                0.0;
+                self.convs
+                    .iter()
+                    .flat_map(|c| c.regions.iter())
+                    .map(Affine::inputs)
+                    .max()
+                    .unwrap_or(0)
+            ],
+            hidden: vec![0.0; self.fc1.outputs()],
+        }
+    }
+
+    /// Probabilities of one frame into `probs` (`outputs()` values): softmax or sigmoid.
+    /// Allocates nothing. `scratch` must come from [`FastNet::scratch`] of this network.
+    pub fn forward(&self, frame: &[f32], scratch: &mut FastScratch, probs: &mut [f32]) -> Result<()> {
+        if frame.len() != self.frame_len {
+            return Err(ModelError::FrameLen {
+                expected: self.frame_len,
+                got: frame.len(),
+            });
+        }
+        if probs.len() != self.out.outputs() || scratch.input.len() != self.frame_len {
+            return Err(ModelError::Architecture {
+                arch: self.arch,
+                reason: format!(
+                    "forward given {} outputs and a scratch for {} values; the net has {} and {}",
+                    probs.len(),
+                    scratch.input.len(),
+                    self.out.outputs(),
+                    self.frame_len
+                ),
+            });
+        }
+        let _span = tracing::trace_span!("forward_fast").entered();
+        let FastScratch {
+            input,
+            acts,
+            features,
+            column,
+            hidden,
+        } = scratch;
+        match &self.standardize {
+            Some((shift, scale)) => {
+                for ((d, &v), (&s, &k)) in input.iter_mut().zip(frame).zip(shift.iter().zip(scale)) {
+                    *d = (v - s) * k;
+                }
+            }
+            None => input.copy_from_slice(frame),
+        }
+        let [act1, act2] = acts;
+        let last = self.convs.len().saturating_sub(1);
+        for (li, conv) in self.convs.iter().enumerate() {
+            let (src, dst): (&[f32], &mut [f32]) = match li {
+                0 if li == last => (input, &mut features[..]),
+                0 => (input, act1),
+                1 if li == last => (act1, &mut features[..]),
+                1 => (act1, act2),
+                _ => (act2, &mut features[..]),
+            };
+            conv_layer(conv, src, dst, column, self.kernel);
+        }
+        let conv_len = self.convs.last().map_or(0, FastConv::out_len);
+        features[conv_len..].copy_from_slice(&input[self.map_len..]);
+        self.fc1.apply(features, hidden, true, self.kernel);
+        self.out.apply(hidden, probs, false, self.kernel);
+        if self.softmax {
+            let max = probs.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            let mut sum = 0.0;
+            for p in probs.iter_mut() {
+                *p = (*p - max).exp();
+                sum += *p;
+            }
+            for p in probs.iter_mut() {
+                *p /= sum;
+            }
+        } else {
+            for p in probs.iter_mut() {
+                *p = 1.0 / (1.0 + (-*p).exp());
+            }
+        }
+        Ok(())
+    }
+}
+
+/// One convolution layer: `src` is the previous layer's output (or the frame), `dst` this
+/// layer's `(region, cell, channel)` output.
+fn conv_layer(conv: &FastConv, src: &[f32], dst: &mut [f32], column: &mut [f32], kernel: Kernel) {
+    let oc = conv.out_channels;
+    let mut at = 0;
+    for (ri, region) in conv.regions.iter().enumerate() {
+        let k = region.inputs();
+        let col = &mut column[..k];
+        for cell in 0..conv.out_cells {
+            for (c, &i) in col.iter_mut().zip(&conv.gather[at..at + k]) {
+                *c = if i == PAD { 0.0 } else { src[i as usize] };
+            }
+            at += k;
+            let o = (ri * conv.out_cells + cell) * oc;
+            region.apply(col, &mut dst[o..o + oc], true, kernel);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn values(n: usize, seed: u32) -> Vec<f32> {
+        // A small LCG: deterministic values in [-1, 1).
+        let mut s = seed.wrapping_mul(2654435761).wrapping_add(1);
+        (0..n)
+            .map(|_| {
+                s = s.wrapping_mul(1664525).wrapping_add(1013904223);
+                (s >> 8) as f32 / (1u32 << 23) as f32 - 1.0
+            })
+            .collect()
+    }
+
+    /// Every kernel against the plain definition, on sizes around the panel and lane edges.
+    #[test]
+    fn affine_kernels_match_the_definition_on_odd_sizes() {
+        for &(n, k) in &[(1, 1), (7, 3), (8, 1), (9, 5), (14, 24), (63, 17), (64, 8), (65, 2), (130, 33), (256, 1360)] {
+            let w = values(n * k, n as u32 * 31 + k as u32);
+            let b = values(n, 7);
+            let x = values(k, 11);
+            let want: Vec<f32> = (0..n)
+                .map(|o| {
+                    b[o] + (0..k)
+                        .map(|i| w[o * k + i] as f64 * x[i] as f64)
+                        .sum::<f64>() as f32
+                })
+                .collect();
+            for format in [WeightFormat::F32, WeightFormat::Bf16] {
+                let a = Affine::from_rows(&w, &b, n, k, format);
+                for kernel in Kernel::available() {
+                    for relu in [false, true] {
+                        let mut got = vec![f32::NAN; n];
+                        a.apply(&x, &mut got, relu, kernel);
+                        // bf16 keeps 8 mantissa bits: a relative error of 2^-9 per weight.
+                        let tol = match format {
+                            WeightFormat::F32 => 1e-5 * k as f32,
+                            WeightFormat::Bf16 => 4e-3 * (k as f32).sqrt() + 1e-5 * k as f32,
+                        };
+                        for o in 0..n {
+                            let want = if relu { want[o].max(0.0) } else { want[o] };
+                            assert!(
+                                (got[o] - want).abs() <= tol,
+                                "{n}x{k} {format:?} {kernel:?} relu {relu} output {o}: {} vs {want}",
+                                got[o]
+                            );
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn bf16_rounds_to_nearest_even() {
+        assert_eq!(bf16_to_f32(bf16_bits(1.0)), 1.0);
+        assert_eq!(bf16_to_f32(bf16_bits(-2.5)), -2.5);
+        // 1 + 2^-8 is halfway between 1 and 1 + 2^-7: ties to even (1).
+        assert_eq!(bf16_to_f32(bf16_bits(1.0 + 1.0 / 256.0)), 1.0);
+        assert_eq!(bf16_to_f32(bf16_bits(1.0 + 3.0 / 256.0)), 1.0 + 4.0 / 256.0);
+        assert!(bf16_to_f32(bf16_bits(f32::NAN)).is_nan());
+        assert_eq!(bf16_to_f32(bf16_bits(f32::INFINITY)), f32::INFINITY);
+    }
+}
