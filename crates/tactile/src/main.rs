@@ -1,11 +1,14 @@
 //! `tactile`: the command-line entry point. It parses arguments and wires the pure crates
 //! (layout, driver, bag, ...) together; the work happens in those crates.
 
+mod alloc_count;
 mod cmd;
 
-/// candle allocates per operation; mimalloc about doubles training and inference speed.
+/// candle allocates per operation; mimalloc about doubles training and inference speed. The
+/// counting wrapper lets `tactile bench` report allocations per frame.
 #[global_allocator]
-static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+static GLOBAL: alloc_count::Counting<mimalloc::MiMalloc> =
+    alloc_count::Counting::new(mimalloc::MiMalloc);
 
 use std::process::ExitCode;
 
@@ -56,6 +59,8 @@ enum Command {
     Record(cmd::record::Args),
     /// One-command demo: the node, a bundled recording and the predictions, over loopback.
     Demo(cmd::demo::Args),
+    /// Speed figures: forward latency, throughput, decode, training, the daemon (docs/performance.md).
+    Bench(cmd::bench::Args),
 }
 
 fn main() -> ExitCode {
@@ -84,6 +89,7 @@ fn main() -> ExitCode {
         Command::Echo(args) => cmd::echo::run(args),
         Command::Record(args) => cmd::record::run(args),
         Command::Demo(args) => cmd::demo::run(args),
+        Command::Bench(args) => cmd::bench::run(args),
     };
     match result {
         Ok(code) => code,
