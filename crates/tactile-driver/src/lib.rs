@@ -16,6 +16,7 @@
 //! and lists the missing patches in [`HandFrame::missing_patches`].
 
 mod error;
+mod health;
 mod stats;
 
 use std::collections::HashMap;
@@ -28,6 +29,7 @@ use tactile_msgs::xela_server_ros2::msg::SensStream;
 use tactile_msgs::RosMessage;
 
 pub use error::{DriverError, Input, Reason, Result};
+pub use health::{DeadPatch, Health, HealthConfig, Stamp, DEFAULT_DEAD_AFTER_FRAMES};
 pub use stats::DriverStats;
 
 /// Joint states older than this (relative to the tactile message) are not paired.
@@ -62,6 +64,8 @@ pub struct DriverConfig {
     pub unknown_joints: UnknownJointPolicy,
     /// Bounds on lengths read from the wire.
     pub limits: Limits,
+    /// When a frozen or all-zero patch counts as dead.
+    pub health: HealthConfig,
 }
 
 impl Default for DriverConfig {
@@ -71,6 +75,7 @@ impl Default for DriverConfig {
             missing_patch: MissingPatchPolicy::default(),
             unknown_joints: UnknownJointPolicy::default(),
             limits: Limits::default(),
+            health: HealthConfig::default(),
         }
     }
 }
@@ -116,6 +121,7 @@ pub struct Driver {
     /// Per-taxel-axis baseline in raw counts, when the layout asks for a tare.
     tare: Option<Vec<f32>>,
     stats: DriverStats,
+    health: Health,
     /// Scratch: which patches the current message filled.
     seen: Vec<bool>,
     /// Scratch: which joint slots the current message filled.
@@ -140,6 +146,7 @@ impl Driver {
             .collect();
         let patches = layout.patches().len();
         let joints = layout.joints().len();
+        let health = Health::new(patches, config.health);
         Ok(Driver {
             config,
             joint_slots,
@@ -147,6 +154,7 @@ impl Driver {
             joint: None,
             tare: None,
             stats: DriverStats::new(&layout),
+            health,
             seen: vec![false; patches],
             joint_seen: vec![false; joints],
             joint_scratch: vec![0.0; joints],
@@ -164,6 +172,16 @@ impl Driver {
 
     pub fn stats(&self) -> &DriverStats {
         &self.stats
+    }
+
+    /// Dead patches and stamps that went backwards (see [`Health`]).
+    pub fn health(&self) -> &Health {
+        &self.health
+    }
+
+    /// Receive (or log) time of the newest accepted joint state.
+    pub fn joint_stamp_ns(&self) -> Option<u64> {
+        self.joint.as_ref().map(|j| j.stamp_ns)
     }
 
     /// Sets the per-taxel baseline (raw counts, one per hand-map value) used when the layout
@@ -272,6 +290,7 @@ impl Driver {
             });
         }
         self.stats.joints_out_of_range += out_of_range;
+        self.health.observe_joints(stamp_ns, &msg);
         match &mut self.joint {
             Some(sample) => {
                 sample.stamp_ns = stamp_ns;
@@ -333,6 +352,13 @@ impl Driver {
                 out.data[cell] = f32::from(taxel.x);
                 out.data[plane + cell] = f32::from(taxel.y);
                 out.data[2 * plane + cell] = f32::from(taxel.z);
+            }
+        }
+
+        self.health.observe_tactile(stamp_ns, &msg);
+        for sensor in &msg.sensors {
+            if let Some(p) = layout.patch_for_sensor_pos(sensor.sensor_pos) {
+                self.health.observe_patch(p, &sensor.taxels);
             }
         }
 

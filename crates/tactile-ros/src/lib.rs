@@ -20,8 +20,10 @@ pub mod config;
 pub mod dds;
 pub mod demo;
 pub mod echo;
+pub mod health;
 pub mod node;
 pub mod record;
+pub mod reload;
 pub mod replay;
 mod stats;
 

@@ -30,6 +30,7 @@ use tactile_msgs::vision_msgs::msg::{Classification, ObjectHypothesis};
 
 use crate::config::{find_model, models_dir, NodeConfig};
 use crate::dds::{self, Shutdown};
+use crate::reload;
 use crate::stats::{Latencies, Summary};
 use crate::{Result, RosError};
 
@@ -273,6 +274,8 @@ struct InferShared {
 
 struct Inference {
     models: Models,
+    /// Models loaded by a hot reload, swapped in between two frames.
+    reload: Arc<crate::reload::ModelReload>,
     outputs: Outputs,
     layout_name: String,
     layout_hash: String,
@@ -286,8 +289,11 @@ fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
 }
 
 impl Inference {
-    fn run(self, queue: Arc<FrameQueue>) {
+    fn run(mut self, queue: Arc<FrameQueue>) {
         while let Some(job) = queue.pop() {
+            if let Some(models) = self.reload.take() {
+                self.models = models;
+            }
             let _span = tracing::debug_span!("frame", stamp_ns = job.frame.stamp_ns).entered();
             match self.infer(&job) {
                 Ok(latency_ns) => {
@@ -460,6 +466,7 @@ pub async fn run(
     let layout = Arc::new(Layout::load(&config.layout)?);
     let preset = layout.preset(&config.preset)?.clone();
     let models = Models::load(&config, &layout)?;
+    let reload = crate::reload::ModelReload::new(&config, layout.clone(), &models);
     let driver_config = DriverConfig {
         max_joint_age_ns: (config.max_joint_age_ms.max(0.0) * 1e6) as u64,
         missing_patch: config.missing_patch,
@@ -487,7 +494,12 @@ pub async fn run(
             // time is refused rather than silently ignored.
             let declared: BTreeMap<&'static str, ros2_client::parameters::ParameterValue> =
                 config.parameters().into_iter().collect();
+            // Except the model files: a new one is loaded, checked and swapped in.
+            let reload = reload.clone();
             Box::new(move |name: &str, value| match declared.get(name) {
+                _ if reload::MODEL_PARAMETERS.contains(&name) => reload
+                    .validate_parameter(name, value)
+                    .unwrap_or(Ok(())),
                 Some(v) if v == value => Ok(()),
                 Some(_) => Err(format!(
                     "{name}: tactile reads its parameters at start; restart the node to change it"
@@ -583,6 +595,7 @@ pub async fn run(
     let shared = Arc::new(Mutex::new(InferShared::default()));
     let inference = Inference {
         models,
+        reload: reload.clone(),
         outputs,
         layout_name: layout.name().to_string(),
         layout_hash: layout.hash().to_string(),
@@ -628,8 +641,20 @@ pub async fn run(
     let mut js = Box::pin(joint_reader.as_async_stream());
     let mut frame = HandFrame::zeros(&layout);
     let mut read_errors = 0u64;
+    let mut health = crate::health::HealthDiagnostics::new(
+        layout.patches().iter().map(|p| p.name.clone()).collect(),
+        joint_topic.clone(),
+        driver.config().max_joint_age_ns,
+    );
+    let mut hangup = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::hangup())
+        .map_err(|e| RosError::io("SIGHUP handler", e))?;
     loop {
         tokio::select! {
+            _ = hangup.recv() => {
+                // Load and check off the receive task; the inference thread swaps.
+                let reload = reload.clone();
+                tokio::task::spawn_blocking(move || reload.reload_files());
+            }
             r = ts.next() => match r {
                 Some(Ok(sample)) => {
                     let received = Instant::now();
@@ -661,7 +686,9 @@ pub async fn run(
             },
             _ = diag_tick.tick() => {
                 let published = status.published.load(Ordering::SeqCst);
-                let msg = diag.make(driver.stats(), queue.dropped(), published, read_errors, &shared);
+                let mut msg = diag.make(driver.stats(), queue.dropped(), published, read_errors, &shared);
+                health.annotate(&mut msg, &driver, dds::wall_ns());
+                reload.annotate(&mut msg);
                 if let Err(e) = diagnostics.publish(msg) {
                     tracing::warn!("diagnostics publish failed: {e:?}");
                 }

@@ -1,0 +1,71 @@
+rosbag2_bagfile_information:
+  version: 9
+  storage_identifier: mcap
+  duration:
+    nanoseconds: 2999288079
+  starting_time:
+    nanoseconds_since_epoch: 1700002007506865358
+  message_count: 391
+  topics_with_message_count:
+  - topic_metadata:
+      name: /xServTopic
+      type: xela_server_ros2/msg/SensStream
+      serialization_format: cdr
+      offered_qos_profiles:
+      - history: keep_last
+        depth: 10
+        reliability: best_effort
+        durability: volatile
+        deadline:
+          sec: 9223372036
+          nsec: 854775807
+        lifespan:
+          sec: 9223372036
+          nsec: 854775807
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 9223372036
+          nsec: 854775807
+        avoid_ros_namespace_conventions: false
+      type_description_hash: ''
+    message_count: 91
+  - topic_metadata:
+      name: /joint_states
+      type: sensor_msgs/msg/JointState
+      serialization_format: cdr
+      offered_qos_profiles:
+      - history: keep_last
+        depth: 10
+        reliability: reliable
+        durability: volatile
+        deadline:
+          sec: 9223372036
+          nsec: 854775807
+        lifespan:
+          sec: 9223372036
+          nsec: 854775807
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 9223372036
+          nsec: 854775807
+        avoid_ros_namespace_conventions: false
+      type_description_hash: ''
+    message_count: 300
+  compression_format: ''
+  compression_mode: ''
+  relative_file_paths:
+  - bowl_00_0.mcap
+  files:
+  - path: bowl_00_0.mcap
+    starting_time:
+      nanoseconds_since_epoch: 1700002007506865358
+    duration:
+      nanoseconds: 2999288079
+    message_count: 391
+  custom_data:
+    generator: tactile sim 0.1.0 (synthetic data, not a recording)
+    object: bowl
+    seed: '1'
+    synthetic: 'true'
+    task: object
+  ros_distro: ''
