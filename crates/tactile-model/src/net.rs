@@ -210,8 +210,9 @@ impl MorphConv {
     }
 }
 
-impl Module for MorphConv {
-    fn forward(&self, xs: &Tensor) -> candle_core::Result<Tensor> {
+impl MorphConv {
+    /// The layer before its ReLU: `(regions, batch * cells, channels)`.
+    pub fn pre_activation(&self, xs: &Tensor) -> candle_core::Result<Tensor> {
         let (rows, batch) = self.rows(xs)?;
         let idx = self.indices(batch)?;
         let cols = rows.index_select(&idx, 0)?.reshape((
@@ -223,7 +224,13 @@ impl Module for MorphConv {
             Some((w, b)) => (w.clone(), b.clone()),
             None => self.stack()?,
         };
-        cols.matmul(&w)?.broadcast_add(&b)?.relu()
+        cols.matmul(&w)?.broadcast_add(&b)
+    }
+}
+
+impl Module for MorphConv {
+    fn forward(&self, xs: &Tensor) -> candle_core::Result<Tensor> {
+        self.pre_activation(xs)?.relu()
     }
 }
 
@@ -297,31 +304,63 @@ impl MsCnn {
 
     /// Conv features and joints, `(batch, fc1_in)`.
     pub fn features(&self, xs: &Tensor) -> candle_core::Result<Tensor> {
-        let (batch, len) = xs.dims2()?;
+        let batch = xs.dims2()?.0;
+        let xs = self.standardized(xs)?;
+        let mut h = xs.clone();
+        for c in &self.convs {
+            h = c.forward(&h)?;
+        }
+        let h = sample_major(&h, batch)?;
+        let h = if self.frozen { h.detach() } else { h };
+        let joints = xs.narrow(1, self.map_len, self.joints)?;
+        Tensor::cat(&[&h, &joints], 1)
+    }
+
+    /// The input after the optional standardisation, checked for its length.
+    fn standardized(&self, xs: &Tensor) -> candle_core::Result<Tensor> {
+        let (_, len) = xs.dims2()?;
         if len != self.frame_len {
             candle_core::bail!(
                 "frames have {len} values, the network takes {}",
                 self.frame_len
             );
         }
-        let xs = match &self.input {
-            Some((shift, scale)) => xs.broadcast_sub(shift)?.broadcast_mul(scale)?,
-            None => xs.clone(),
-        };
-        let mut h = xs.clone();
-        for c in &self.convs {
-            h = c.forward(&h)?;
+        match &self.input {
+            Some((shift, scale)) => xs.broadcast_sub(shift)?.broadcast_mul(scale),
+            None => Ok(xs.clone()),
         }
-        let (r, n, ch) = h.dims3()?;
-        let cells = n / batch.max(1);
-        let h = h
-            .reshape((r, batch, cells * ch))?
-            .transpose(0, 1)?
-            .contiguous()?
-            .reshape((batch, r * cells * ch))?;
-        let h = if self.frozen { h.detach() } else { h };
-        let joints = xs.narrow(1, self.map_len, self.joints)?;
-        Tensor::cat(&[&h, &joints], 1)
+    }
+
+    /// First half of the forward pass, for gradient-based explanations (Grad-CAM++): the last
+    /// convolution layer's activations `(regions, batch * cells, channels)` of frames `xs`
+    /// `(batch, frame_len)`. `activation` stands for every ReLU (guided backpropagation
+    /// changes its backward pass). Nothing is detached, even for constant weights, so
+    /// gradients reach `xs` when it is a variable.
+    pub fn last_conv_activations(
+        &self,
+        xs: &Tensor,
+        activation: &dyn Fn(&Tensor) -> candle_core::Result<Tensor>,
+    ) -> candle_core::Result<Tensor> {
+        let mut h = self.standardized(xs)?;
+        for c in &self.convs {
+            h = activation(&c.pre_activation(&h)?)?;
+        }
+        Ok(h)
+    }
+
+    /// Second half: logits from last-conv activations (as [`MsCnn::last_conv_activations`]
+    /// gives them) and the frames they came from (for the joints).
+    pub fn logits_from_last_conv(
+        &self,
+        activations: &Tensor,
+        xs: &Tensor,
+        activation: &dyn Fn(&Tensor) -> candle_core::Result<Tensor>,
+    ) -> candle_core::Result<Tensor> {
+        let batch = xs.dims2()?.0;
+        let h = sample_major(activations, batch)?;
+        let joints = self.standardized(xs)?.narrow(1, self.map_len, self.joints)?;
+        let h = activation(&self.fc1.forward(&Tensor::cat(&[&h, &joints], 1)?)?)?;
+        self.out.forward(&h)
     }
 
     /// Softmax or sigmoid of the logits.
@@ -340,6 +379,17 @@ impl Module for MsCnn {
         let h = self.fc1.forward(&self.features(xs)?)?.relu()?;
         self.out.forward(&h)
     }
+}
+
+/// Region-major conv activations `(regions, batch * cells, channels)` as FC1 reads them,
+/// `(batch, regions * cells * channels)`.
+fn sample_major(h: &Tensor, batch: usize) -> candle_core::Result<Tensor> {
+    let (r, n, ch) = h.dims3()?;
+    let cells = n / batch.max(1);
+    h.reshape((r, batch, cells * ch))?
+        .transpose(0, 1)?
+        .contiguous()?
+        .reshape((batch, r * cells * ch))
 }
 
 /// Seeded initial values of the parameters `keep` selects: weights from a normal of std
@@ -474,6 +524,47 @@ mod tests {
                     .unwrap();
                 assert!(diff < 1e-4, "{arch} {}: {diff}", r.name);
             }
+        }
+    }
+
+    /// The two halves Grad-CAM++ uses give the same logits as the forward pass, and
+    /// gradients reach the input through constant (loaded) weights.
+    #[test]
+    fn split_forward_matches_forward_and_reaches_the_input() {
+        let layout = Layout::default_layout().unwrap();
+        let dev = Device::Cpu;
+        for arch in [Arch::I, Arch::IV, Arch::VI] {
+            let plan = Plan::generate(&NetConfig::new(arch, 5), &layout).unwrap();
+            let vm = init_varmap(&plan, 2, &dev, |_| true).unwrap();
+            let tensors = vm
+                .data()
+                .lock()
+                .unwrap()
+                .iter()
+                .map(|(k, v)| (k.clone(), v.as_tensor().detach()))
+                .collect();
+            let net = MsCnn::new(&plan, const_builder(tensors, &dev)).unwrap();
+            let x = candle_core::Var::from_tensor(
+                &Tensor::rand(0f32, 1f32, (3, plan.frame_len), &dev).unwrap(),
+            )
+            .unwrap();
+            let relu = |t: &Tensor| t.relu();
+            let a = net.last_conv_activations(x.as_tensor(), &relu).unwrap();
+            let split = net.logits_from_last_conv(&a, x.as_tensor(), &relu).unwrap();
+            let whole = net.forward(x.as_tensor()).unwrap();
+            let diff = (split.clone() - whole)
+                .unwrap()
+                .abs()
+                .unwrap()
+                .max_all()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap();
+            assert!(diff < 1e-5, "{arch}: {diff}");
+            let grads = split.sum_all().unwrap().backward().unwrap();
+            let g = grads.get(x.as_tensor()).expect("a gradient for the input");
+            let norm = g.abs().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap();
+            assert!(norm > 0.0, "{arch}: zero input gradient");
         }
     }
 
