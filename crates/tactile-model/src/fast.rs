@@ -201,14 +201,75 @@ impl Affine {
 
     /// `out = b + W x`, then ReLU if `relu`. `x.len()` must be `k`, `out.len()` `n`.
     pub fn apply(&self, x: &[f32], out: &mut [f32], relu: bool, kernel: Kernel) {
+        assert!(x.len() == self.k, "affine map of {} inputs given {}", self.k, x.len());
+        self.apply_segments(x, &[0], self.k, out, relu, kernel);
+    }
+
+    /// `out = b + W x` where `x` is `segments.len()` pieces of `len` values,
+    /// `src[s..s + len]` for each entry `s` of `segments`, or zeros for [`PAD`] (skipped):
+    /// a convolution's receptive field read in place, one piece per filter tap.
+    fn apply_segments(
+        &self,
+        src: &[f32],
+        segments: &[u32],
+        len: usize,
+        out: &mut [f32],
+        relu: bool,
+        kernel: Kernel,
+    ) {
         assert!(
-            x.len() == self.k && out.len() == self.n,
+            segments.len() * len == self.k && out.len() == self.n,
+            "affine map of {} -> {} given {} x {len} -> {}",
+            self.k,
+            self.n,
+            segments.len(),
+            out.len()
+        );
+        let x = Segments {
+            src,
+            starts: segments,
+            len,
+            blocks: segments.len(),
+            sparse: false,
+        };
+        self.apply_input(&x, out, relu, kernel);
+    }
+
+    /// `out = b + W x` reading only the non-zero entries of `x` (FC1 after ReLU features):
+    /// `nonzero` is a buffer of at least `k` entries for their indices.
+    pub fn apply_nonzero(
+        &self,
+        x: &[f32],
+        nonzero: &mut [u32],
+        out: &mut [f32],
+        relu: bool,
+        kernel: Kernel,
+    ) {
+        assert!(
+            x.len() == self.k && nonzero.len() >= self.k && out.len() == self.n,
             "affine map of {} -> {} given {} -> {}",
             self.k,
             self.n,
             x.len(),
             out.len()
         );
+        // Branch-free compaction: always write, advance only past a non-zero.
+        let mut count = 0;
+        for (i, &v) in x.iter().enumerate() {
+            nonzero[count] = i as u32;
+            count += usize::from(v != 0.0);
+        }
+        let x = Segments {
+            src: x,
+            starts: &nonzero[..count],
+            len: 1,
+            blocks: self.k,
+            sparse: true,
+        };
+        self.apply_input(&x, out, relu, kernel);
+    }
+
+    fn apply_input(&self, x: &Segments, out: &mut [f32], relu: bool, kernel: Kernel) {
         let mut offset = 0;
         let mut bias_at = 0;
         for &(start, width) in &self.panels {
@@ -285,15 +346,41 @@ impl PackedWeight for u16 {
     }
 }
 
+/// The input of an affine map, `blocks * len` values: block `b` is `len` values of `src`
+/// multiplied by the weights of inputs `b * len .. (b + 1) * len`.
+///
+/// Dense (`sparse == false`): block `i` starts at `src[starts[i]]`, or is zeros for [`PAD`].
+/// Sparse: `len == 1` and only blocks `starts[..]` are non-zero, each at `src[block]`.
+struct Segments<'a> {
+    src: &'a [f32],
+    starts: &'a [u32],
+    len: usize,
+    blocks: usize,
+    sparse: bool,
+}
+
+impl<'a> Segments<'a> {
+    /// `(block, values)` of the non-zero blocks, in increasing block order; every block is
+    /// `< self.blocks` and every slice `self.len` long.
+    #[inline(always)]
+    fn pieces(&self) -> impl Iterator<Item = (usize, &'a [f32])> + '_ {
+        let (src, len, blocks, sparse) = (self.src, self.len, self.blocks, self.sparse);
+        self.starts.iter().enumerate().filter_map(move |(i, &s)| {
+            let block = if sparse { s as usize } else { i };
+            (s != PAD && block < blocks).then(|| (block, &src[s as usize..s as usize + len]))
+        })
+    }
+}
+
 /// One panel: `dst[j] = bias[j] + sum_i x[i] * w[i * width + j]` for `j < dst.len()`, where
-/// `width = bias.len()` (a multiple of [`LANES`], at most [`PANEL`]) and
-/// `w.len() == x.len() * width`.
-fn panel<W: AvxLoad>(kernel: Kernel, w: &[W], x: &[f32], bias: &[f32], dst: &mut [f32], relu: bool) {
+/// `width = bias.len()` (a multiple of [`LANES`], at most [`PANEL`]), `x` is the
+/// concatenation of the pieces (zeros for padding) and `w.len() == x.len() * width`.
+fn panel<W: AvxLoad>(kernel: Kernel, w: &[W], x: &Segments, bias: &[f32], dst: &mut [f32], relu: bool) {
     let width = bias.len();
     assert!(
         width % LANES == 0
             && (LANES..=PANEL).contains(&width)
-            && w.len() == x.len() * width
+            && w.len() == x.blocks * x.len * width
             && dst.len() <= width,
         "panel shape"
     );
@@ -306,13 +393,17 @@ fn panel<W: AvxLoad>(kernel: Kernel, w: &[W], x: &[f32], bias: &[f32], dst: &mut
     }
 }
 
-fn panel_portable<W: PackedWeight>(w: &[W], x: &[f32], bias: &[f32], dst: &mut [f32], relu: bool) {
+fn panel_portable<W: PackedWeight>(w: &[W], x: &Segments, bias: &[f32], dst: &mut [f32], relu: bool) {
     let width = bias.len();
     let mut acc = [0f32; PANEL];
     acc[..width].copy_from_slice(bias);
-    for (&xv, row) in x.iter().zip(w.chunks_exact(width)) {
-        for (a, &wv) in acc[..width].iter_mut().zip(row) {
-            *a += xv * wv.widen();
+    let block_len = x.len * width;
+    for (block, piece) in x.pieces() {
+        let rows = &w[block * block_len..(block + 1) * block_len];
+        for (&xv, row) in piece.iter().zip(rows.chunks_exact(width)) {
+            for (a, &wv) in acc[..width].iter_mut().zip(row) {
+                *a += xv * wv.widen();
+            }
         }
     }
     for (d, &a) in dst.iter_mut().zip(&acc) {
@@ -340,7 +431,7 @@ mod avx2 {
     //! at most 8) stay in registers while the weights stream past once.
     use std::arch::x86_64::*;
 
-    use super::{AvxLoad, LANES, PANEL};
+    use super::{AvxLoad, Segments, LANES, PANEL};
 
     impl AvxLoad for f32 {
         #[inline(always)]
@@ -359,11 +450,12 @@ mod avx2 {
 
     /// # Safety
     /// The CPU has AVX2 and FMA; `bias.len()` is a multiple of 8 in `8..=64`,
-    /// `w.len() == x.len() * bias.len()`, `dst.len() <= bias.len()` (checked by the caller).
+    /// `w.len() == pieces * piece length * bias.len()`, `dst.len() <= bias.len()` (checked
+    /// by the caller).
     #[target_feature(enable = "avx2,fma")]
     pub(super) unsafe fn panel<W: AvxLoad>(
         w: &[W],
-        x: &[f32],
+        x: &Segments,
         bias: &[f32],
         dst: &mut [f32],
         relu: bool,
@@ -385,7 +477,7 @@ mod avx2 {
     #[target_feature(enable = "avx2,fma")]
     unsafe fn panel_n<W: AvxLoad, const NV: usize>(
         w: &[W],
-        x: &[f32],
+        x: &Segments,
         bias: &[f32],
         dst: &mut [f32],
         relu: bool,
@@ -396,26 +488,32 @@ mod avx2 {
         for (v, a) in acc.iter_mut().enumerate() {
             *a = _mm256_loadu_ps(bias.as_ptr().add(v * LANES));
         }
-        let mut p = w.as_ptr();
-        let mut rest = x;
-        if NV <= 4 {
-            while let [x0, x1, tail @ ..] = rest {
-                let b0 = _mm256_set1_ps(*x0);
-                let b1 = _mm256_set1_ps(*x1);
-                for v in 0..NV {
-                    acc[v] = _mm256_fmadd_ps(b0, W::load8(p.add(v * LANES)), acc[v]);
-                    acc2[v] = _mm256_fmadd_ps(b1, W::load8(p.add(width + v * LANES)), acc2[v]);
+        // `w` holds `x.len * width` weights per block, `x.blocks` blocks (the caller
+        // checked the length), and every block `pieces` yields is `< x.blocks`, each piece
+        // `x.len` long: `p` stays inside the block's weights.
+        let block_len = x.len * width;
+        for (block, mut rest) in x.pieces() {
+            let mut p = w.as_ptr().add(block * block_len);
+            if NV <= 4 {
+                while let [x0, x1, tail @ ..] = rest {
+                    let b0 = _mm256_set1_ps(*x0);
+                    let b1 = _mm256_set1_ps(*x1);
+                    for v in 0..NV {
+                        acc[v] = _mm256_fmadd_ps(b0, W::load8(p.add(v * LANES)), acc[v]);
+                        acc2[v] =
+                            _mm256_fmadd_ps(b1, W::load8(p.add(width + v * LANES)), acc2[v]);
+                    }
+                    p = p.add(2 * width);
+                    rest = tail;
                 }
-                p = p.add(2 * width);
-                rest = tail;
             }
-        }
-        for &xv in rest {
-            let b = _mm256_set1_ps(xv);
-            for v in 0..NV {
-                acc[v] = _mm256_fmadd_ps(b, W::load8(p.add(v * LANES)), acc[v]);
+            for &xv in rest {
+                let b = _mm256_set1_ps(xv);
+                for v in 0..NV {
+                    acc[v] = _mm256_fmadd_ps(b, W::load8(p.add(v * LANES)), acc[v]);
+                }
+                p = p.add(width);
             }
-            p = p.add(width);
         }
         let mut out = [0f32; PANEL];
         let zero = _mm256_setzero_ps();
@@ -438,9 +536,12 @@ struct FastConv {
     /// Output cells per region.
     out_cells: usize,
     out_channels: usize,
-    /// Per region, per output cell, `k` source indices into the layer's input buffer
-    /// (`PAD`: zero padding), concatenated over regions.
-    gather: Vec<u32>,
+    /// Values per cell of the layer's input (its input channels).
+    in_channels: usize,
+    /// Per region, per output cell, per filter tap: where the tap's `in_channels` values
+    /// start in the layer's channel-last input (`PAD`: zero padding), concatenated over
+    /// regions.
+    taps: Vec<u32>,
 }
 
 impl FastConv {
@@ -460,6 +561,8 @@ pub struct FastNet {
     out: Affine,
     frame_len: usize,
     map_len: usize,
+    plane_len: usize,
+    map_channels: usize,
     softmax: bool,
     format: WeightFormat,
     kernel: Kernel,
@@ -470,13 +573,15 @@ pub struct FastNet {
 pub struct FastScratch {
     /// The (standardised) frame.
     input: Vec<f32>,
+    /// Its hand map channel-last, `(cell, channel)`: conv1's input.
+    map: Vec<f32>,
     /// Output of conv1 and conv2.
     acts: [Vec<f32>; 2],
     /// conv3 output then the joints: FC1's input.
     features: Vec<f32>,
-    /// One gathered column.
-    column: Vec<f32>,
     hidden: Vec<f32>,
+    /// Indices of FC1's non-zero inputs.
+    nonzero: Vec<u32>,
 }
 
 impl FastNet {
@@ -511,8 +616,20 @@ impl FastNet {
         let mut convs = Vec::with_capacity(plan.convs.len());
         for (li, c) in plan.convs.iter().enumerate() {
             let mut regions = Vec::with_capacity(c.regions.len());
-            let mut gather = Vec::new();
+            let mut tap_starts = Vec::new();
             let ic = c.in_channels;
+            // Values of the layer's channel-last input.
+            let in_len = if li == 0 {
+                plan.plane_len * plan.map_channels
+            } else {
+                plan.convs[li - 1].out_len()
+            };
+            if li == 0 && ic != plan.map_channels {
+                return Err(bad(format!(
+                    "conv1 takes {ic} channels, the hand map has {}",
+                    plan.map_channels
+                )));
+            }
             for r in &c.regions {
                 let name = format!("{}.{}", c.prefix(), r.name);
                 let taps = r.fh * r.fw;
@@ -535,25 +652,32 @@ impl FastNet {
                         for t in 0..taps {
                             let (ky, kx) = (t / r.fw, t % r.fw);
                             let cell = r.cells[(oy + ky) * r.in_w + ox + kx];
-                            for i in 0..ic {
-                                gather.push(match cell {
-                                    None => PAD,
-                                    Some((src, y, x)) => {
-                                        let (src, y, x) = (src as usize, y as usize, x as usize);
-                                        let idx = if li == 0 {
-                                            let p = &plan.input[src];
-                                            i * plan.plane_len + (p.row + y) * plan.map_cols + p.col + x
-                                        } else {
-                                            let prev = &plan.convs[li - 1];
-                                            let pr = &prev.regions[src];
-                                            ((src * prev.out_cells()) + y * pr.out_w + x) * ic + i
-                                        };
-                                        u32::try_from(idx).map_err(|_| {
-                                            bad("a gather index does not fit 32 bits".into())
-                                        })?
+                            tap_starts.push(match cell {
+                                None => PAD,
+                                Some((src, y, x)) => {
+                                    let (src, y, x) = (src as usize, y as usize, x as usize);
+                                    // The input cell, channel-last.
+                                    let cell = if li == 0 {
+                                        let p = &plan.input[src];
+                                        (p.row + y) * plan.map_cols + p.col + x
+                                    } else {
+                                        let prev = &plan.convs[li - 1];
+                                        src * prev.out_cells() + y * prev.regions[src].out_w + x
+                                    };
+                                    let start = cell * ic;
+                                    if start + ic > in_len {
+                                        return Err(bad(format!(
+                                            "conv{} {}: a tap reads past the input",
+                                            li + 1,
+                                            r.name
+                                        )));
                                     }
-                                });
-                            }
+                                    u32::try_from(start)
+                                        .ok()
+                                        .filter(|&s| s != PAD)
+                                        .ok_or_else(|| bad("an input offset does not fit 32 bits".into()))?
+                                }
+                            });
                         }
                     }
                 }
@@ -562,7 +686,8 @@ impl FastNet {
                 regions,
                 out_cells: c.out_cells(),
                 out_channels: c.out_channels,
-                gather,
+                in_channels: ic,
+                taps: tap_starts,
             });
         }
         let (fc1_n, outputs, fin) = (plan.config.fc1, plan.config.outputs, plan.fc1_in());
@@ -588,6 +713,8 @@ impl FastNet {
             out,
             frame_len: plan.frame_len,
             map_len: plan.map_len,
+            plane_len: plan.plane_len,
+            map_channels: plan.map_channels,
             softmax,
             format,
             kernel: Kernel::detect(),
@@ -629,17 +756,10 @@ impl FastNet {
         FastScratch {
             input: vec![0.0; self.frame_len],
             acts: [act(0), act(1)],
+            map: vec![0.0; self.plane_len * self.map_channels],
             features: vec![0.0; self.fc1.inputs()],
-            column: vec![
-                0.0;
-                self.convs
-                    .iter()
-                    .flat_map(|c| c.regions.iter())
-                    .map(Affine::inputs)
-                    .max()
-                    .unwrap_or(0)
-            ],
             hidden: vec![0.0; self.fc1.outputs()],
+            nonzero: vec![0; self.fc1.inputs().max(self.out.inputs())],
         }
     }
 
@@ -667,10 +787,11 @@ impl FastNet {
         let _span = tracing::trace_span!("forward_fast").entered();
         let FastScratch {
             input,
+            map,
             acts,
             features,
-            column,
             hidden,
+            nonzero,
         } = scratch;
         match &self.standardize {
             Some((shift, scale)) => {
@@ -680,22 +801,29 @@ impl FastNet {
             }
             None => input.copy_from_slice(frame),
         }
+        // Channel-major hand map -> channel-last.
+        let chans = self.map_channels;
+        for (c, plane) in input[..self.map_len].chunks_exact(self.plane_len).enumerate() {
+            for (cell, &v) in plane.iter().enumerate() {
+                map[cell * chans + c] = v;
+            }
+        }
         let [act1, act2] = acts;
         let last = self.convs.len().saturating_sub(1);
         for (li, conv) in self.convs.iter().enumerate() {
             let (src, dst): (&[f32], &mut [f32]) = match li {
-                0 if li == last => (input, &mut features[..]),
-                0 => (input, act1),
+                0 if li == last => (map, &mut features[..]),
+                0 => (map, act1),
                 1 if li == last => (act1, &mut features[..]),
                 1 => (act1, act2),
                 _ => (act2, &mut features[..]),
             };
-            conv_layer(conv, src, dst, column, self.kernel);
+            conv_layer(conv, src, dst, self.kernel);
         }
         let conv_len = self.convs.last().map_or(0, FastConv::out_len);
         features[conv_len..].copy_from_slice(&input[self.map_len..]);
-        self.fc1.apply(features, hidden, true, self.kernel);
-        self.out.apply(hidden, probs, false, self.kernel);
+        self.fc1.apply_nonzero(features, nonzero, hidden, true, self.kernel);
+        self.out.apply_nonzero(hidden, nonzero, probs, false, self.kernel);
         if self.softmax {
             let max = probs.iter().copied().fold(f32::NEG_INFINITY, f32::max);
             let mut sum = 0.0;
@@ -717,19 +845,17 @@ impl FastNet {
 
 /// One convolution layer: `src` is the previous layer's output (or the frame), `dst` this
 /// layer's `(region, cell, channel)` output.
-fn conv_layer(conv: &FastConv, src: &[f32], dst: &mut [f32], column: &mut [f32], kernel: Kernel) {
+fn conv_layer(conv: &FastConv, src: &[f32], dst: &mut [f32], kernel: Kernel) {
     let oc = conv.out_channels;
+    let ic = conv.in_channels;
     let mut at = 0;
     for (ri, region) in conv.regions.iter().enumerate() {
-        let k = region.inputs();
-        let col = &mut column[..k];
+        let taps = region.inputs() / ic.max(1);
         for cell in 0..conv.out_cells {
-            for (c, &i) in col.iter_mut().zip(&conv.gather[at..at + k]) {
-                *c = if i == PAD { 0.0 } else { src[i as usize] };
-            }
-            at += k;
             let o = (ri * conv.out_cells + cell) * oc;
-            region.apply(col, &mut dst[o..o + oc], true, kernel);
+            let starts = &conv.taps[at..at + taps];
+            region.apply_segments(src, starts, ic, &mut dst[o..o + oc], true, kernel);
+            at += taps;
         }
     }
 }
@@ -765,8 +891,28 @@ mod tests {
                 .collect();
             for format in [WeightFormat::F32, WeightFormat::Bf16] {
                 let a = Affine::from_rows(&w, &b, n, k, format);
+                // Half the inputs zero, for the sparse path.
+                let mut sparse_x = x.clone();
+                for v in sparse_x.iter_mut().step_by(2) {
+                    *v = 0.0;
+                }
+                let want_sparse: Vec<f32> = (0..n)
+                    .map(|o| {
+                        b[o] + (0..k)
+                            .map(|i| w[o * k + i] as f64 * sparse_x[i] as f64)
+                            .sum::<f64>() as f32
+                    })
+                    .collect();
                 for kernel in Kernel::available() {
                     for relu in [false, true] {
+                        let mut got = vec![f32::NAN; n];
+                        let mut nonzero = vec![0u32; k];
+                        a.apply_nonzero(&sparse_x, &mut nonzero, &mut got, relu, kernel);
+                        let tol = 2e-3 * (k as f32).sqrt() + 1e-5 * k as f32;
+                        for o in 0..n {
+                            let want = if relu { want_sparse[o].max(0.0) } else { want_sparse[o] };
+                            assert!((got[o] - want).abs() <= tol, "sparse {n}x{k} {format:?} {kernel:?}");
+                        }
                         let mut got = vec![f32::NAN; n];
                         a.apply(&x, &mut got, relu, kernel);
                         // bf16 keeps 8 mantissa bits: a relative error of 2^-9 per weight.
