@@ -4,7 +4,11 @@
 pub type Rgb = [u8; 3];
 
 fn lerp(stops: &[(f32, Rgb)], t: f32) -> Rgb {
-    let t = if t.is_finite() { t.clamp(0.0, 1.0) } else { 0.0 };
+    let t = if t.is_finite() {
+        t.clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
     for w in stops.windows(2) {
         let ((t0, c0), (t1, c1)) = (w[0], w[1]);
         if t <= t1 {
@@ -35,7 +39,11 @@ pub fn blue_to_red(t: f32) -> Rgb {
 /// network looks at show in colour (the paper's Fig. 8).
 pub fn guided(v: [f32; 3]) -> Rgb {
     let c = |x: f32| {
-        let x = if x.is_finite() { x.clamp(-1.0, 1.0) } else { 0.0 };
+        let x = if x.is_finite() {
+            x.clamp(-1.0, 1.0)
+        } else {
+            0.0
+        };
         (128.0 + 127.0 * x).round() as u8
     };
     [c(v[0]), c(v[1]), c(v[2])]

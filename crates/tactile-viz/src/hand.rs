@@ -12,8 +12,10 @@ use tactile_layout::Layout;
 use crate::colour::Rgb;
 use crate::{draw_err, ensure_font, Image, Result, FONT};
 
-const BACKGROUND: Rgb = [255, 255, 255];
-const FINGER: Rgb = [226, 228, 234];
+/// Around the hand.
+pub const BACKGROUND: Rgb = [255, 255, 255];
+/// The finger background (where no taxel is drawn).
+pub const FINGER: Rgb = [226, 228, 234];
 const BORDER: Rgb = [70, 74, 88];
 const TEXT: Rgb = [30, 30, 36];
 
@@ -68,8 +70,8 @@ impl<'a> HandPicture<'a> {
 
     /// Width and height of the picture, with or without a colour bar.
     pub fn size(&self, with_bar: bool) -> (u32, u32) {
-        let map_w = self.layout.cols() as u32 * self.cell
-            + self.finger_gap * (self.fingers() as u32 - 1);
+        let map_w =
+            self.layout.cols() as u32 * self.cell + self.finger_gap * (self.fingers() as u32 - 1);
         let w = 2 * self.margin + map_w + if with_bar { self.bar_w } else { 0 };
         let h = self.title_h + self.layout.rows() as u32 * self.cell + self.label_h + self.margin;
         (w, h)
@@ -81,11 +83,7 @@ impl<'a> HandPicture<'a> {
             return 0;
         };
         let x = self.layout.fingers()[f].col;
-        self.layout
-            .fingers()
-            .iter()
-            .filter(|g| g.col < x)
-            .count() as u32
+        self.layout.fingers().iter().filter(|g| g.col < x).count() as u32
     }
 
     /// The pixel rectangle `(x0, y0, x1, y1)` (x1, y1 exclusive) of hand-map cell `(row, col)`.
@@ -138,7 +136,10 @@ impl<'a> HandPicture<'a> {
         let font_px = (self.cell as f64 * 0.62).max(8.0);
         root.draw(&Text::new(
             title.to_string(),
-            (self.margin as i32, (self.title_h as i32 - font_px as i32) / 2),
+            (
+                self.margin as i32,
+                (self.title_h as i32 - font_px as i32) / 2,
+            ),
             (FONT, font_px).into_font().color(&rgb(TEXT)),
         ))
         .map_err(draw_err)?;
@@ -165,7 +166,10 @@ impl<'a> HandPicture<'a> {
             let mut outline = vec![(x0 as i32, y1 as i32 + pad as i32)];
             for k in 0..=24 {
                 let a = std::f64::consts::PI * (1.0 - k as f64 / 24.0);
-                outline.push(((cx + radius * a.cos()) as i32, (cy - radius * a.sin()) as i32));
+                outline.push((
+                    (cx + radius * a.cos()) as i32,
+                    (cy - radius * a.sin()) as i32,
+                ));
             }
             outline.push((x1 as i32, y1 as i32 + pad as i32));
             root.draw(&Polygon::new(outline, rgb(FINGER).filled()))
@@ -252,8 +256,12 @@ impl<'a> HandPicture<'a> {
             ))
             .map_err(draw_err)?;
             let f = (FONT, font_px * 0.8).into_font().color(&rgb(TEXT));
-            root.draw(&Text::new(bar.high.clone(), (x0 - 4, y_top - c * 3 / 4), f.clone()))
-                .map_err(draw_err)?;
+            root.draw(&Text::new(
+                bar.high.clone(),
+                (x0 - 4, y_top - c * 3 / 4),
+                f.clone(),
+            ))
+            .map_err(draw_err)?;
             root.draw(&Text::new(bar.low.clone(), (x0 - 4, y_bot + 4), f))
                 .map_err(draw_err)?;
         }
@@ -261,10 +269,15 @@ impl<'a> HandPicture<'a> {
     }
 }
 
-/// Forces of a frame as colours: the magnitude of each taxel's (x, y, z), spread over the
-/// frame's own range of taxel magnitudes (lowest dark, highest bright). Returns the colour
-/// per hand-map plane cell and the range `(low, high)`.
-pub fn force_colours(layout: &Layout, frame: &[f32]) -> (Vec<Rgb>, (f32, f32)) {
+/// Forces of a frame as colours: the magnitude of each taxel's (x, y, z) minus `baseline`
+/// (a frame of the untouched hand, or a mean frame; the raw uSkin values sit on large
+/// per-taxel offsets), spread over the frame's own range of taxel magnitudes (lowest dark,
+/// highest bright). Returns the colour per hand-map plane cell and the range `(low, high)`.
+pub fn force_colours(
+    layout: &Layout,
+    frame: &[f32],
+    baseline: Option<&[f32]>,
+) -> (Vec<Rgb>, (f32, f32)) {
     let plane = layout.plane_len();
     let channels = layout.channels().len();
     let mut magnitude = vec![0f32; plane];
@@ -273,7 +286,11 @@ pub fn force_colours(layout: &Layout, frame: &[f32]) -> (Vec<Rgb>, (f32, f32)) {
         for &cell in &p.taxel_cells {
             let cell = cell as usize;
             let m = (0..channels)
-                .map(|ch| frame.get(ch * plane + cell).copied().unwrap_or(0.0))
+                .map(|ch| {
+                    let i = ch * plane + cell;
+                    let base = baseline.and_then(|b| b.get(i)).copied().unwrap_or(0.0);
+                    frame.get(i).copied().unwrap_or(0.0) - base
+                })
                 .map(|v| if v.is_finite() { v * v } else { 0.0 })
                 .sum::<f32>()
                 .sqrt();
@@ -338,10 +355,14 @@ mod tests {
         let mut frame = vec![0.1f32; layout.len()];
         let hot = layout.patches()[0].taxel_cells[0] as usize;
         frame[2 * layout.plane_len() + hot] = 5.0;
-        let (colours, (lo, hi)) = force_colours(&layout, &frame);
+        let (colours, (lo, hi)) = force_colours(&layout, &frame, None);
         assert!(hi > lo);
         assert_eq!(colours[hot], crate::colour::heat(1.0));
         let cold = layout.patches()[3].taxel_cells[0] as usize;
         assert_eq!(colours[cold], crate::colour::heat(0.0));
+        // Against a baseline equal to the frame, everything is the lowest colour.
+        let (flat, (lo, hi)) = force_colours(&layout, &frame, Some(&frame));
+        assert_eq!((lo, hi), (0.0, 0.0));
+        assert!(flat.iter().all(|&c| c == crate::colour::heat(0.0)));
     }
 }

@@ -17,6 +17,7 @@
 //! published as-is (`sensor_msgs/Image`, `rgb8`).
 
 pub mod colour;
+pub mod figures;
 pub mod hand;
 pub mod plots;
 pub mod report;
@@ -140,8 +141,7 @@ static FONT_BYTES: &[u8] = include_bytes!("../fonts/DejaVuSans.ttf");
 pub(crate) fn ensure_font() -> Result<()> {
     static REGISTERED: OnceLock<bool> = OnceLock::new();
     let ok = *REGISTERED.get_or_init(|| {
-        plotters::style::register_font(FONT, plotters::style::FontStyle::Normal, FONT_BYTES)
-            .is_ok()
+        plotters::style::register_font(FONT, plotters::style::FontStyle::Normal, FONT_BYTES).is_ok()
     });
     if ok {
         Ok(())

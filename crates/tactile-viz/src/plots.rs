@@ -115,8 +115,12 @@ fn grid(
     let width = left + cell * cols as u32 + 20 + key_w;
     let height = (top + cell * rows as u32 + bottom).max(top + 18 * cols as u32 + 20);
     canvas(width, height, |root| {
-        root.draw(&Text::new(title.to_string(), (10, 10), (FONT, 18).into_font()))
-            .map_err(draw_err)?;
+        root.draw(&Text::new(
+            title.to_string(),
+            (10, 10),
+            (FONT, 18).into_font(),
+        ))
+        .map_err(draw_err)?;
         let small = (FONT, (cell as f64 * 0.42).clamp(9.0, 14.0)).into_font();
         for (r, name) in row_names.iter().enumerate() {
             let y = (top + r as u32 * cell + cell / 2) as i32 - 6;
@@ -190,7 +194,13 @@ pub fn confusion_matrix(title: &str, labels: &[String], confusion: &[Vec<u32>]) 
         .map(|r| {
             let total: u32 = r.iter().sum();
             r.iter()
-                .map(|&v| Some(if total > 0 { v as f64 / total as f64 } else { 0.0 }))
+                .map(|&v| {
+                    Some(if total > 0 {
+                        v as f64 / total as f64
+                    } else {
+                        0.0
+                    })
+                })
                 .collect()
         })
         .collect();
@@ -300,7 +310,8 @@ pub fn roc_curves(title: &str, curves: &[RocCurve]) -> Result<Image> {
             .y_desc("true positive rate")
             .label_style((FONT, 13))
             .axis_desc_style((FONT, 14))
-            .light_line_style(RGBColor(235, 235, 235))
+            .bold_line_style(RGBColor(222, 222, 222))
+            .light_line_style(RGBColor(246, 246, 246))
             .draw()
             .map_err(draw_err)?;
         chart
@@ -317,7 +328,10 @@ pub fn roc_curves(title: &str, curves: &[RocCurve]) -> Result<Image> {
                 .map_err(draw_err)?
                 .label(format!("{}  AUC {auc}", c.label))
                 .legend(move |(x, y)| {
-                    PathElement::new([(x, y), (x + 18, y)], ShapeStyle::from(&colour(i)).stroke_width(3))
+                    PathElement::new(
+                        [(x, y), (x + 18, y)],
+                        ShapeStyle::from(&colour(i)).stroke_width(3),
+                    )
                 });
         }
         chart
@@ -376,8 +390,12 @@ pub fn training_curves(title: &str, epochs: &[EpochRecord]) -> Result<Image> {
         });
     }
     canvas(980, 420, |root| {
-        root.draw(&Text::new(title.to_string(), (12, 8), (FONT, 18).into_font()))
-            .map_err(draw_err)?;
+        root.draw(&Text::new(
+            title.to_string(),
+            (12, 8),
+            (FONT, 18).into_font(),
+        ))
+        .map_err(draw_err)?;
         let body = root.margin(30, 0, 0, 0);
         let (left, right) = body.split_horizontally(490);
         let last = epochs.iter().map(|e| e.epoch).max().unwrap_or(1).max(2) as f64;
@@ -417,25 +435,31 @@ pub fn training_curves(title: &str, epochs: &[EpochRecord]) -> Result<Image> {
                 .y_label_area_size(54)
                 .build_cartesian_2d(1f64..last, 0f64..ymax)
                 .map_err(draw_err)?;
+            let int_label = |v: &f64| format!("{v:.0}");
             chart
                 .configure_mesh()
                 .x_desc("epoch")
                 .y_desc(name)
+                .x_label_formatter(&int_label)
                 .label_style((FONT, 13))
                 .axis_desc_style((FONT, 14))
-                .light_line_style(RGBColor(235, 235, 235))
+                .bold_line_style(RGBColor(222, 222, 222))
+                .light_line_style(RGBColor(246, 246, 246))
                 .draw()
                 .map_err(draw_err)?;
             if let Some(b) = best {
                 chart
                     .draw_series(LineSeries::new(
                         [(b, 0.0), (b, ymax)],
-                        ShapeStyle::from(&RGBColor(160, 160, 160)).stroke_width(1),
+                        ShapeStyle::from(&RGBColor(90, 90, 90)).stroke_width(2),
                     ))
                     .map_err(draw_err)?
                     .label(format!("kept epoch {b}"))
                     .legend(|(x, y)| {
-                        PathElement::new([(x, y), (x + 18, y)], RGBColor(160, 160, 160))
+                        PathElement::new(
+                            [(x, y), (x + 18, y)],
+                            ShapeStyle::from(&RGBColor(90, 90, 90)).stroke_width(2),
+                        )
                     });
             }
             for (i, (label, pick)) in series.iter().enumerate() {
@@ -518,7 +542,8 @@ pub fn arch_comparison(title: &str, y_desc: &str, bars: &[Bar]) -> Result<Image>
             .y_desc(y_desc)
             .label_style((FONT, 13))
             .axis_desc_style((FONT, 14))
-            .light_line_style(RGBColor(235, 235, 235))
+            .bold_line_style(RGBColor(222, 222, 222))
+            .light_line_style(RGBColor(246, 246, 246))
             .draw()
             .map_err(draw_err)?;
         for (i, b) in bars.iter().enumerate() {

@@ -273,14 +273,25 @@ pub fn grad_cam_pp(model: &Model, frame: &[f32], class: Option<usize>) -> Result
             *o = gx[ch * plane + cell] * cam[cell];
         }
     }
-    let gpeak = guided
+    // Scaled by the 98th percentile of |value| (clamped above), so one extreme taxel does
+    // not leave the rest grey.
+    let mut mags: Vec<f32> = guided
         .iter()
         .flat_map(|v| v.iter())
-        .fold(0f32, |m, v| m.max(v.abs()));
+        .map(|v| v.abs())
+        .collect();
+    mags.sort_by(f32::total_cmp);
+    let gpeak = mags
+        .get(mags.len().saturating_sub(1) * 98 / 100)
+        .copied()
+        .filter(|&p| p > 0.0)
+        .or_else(|| mags.last().copied())
+        .unwrap_or(0.0);
     if gpeak > 0.0 {
-        guided
-            .iter_mut()
-            .for_each(|v| v.iter_mut().for_each(|x| *x /= gpeak));
+        guided.iter_mut().for_each(|v| {
+            v.iter_mut()
+                .for_each(|x| *x = (*x / gpeak).clamp(-1.0, 1.0))
+        });
     }
 
     let last_layer = last
@@ -368,10 +379,7 @@ mod tests {
             assert_eq!(s.cam.len(), layout.plane_len());
             assert!(s.cam.iter().all(|v| (0.0..=1.0).contains(v)), "{arch}");
             assert!(
-                s.guided
-                    .iter()
-                    .flatten()
-                    .all(|v| (-1.0..=1.0).contains(v)),
+                s.guided.iter().flatten().all(|v| (-1.0..=1.0).contains(v)),
                 "{arch}"
             );
             assert_eq!(s.layer_index, 3);
@@ -424,11 +432,7 @@ mod tests {
             .collect();
         let s = grad_cam_pp(&model, &frame, Some(0)).unwrap();
         let region = &plan.convs[2].regions[5].name;
-        let p = layout
-            .patches()
-            .iter()
-            .find(|p| &p.name == region)
-            .unwrap();
+        let p = layout.patches().iter().find(|p| &p.name == region).unwrap();
         let inside: f32 = p.taxel_cells.iter().map(|&c| s.cam[c as usize]).sum();
         let outside: f32 = layout
             .patches()

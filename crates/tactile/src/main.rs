@@ -49,6 +49,13 @@ enum Command {
     Eval(cmd::model::EvalArgs),
     /// Predictions for every frame of a bag, through the daemon's code path.
     Infer(cmd::model::InferArgs),
+    /// Grad-CAM++ and guided Grad-CAM++ saliency of a model, drawn on the hand (PNG).
+    Saliency(cmd::viz::SaliencyArgs),
+    /// Plots (PNG) from training logs and saved evaluations.
+    #[command(subcommand)]
+    Plot(cmd::viz::PlotCommand),
+    /// A self-contained HTML report of a model on a dataset.
+    Report(cmd::viz::ReportArgs),
     /// Run the ROS 2 inference node (live tactile + joint topics in, object/properties out).
     Run(cmd::run::Args),
     /// Play a rosbag2 bag onto its topics (raw CDR, recorded timing).
@@ -84,6 +91,9 @@ fn main() -> ExitCode {
         Command::Train(args) => cmd::model::train_cmd(args),
         Command::Eval(args) => cmd::model::eval(args),
         Command::Infer(args) => cmd::model::infer(args),
+        Command::Saliency(args) => cmd::viz::saliency(args),
+        Command::Plot(c) => cmd::viz::plot(c),
+        Command::Report(args) => cmd::viz::report(args),
         Command::Run(args) => cmd::run::run(args),
         Command::Replay(args) => cmd::replay::run(args),
         Command::Echo(args) => cmd::echo::run(args),

@@ -202,6 +202,10 @@ pub struct EvalArgs {
     seed: u64,
     #[arg(long)]
     json: bool,
+    /// Also write the plots (confusion matrix or ROC curves, training curves) as PNG files
+    /// into this folder.
+    #[arg(long)]
+    plots: Option<PathBuf>,
     #[command(flatten)]
     layout: LayoutArgs,
 }
@@ -241,6 +245,11 @@ pub fn eval(args: EvalArgs) -> Result<ExitCode> {
             idx.len()
         );
         print!("{e}");
+    }
+    if let Some(dir) = &args.plots {
+        for p in super::viz::eval_plots(&args.model, &model, &data, &idx, &e, dir)? {
+            eprintln!("eval: wrote {}", p.display());
+        }
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -1,0 +1,426 @@
+//! `tactile saliency`, `tactile plot ...`, `tactile report` and `tactile eval --plots`: the
+//! pictures of crates/tactile-viz.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::Arc;
+
+use anyhow::{bail, Context, Result};
+use tactile_dataset::Dataset;
+use tactile_driver::{Driver, DriverConfig};
+use tactile_layout::{Layout, Preset};
+use tactile_model::model::log_path_for;
+use tactile_model::{evaluate, Evaluation, Model};
+use tactile_viz::figures::{
+    comparison_figure, error_rates_figure, evaluation_figures, saliency_figures, saliency_panels,
+    spread, training_figure, Figure, SavedEvaluation,
+};
+use tactile_viz::plots;
+use tactile_viz::report::Report;
+
+use super::LayoutArgs;
+
+/// Grad-CAM++ and guided Grad-CAM++ of the last convolution layer, drawn on the hand.
+#[derive(Debug, clap::Args)]
+pub struct SaliencyArgs {
+    #[arg(long)]
+    model: PathBuf,
+    /// A dataset file (samples from --split).
+    #[arg(long, conflicts_with = "bag", required_unless_present = "bag")]
+    data: Option<PathBuf>,
+    /// A rosbag2 bag (frames through the daemon's driver).
+    #[arg(long)]
+    bag: Option<PathBuf>,
+    /// The output to explain: an index or a label (default: each frame's top output). With an
+    /// object model and --data, only samples of that class are drawn.
+    #[arg(long)]
+    class: Option<String>,
+    /// Frames to draw, spread evenly over the split or the bag.
+    #[arg(long, default_value_t = 4)]
+    samples: usize,
+    /// Dataset split to take samples from (default: test, or transfer_test for a
+    /// transferred model).
+    #[arg(long)]
+    split: Option<String>,
+    /// Output folder (created if absent): one PNG per frame.
+    #[arg(long)]
+    out: PathBuf,
+    #[command(flatten)]
+    layout: LayoutArgs,
+}
+
+/// The output index `class` names for `model`: an index or a label.
+fn parse_class(model: &Model, class: &str) -> Result<usize> {
+    let labels = model.labels();
+    if let Some(i) = labels.iter().position(|l| l == class) {
+        return Ok(i);
+    }
+    match class.parse::<usize>() {
+        Ok(i) if i < labels.len() => Ok(i),
+        _ => bail!(
+            "--class {class:?}: not an output of the model (0..{} or one of {})",
+            labels.len().saturating_sub(1),
+            labels.join(", ")
+        ),
+    }
+}
+
+fn default_split(model: &Model) -> String {
+    if model.info.transfer_from.is_some() {
+        "transfer_test".into()
+    } else {
+        "test".into()
+    }
+}
+
+fn load_data(path: &Path, model: &Model) -> Result<Dataset> {
+    let data = Dataset::load(path)?;
+    if data.task != model.task() {
+        bail!(
+            "{} is a {} dataset, the model is a {} model",
+            path.display(),
+            data.task,
+            model.task()
+        );
+    }
+    if data.frame_len != model.frame_len() || data.layout_hash != model.info.layout_hash {
+        bail!(
+            "{}: made for layout {} ({} values a frame), the model for {} ({})",
+            path.display(),
+            data.layout_hash,
+            data.frame_len,
+            model.info.layout_hash,
+            model.frame_len()
+        );
+    }
+    Ok(data)
+}
+
+fn create_dir(dir: &Path) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))
+}
+
+fn save(fig: &Figure, dir: &Path) -> Result<PathBuf> {
+    let path = dir.join(format!("{}.png", fig.name));
+    fig.image.save_png(&path)?;
+    Ok(path)
+}
+
+/// Frames of a bag, through the daemon's driver: the first (the baseline the forces are
+/// shown against) and at most `n`, spread evenly. Two passes (count, then collect) so a
+/// long bag is not held in memory.
+fn bag_frames(
+    bag_path: &Path,
+    layout: &Arc<Layout>,
+    preset: &Preset,
+    n: usize,
+) -> Result<(Vec<f32>, Vec<(u64, Vec<f32>)>)> {
+    let pass = |keep: &dyn Fn(usize) -> bool| -> Result<(usize, Vec<(u64, Vec<f32>)>)> {
+        let bag = tactile_bag::Bag::open(bag_path)
+            .with_context(|| format!("bag {}", bag_path.display()))?;
+        let tactile = bag.topic_index(&preset.tactile_topic).with_context(|| {
+            format!(
+                "bag {} has no topic {}",
+                bag_path.display(),
+                preset.tactile_topic
+            )
+        })?;
+        let joints = bag.topic_index(&preset.joint_topic);
+        let mut driver = Driver::new(layout.clone(), preset, DriverConfig::default())?;
+        let wanted: Vec<usize> = std::iter::once(tactile).chain(joints).collect();
+        let mut count = 0usize;
+        let mut kept = Vec::new();
+        for m in bag.messages_filtered(&wanted)? {
+            let m = m.with_context(|| format!("bag {}", bag_path.display()))?;
+            if m.topic != tactile {
+                let _ = driver.on_joint_state(m.log_time_ns, &m.data);
+                continue;
+            }
+            let Ok(frame) = driver.on_tactile(m.log_time_ns, &m.data) else {
+                continue;
+            };
+            if keep(count) {
+                kept.push((frame.stamp_ns, frame.data.to_vec()));
+            }
+            count += 1;
+        }
+        Ok((count, kept))
+    };
+    let (total, first) = pass(&|i| i == 0)?;
+    let Some((_, first)) = first.into_iter().next() else {
+        bail!("bag {}: no hand frames could be made", bag_path.display());
+    };
+    let all: Vec<usize> = (0..total).collect();
+    let picked = spread(&all, n);
+    let (_, frames) = pass(&|i| picked.binary_search(&i).is_ok())?;
+    Ok((first, frames))
+}
+
+pub fn saliency(args: SaliencyArgs) -> Result<ExitCode> {
+    let (layout, preset) = args.layout.load()?;
+    let model = Model::load(&args.model, &layout)?;
+    let class = args
+        .class
+        .as_deref()
+        .map(|c| parse_class(&model, c))
+        .transpose()?;
+    create_dir(&args.out)?;
+    let mut written = 0usize;
+    if let Some(data_path) = &args.data {
+        let data = load_data(data_path, &model)?;
+        let split = args.split.clone().unwrap_or_else(|| default_split(&model));
+        let idx = data.split(&split);
+        if idx.is_empty() {
+            bail!("{}: no samples in split {split:?}", data_path.display());
+        }
+        let figs = saliency_figures(&layout, &model, &data, &idx, class, args.samples)?;
+        if figs.is_empty() {
+            bail!(
+                "{}: no samples of class {} in split {split:?}",
+                data_path.display(),
+                args.class.as_deref().unwrap_or("?")
+            );
+        }
+        for (_, _, fig) in &figs {
+            let path = save(fig, &args.out)?;
+            println!("{}  {}", path.display(), fig.caption);
+            written += 1;
+        }
+    } else if let Some(bag_path) = &args.bag {
+        let (first, frames) = bag_frames(bag_path, &layout, &preset, args.samples)?;
+        for (stamp, frame) in frames {
+            let s = tactile_viz::grad_cam_pp(&model, &frame, class)?;
+            let what = format!("frame {stamp}");
+            let image = saliency_panels(&layout, &frame, Some(&first), &s, &what)?;
+            let path = args.out.join(format!(
+                "saliency-{stamp}-{}.png",
+                tactile_viz::figures::file_safe(&s.label)
+            ));
+            image.save_png(&path)?;
+            println!(
+                "{}  frame {stamp}: architecture {} explains {} (p = {:.3}) at {}",
+                path.display(),
+                model.info.arch,
+                s.label,
+                s.probability,
+                s.layer_name()
+            );
+            written += 1;
+        }
+    }
+    eprintln!("saliency: {written} pictures in {}", args.out.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Plots from training logs and saved evaluations.
+#[derive(Debug, clap::Subcommand)]
+pub enum PlotCommand {
+    /// Training curves (loss, accuracy per epoch) from a MODEL.train.jsonl log.
+    Training {
+        log: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Mean accuracy per architecture (Fig. 6) from saved evaluations: model files (their
+    /// metrics) or `tactile eval --json` files.
+    Compare {
+        #[arg(required = true)]
+        evaluations: Vec<PathBuf>,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, default_value = "Recognition rate per architecture")]
+        title: String,
+        #[command(flatten)]
+        layout: LayoutArgs,
+    },
+    /// Per-object error rates per architecture (Fig. 7) from saved recognition evaluations.
+    Errors {
+        #[arg(required = true)]
+        evaluations: Vec<PathBuf>,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, default_value = "Error rate per object")]
+        title: String,
+        #[command(flatten)]
+        layout: LayoutArgs,
+    },
+    /// The confusion matrix of a saved recognition evaluation.
+    Confusion {
+        evaluation: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        #[command(flatten)]
+        layout: LayoutArgs,
+    },
+}
+
+fn check_png(out: &Path) -> Result<()> {
+    if out.extension().is_none_or(|e| e != "png") {
+        bail!(
+            "--out {}: the plot is a PNG file (name it .png)",
+            out.display()
+        );
+    }
+    Ok(())
+}
+
+fn saved_all(paths: &[PathBuf], layout: &Layout) -> Result<Vec<SavedEvaluation>> {
+    paths
+        .iter()
+        .map(|p| SavedEvaluation::load(p, layout).map_err(anyhow::Error::from))
+        .collect()
+}
+
+pub fn plot(cmd: PlotCommand) -> Result<ExitCode> {
+    let (fig, out) = match cmd {
+        PlotCommand::Training { log, out } => {
+            check_png(&out)?;
+            let title = log.display().to_string();
+            let fig = training_figure(&log, &title)?
+                .with_context(|| format!("{}: no such training log", log.display()))?;
+            (fig, out)
+        }
+        PlotCommand::Compare {
+            evaluations,
+            out,
+            title,
+            layout,
+        } => {
+            check_png(&out)?;
+            let (layout, _) = layout.load()?;
+            (
+                comparison_figure(&saved_all(&evaluations, &layout)?, &title)?,
+                out,
+            )
+        }
+        PlotCommand::Errors {
+            evaluations,
+            out,
+            title,
+            layout,
+        } => {
+            check_png(&out)?;
+            let (layout, _) = layout.load()?;
+            (
+                error_rates_figure(&saved_all(&evaluations, &layout)?, &title)?,
+                out,
+            )
+        }
+        PlotCommand::Confusion {
+            evaluation,
+            out,
+            layout,
+        } => {
+            check_png(&out)?;
+            let (layout, _) = layout.load()?;
+            let e = SavedEvaluation::load(&evaluation, &layout)?;
+            let (labels, _) = e.class_errors()?;
+            let confusion: Vec<Vec<u32>> =
+                serde_json::from_value(e.metrics.get("confusion").cloned().unwrap_or_default())
+                    .with_context(|| format!("{}: no confusion matrix", evaluation.display()))?;
+            let image = plots::confusion_matrix(
+                &format!("Confusion matrix: {}", e.name),
+                &labels,
+                &confusion,
+            )?;
+            (
+                Figure {
+                    name: "confusion".into(),
+                    caption: String::new(),
+                    image,
+                },
+                out,
+            )
+        }
+    };
+    fig.image.save_png(&out)?;
+    println!("{}  {}", out.display(), fig.caption);
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `tactile eval --plots DIR`: the evaluation's plots and the training curves beside the
+/// model, as PNG files in `dir`.
+pub fn eval_plots(
+    model_path: &Path,
+    model: &Model,
+    data: &Dataset,
+    idx: &[usize],
+    eval: &Evaluation,
+    dir: &Path,
+) -> Result<Vec<PathBuf>> {
+    create_dir(dir)?;
+    let title = format!(
+        "architecture {} ({})",
+        model.info.arch,
+        model_path.display()
+    );
+    let mut figs = evaluation_figures(model, data, idx, eval, &title)?;
+    if let Some(t) = training_figure(&log_path_for(model_path), &title)? {
+        figs.push(t);
+    }
+    figs.iter().map(|f| save(f, dir)).collect()
+}
+
+/// A self-contained HTML report of a model on a dataset.
+#[derive(Debug, clap::Args)]
+pub struct ReportArgs {
+    #[arg(long)]
+    model: PathBuf,
+    #[arg(long)]
+    data: PathBuf,
+    /// Split to evaluate on (default: test, or transfer_test for a transferred model).
+    #[arg(long)]
+    split: Option<String>,
+    /// Saliency maps to include.
+    #[arg(long, default_value_t = 3)]
+    samples: usize,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// The HTML file to write.
+    #[arg(long)]
+    out: PathBuf,
+    #[command(flatten)]
+    layout: LayoutArgs,
+}
+
+pub fn report(args: ReportArgs) -> Result<ExitCode> {
+    let (layout, _) = args.layout.load()?;
+    let model = Model::load(&args.model, &layout)?;
+    let data = load_data(&args.data, &model)?;
+    let split = args.split.clone().unwrap_or_else(|| default_split(&model));
+    let idx = data.split(&split);
+    if idx.is_empty() {
+        bail!("{}: no samples in split {split:?}", args.data.display());
+    }
+    let eval = evaluate(&model, &data, &idx, args.seed)?;
+    let title = format!("architecture {}", model.info.arch);
+    let mut plots = evaluation_figures(&model, &data, &idx, &eval, &title)?;
+    if let Some(t) = training_figure(&log_path_for(&args.model), &title)? {
+        plots.push(t);
+    }
+    let saliency = saliency_figures(&layout, &model, &data, &idx, None, args.samples)?
+        .into_iter()
+        .map(|(_, _, f)| f)
+        .collect();
+    let table = model.plan().table();
+    let report = Report {
+        model_name: args.model.display().to_string(),
+        info: &model.info,
+        table: &table,
+        data_name: args.data.display().to_string(),
+        split,
+        evaluation: &eval,
+        plots,
+        saliency,
+    };
+    let html = report.to_html()?;
+    std::fs::write(&args.out, html).with_context(|| format!("writing {}", args.out.display()))?;
+    println!(
+        "{}: architecture {}, {:.2} % on {} samples",
+        args.out.display(),
+        model.info.arch,
+        eval.accuracy_percent(),
+        idx.len()
+    );
+    Ok(ExitCode::SUCCESS)
+}
