@@ -51,6 +51,8 @@ enum What {
     Predict(PredictArgs),
     /// Training samples/s (Adam, batch 100) on random frames.
     Train(TrainArgs),
+    /// Test-set accuracy of a model through each backend (what reduced precision costs).
+    Accuracy(AccuracyArgs),
     /// A model's architecture as JSON (regions, their input cells, filter sizes), for
     /// building the same network elsewhere.
     Plan(PlanArgs),
@@ -132,6 +134,23 @@ struct TrainArgs {
 }
 
 #[derive(Debug, clap::Args)]
+struct AccuracyArgs {
+    #[arg(long)]
+    model: PathBuf,
+    /// A dataset file (`tactile dataset`).
+    #[arg(long)]
+    data: PathBuf,
+    /// Split (default: `test`, or `transfer_test` for a model trained by transfer, as
+    /// `tactile eval`).
+    #[arg(long)]
+    split: Option<String>,
+    #[arg(long)]
+    json: bool,
+    #[command(flatten)]
+    layout: LayoutArgs,
+}
+
+#[derive(Debug, clap::Args)]
 struct PlanArgs {
     #[arg(long)]
     model: PathBuf,
@@ -179,6 +198,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
         Some(What::Predict(a)) => predict_cmd(a),
         Some(What::Train(a)) => train_cmd(a),
         Some(What::Plan(a)) => plan_cmd(a),
+        Some(What::Accuracy(a)) => accuracy_cmd(a),
     }
 }
 
@@ -230,7 +250,11 @@ fn median(v: &mut [f64]) -> f64 {
 }
 
 /// Per-call latencies (µs) of `f` over `iters` calls after `warmup` calls.
-fn time_calls(warmup: usize, iters: usize, mut f: impl FnMut(usize) -> Result<()>) -> Result<Vec<f64>> {
+fn time_calls(
+    warmup: usize,
+    iters: usize,
+    mut f: impl FnMut(usize) -> Result<()>,
+) -> Result<Vec<f64>> {
     for i in 0..warmup {
         f(i)?;
     }
@@ -317,7 +341,11 @@ fn latency_by_backend(
     let mut out = Vec::new();
     for (i, (b, _)) in models.iter().enumerate() {
         let per_call = allocs[i].0 as f64 / allocs[i].1.max(1) as f64;
-        out.push((*b, LatencyFigures::of(std::mem::take(&mut samples[i])), per_call));
+        out.push((
+            *b,
+            LatencyFigures::of(std::mem::take(&mut samples[i])),
+            per_call,
+        ));
     }
     let model = models.swap_remove(0).1;
     Ok((model, out))
@@ -329,7 +357,10 @@ fn suite(args: SuiteArgs) -> Result<ExitCode> {
     let archs: Vec<Arch> = if args.archs.is_empty() {
         Arch::ALL.to_vec()
     } else {
-        args.archs.iter().map(|a| Arch::parse(a)).collect::<std::result::Result<_, _>>()?
+        args.archs
+            .iter()
+            .map(|a| Arch::parse(a))
+            .collect::<std::result::Result<_, _>>()?
     };
     let iters = if args.quick { 1000 } else { 5000 };
     let frames = random_frames(&layout, 64, 7);
@@ -352,7 +383,14 @@ fn suite(args: SuiteArgs) -> Result<ExitCode> {
             standardize: true,
             ..NetConfig::new(arch, labels.len())
         };
-        let m = Model::new_random(&layout, config, Task::Object, labels.clone(), 1, &Device::Cpu)?;
+        let m = Model::new_random(
+            &layout,
+            config,
+            Task::Object,
+            labels.clone(),
+            1,
+            &Device::Cpu,
+        )?;
         let (m, figures) = latency_by_backend(m, &frames, &Backend::ALL, iters)?;
         let mut row = serde_json::Map::new();
         row.insert("arch".into(), json!(arch.name()));
@@ -521,7 +559,11 @@ fn simulate_bag(
 }
 
 /// Frames made from `bag` and the seconds it took: the loop of `tactile frames --count-only`.
-fn decode_count(bag: &Path, layout: &Arc<Layout>, preset: &tactile_layout::Preset) -> Result<(u64, f64)> {
+fn decode_count(
+    bag: &Path,
+    layout: &Arc<Layout>,
+    preset: &tactile_layout::Preset,
+) -> Result<(u64, f64)> {
     let b = Bag::open(bag).with_context(|| format!("bag {}", bag.display()))?;
     let tactile = b
         .topic_index(&preset.tactile_topic)
@@ -589,7 +631,10 @@ fn train_cmd(args: TrainArgs) -> Result<ExitCode> {
         );
     } else {
         sps.sort_by(f64::total_cmp);
-        println!("train {arch}: {med:.0} samples/s (median over {} epochs)", sps.len());
+        println!(
+            "train {arch}: {med:.0} samples/s (median over {} epochs)",
+            sps.len()
+        );
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -660,6 +705,56 @@ fn predict_cmd(args: PredictArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+fn accuracy_cmd(args: AccuracyArgs) -> Result<ExitCode> {
+    let (layout, _) = args.layout.load()?;
+    let data = Dataset::load(&args.data).with_context(|| format!("{}", args.data.display()))?;
+    let mut model = Some(load_model(&args.model, &layout, Backend::Candle)?);
+    let split = args.split.clone().unwrap_or_else(|| {
+        let transfer = model
+            .as_ref()
+            .is_some_and(|m| m.info.transfer_from.is_some());
+        if transfer { "transfer_test" } else { "test" }.to_string()
+    });
+    let idx = data.split(&split);
+    if idx.is_empty() {
+        bail!("{}: no samples in split {split:?}", args.data.display());
+    }
+    let mut rows = Vec::new();
+    let mut candle_acc = None;
+    for b in [Backend::Candle, Backend::Fast, Backend::FastBf16] {
+        let m = model.take().context("model")?.with_backend(b)?;
+        let e = tactile_model::evaluate(&m, &data, &idx, 1)?;
+        let acc = e.accuracy_percent();
+        let base = *candle_acc.get_or_insert(acc);
+        rows.push(json!({"backend": b.as_str(), "accuracy_percent": acc,
+                         "delta_points": acc - base}));
+        model = Some(m);
+    }
+    if args.json {
+        println!(
+            "{}",
+            json!({"model": args.model.display().to_string(), "data": args.data.display().to_string(),
+                   "split": split, "samples": idx.len(), "backends": rows})
+        );
+    } else {
+        println!(
+            "{} on {} ({split}, {} samples):",
+            args.model.display(),
+            args.data.display(),
+            idx.len()
+        );
+        for r in &rows {
+            println!(
+                "  {:<10} accuracy {:.3} %  ({:+.3} points against candle)",
+                r["backend"].as_str().unwrap_or("?"),
+                r["accuracy_percent"].as_f64().unwrap_or(f64::NAN),
+                r["delta_points"].as_f64().unwrap_or(f64::NAN)
+            );
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
 fn plan_json(plan: &Plan, task: Task) -> Value {
     let convs: Vec<Value> = plan
         .convs
@@ -702,7 +797,10 @@ fn plan_json(plan: &Plan, task: Task) -> Value {
 fn plan_cmd(args: PlanArgs) -> Result<ExitCode> {
     let (layout, _) = args.layout.load()?;
     let model = load_model(&args.model, &layout, Backend::Candle)?;
-    println!("{}", serde_json::to_string_pretty(&plan_json(model.plan(), model.task()))?);
+    println!(
+        "{}",
+        serde_json::to_string_pretty(&plan_json(model.plan(), model.task()))?
+    );
     Ok(ExitCode::SUCCESS)
 }
 
@@ -757,7 +855,11 @@ fn daemon(args: DaemonArgs) -> Result<ExitCode> {
                 r.tactile_sent,
                 r.tactile_received,
                 r.published,
-                r.dropped,
+                if r.dropped_by_reason.is_empty() {
+                    r.dropped.to_string()
+                } else {
+                    format!("{} {:?}", r.dropped, r.dropped_by_reason)
+                },
                 r.latency_p50_ms,
                 r.latency_p99_ms,
                 r.latency_max_ms,
@@ -803,8 +905,19 @@ async fn daemon_once(
     let mut child = Command::new(exe)
         .args(["replay"])
         .arg(bag)
-        .args(["--rate", &rate.to_string(), "--wait-for-subscribers", "2", "--json"])
-        .args(["--domain-id", &domain.to_string(), "--interface", "loopback"])
+        .args([
+            "--rate",
+            &rate.to_string(),
+            "--wait-for-subscribers",
+            "2",
+            "--json",
+        ])
+        .args([
+            "--domain-id",
+            &domain.to_string(),
+            "--interface",
+            "loopback",
+        ])
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit())
         .spawn()
