@@ -15,7 +15,7 @@ implementations nobody here wrote, and records what comes out.
 Every valid frame's taxels are written out, so the caller can recompute the predictions.
 Prints one JSON object: {"phases", "valid", "injected", "inference", "diagnostics"}.
 
-usage: fault_inject.py [--timeout S] [--seed N] [--phases a,b,...] [--at PHASE=SHELL]...
+usage: fault_inject.py [--timeout S] [--drain-timeout S] [--seed N] [--phases a,b,...] [--at PHASE=SHELL]...
   --phases: run only these phases, in this order (steady1..steady4: valid frames only)
   --at PHASE=SHELL: start SHELL (in the background) when PHASE starts, e.g. a SIGHUP
 """
@@ -103,6 +103,7 @@ def main():
     ap.add_argument("--timeout", type=float, default=60.0)
     ap.add_argument("--seed", type=int, default=11)
     ap.add_argument("--at", action="append", default=[])
+    ap.add_argument("--drain-timeout", type=float, default=60.0)
     ap.add_argument("--phases", default="")
     args = ap.parse_args()
     domain = int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)
@@ -288,8 +289,16 @@ def main():
         started[name] = len(valid)
         run_phase(name, **kw)
     phase["name"] = "end"
-    # Two diagnostics periods after the last frame, so the totals include everything.
-    time.sleep(2.5)
+    # Until the daemon has published every frame it made and they all arrived (its queue
+    # may hold a backlog), then two more diagnostics periods so the totals include all.
+    drain_end = time.monotonic() + args.drain_timeout
+    while time.monotonic() < drain_end:
+        d = diagnostics[-1]["values"] if diagnostics else {}
+        made, published = int(d.get("frames_made", -1)), int(d.get("frames_published", -2))
+        if diagnostics and diagnostics[-1]["phase"] == "end" and made == published and len(inference) >= published:
+            break
+        time.sleep(0.1)
+    time.sleep(2.2)
     stop.set()
     reader.join(timeout=2)
     print(json.dumps({"phases": started, "valid": valid, "injected": injected,

@@ -15,10 +15,25 @@ fn small(task: Task, arch: Arch, seed: u64) -> Model {
     let layout = tactile_layout::Layout::default_layout().unwrap();
     let labels: Vec<String> = match task {
         Task::Object => vec!["a".into(), "b".into()],
-        Task::Properties => tactile_dataset::PROPERTY_LABELS.iter().map(|s| s.to_string()).collect(),
+        Task::Properties => tactile_dataset::PROPERTY_LABELS
+            .iter()
+            .map(|s| s.to_string())
+            .collect(),
     };
-    let config = NetConfig { channels: [2, 2, 2], fc1: 4, ..NetConfig::new(arch, labels.len()) };
-    Model::new_random(&layout, config, task, labels, seed, &candle_core::Device::Cpu).unwrap()
+    let config = NetConfig {
+        channels: [2, 2, 2],
+        fc1: 4,
+        ..NetConfig::new(arch, labels.len())
+    };
+    Model::new_random(
+        &layout,
+        config,
+        task,
+        labels,
+        seed,
+        &candle_core::Device::Cpu,
+    )
+    .unwrap()
 }
 
 /// Runs `tactile run --object-model FILE` and returns its stderr (it must fail).
@@ -30,9 +45,17 @@ fn refused(file: &Path) -> String {
         .output()
         .unwrap();
     let err = String::from_utf8_lossy(&out.stderr).into_owned();
-    assert_eq!(out.status.code(), Some(1), "{}: refused with status 1; stderr:\n{err}", file.display());
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "{}: refused with status 1; stderr:\n{err}",
+        file.display()
+    );
     assert_eq!(err.trim_end().lines().count(), 1, "one line: {err}");
-    assert!(err.contains(&file.display().to_string()), "names the file: {err}");
+    assert!(
+        err.contains(&file.display().to_string()),
+        "names the file: {err}"
+    );
     eprint!("{err}");
     err
 }
@@ -45,7 +68,10 @@ fn run_refuses_bad_model_files_in_one_line() {
 
     std::fs::write(p("truncated.safetensors"), &good[..good.len() / 2]).unwrap();
     let e = refused(&p("truncated.safetensors"));
-    assert!(e.contains("not a usable model file: invalid safetensors"), "{e}");
+    assert!(
+        e.contains("not a usable model file: invalid safetensors"),
+        "{e}"
+    );
 
     // Corrupt: the header's JSON damaged.
     let mut corrupt = good.clone();
@@ -55,12 +81,24 @@ fn run_refuses_bad_model_files_in_one_line() {
     assert!(e.contains("invalid safetensors"), "{e}");
 
     // Foreign: a valid safetensors file that is no model (no metadata, then other metadata).
-    let tensor = [tactile_dataset::st::TensorOut::f32("w", vec![2], &[1.0, 2.0])];
-    std::fs::write(p("foreign.safetensors"), tactile_dataset::st::serialize(&tensor, &BTreeMap::new())).unwrap();
+    let tensor = [tactile_dataset::st::TensorOut::f32(
+        "w",
+        vec![2],
+        &[1.0, 2.0],
+    )];
+    std::fs::write(
+        p("foreign.safetensors"),
+        tactile_dataset::st::serialize(&tensor, &BTreeMap::new()),
+    )
+    .unwrap();
     let e = refused(&p("foreign.safetensors"));
     assert!(e.contains("no __metadata__"), "{e}");
     let meta = BTreeMap::from([("format".to_string(), "pt".to_string())]);
-    std::fs::write(p("foreign-meta.safetensors"), tactile_dataset::st::serialize(&tensor, &meta)).unwrap();
+    std::fs::write(
+        p("foreign-meta.safetensors"),
+        tactile_dataset::st::serialize(&tensor, &meta),
+    )
+    .unwrap();
     let e = refused(&p("foreign-meta.safetensors"));
     assert!(e.contains("format mismatch: the model has pt"), "{e}");
 
@@ -69,7 +107,10 @@ fn run_refuses_bad_model_files_in_one_line() {
     other.info.layout_hash = "0123456789abcdef".into();
     other.save(&p("other-layout.safetensors")).unwrap();
     let e = refused(&p("other-layout.safetensors"));
-    assert!(e.contains("layout hash mismatch") && e.contains("0123456789abcdef"), "{e}");
+    assert!(
+        e.contains("layout hash mismatch") && e.contains("0123456789abcdef"),
+        "{e}"
+    );
 
     // Architecture I's tensors under a file that says architecture IV.
     let mut arch = small(Task::Object, Arch::I, 1);
@@ -80,7 +121,13 @@ fn run_refuses_bad_model_files_in_one_line() {
     assert!(e.contains("architecture IV") && e.contains("tensor"), "{e}");
 
     // The wrong task.
-    small(Task::Properties, Arch::IV, 1).save(&p("properties.safetensors")).unwrap();
+    small(Task::Properties, Arch::IV, 1)
+        .save(&p("properties.safetensors"))
+        .unwrap();
     let e = refused(&p("properties.safetensors"));
-    assert!(e.contains("a properties model, expected a object model") || e.contains("expected an object model"), "{e}");
+    assert!(
+        e.contains("a properties model, expected a object model")
+            || e.contains("expected an object model"),
+        "{e}"
+    );
 }
