@@ -62,6 +62,11 @@ pub struct NodeConfig {
     pub queue_depth: usize,
     /// Period of `/diagnostics`, seconds.
     pub diagnostics_period_s: f64,
+    /// Pictures per second (of frame time) on `tactile/hand_map` (sensor_msgs/Image, rgb8):
+    /// the frame's forces on the hand; 0 publishes none.
+    pub hand_map_rate_hz: f64,
+    /// Draw the object model's Grad-CAM++ map beside the forces on `tactile/hand_map`.
+    pub hand_map_saliency: bool,
     /// Topic remapping, resolved name -> resolved name.
     pub remap: BTreeMap<String, String>,
 }
@@ -86,6 +91,8 @@ impl Default for NodeConfig {
             frame_id: String::new(),
             queue_depth: 4,
             diagnostics_period_s: 1.0,
+            hand_map_rate_hz: 0.0,
+            hand_map_saliency: false,
             remap: BTreeMap::new(),
         }
     }
@@ -189,6 +196,8 @@ impl NodeConfig {
             "frame_id" => self.frame_id = v.into(),
             "queue_depth" => self.queue_depth = v.parse().map_err(|_| bad())?,
             "diagnostics_period_s" => self.diagnostics_period_s = v.parse().map_err(|_| bad())?,
+            "hand_map_rate_hz" => self.hand_map_rate_hz = v.parse().map_err(|_| bad())?,
+            "hand_map_saliency" => self.hand_map_saliency = parse_bool(v).ok_or_else(bad)?,
             _ => return Err(RosError::Config(format!("unknown parameter {name:?}"))),
         }
         Ok(())
@@ -248,6 +257,14 @@ impl NodeConfig {
             (
                 "diagnostics_period_s",
                 ParameterValue::Double(self.diagnostics_period_s),
+            ),
+            (
+                "hand_map_rate_hz",
+                ParameterValue::Double(self.hand_map_rate_hz),
+            ),
+            (
+                "hand_map_saliency",
+                ParameterValue::Boolean(self.hand_map_saliency),
             ),
         ]
     }

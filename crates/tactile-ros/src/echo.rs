@@ -68,6 +68,7 @@ pub fn decode_known(type_name: &str, cdr: &[u8]) -> Option<Result<serde_json::Va
         diagnostic_msgs::msg::DiagnosticStatus,
         diagnostic_msgs::msg::KeyValue,
         rosgraph_msgs::msg::Clock,
+        sensor_msgs::msg::Image,
         sensor_msgs::msg::JointState,
         std_msgs::msg::Header,
         std_msgs::msg::String,

@@ -20,6 +20,7 @@ pub mod config;
 pub mod dds;
 pub mod demo;
 pub mod echo;
+pub mod hand_map;
 pub mod health;
 pub mod node;
 pub mod record;

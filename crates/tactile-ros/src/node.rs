@@ -263,6 +263,7 @@ struct Outputs {
     properties: Option<Publisher<Classification>>,
     inference: Publisher<TactileInference>,
     hand_frame: Option<Publisher<HandFrameMsg>>,
+    hand_map: Option<crate::hand_map::HandMap>,
 }
 
 #[derive(Default)]
@@ -365,6 +366,9 @@ impl Inference {
             .inference
             .publish(inference)
             .map_err(|e| InferFail::Publish(format!("{INFERENCE_TOPIC}: {e:?}")))?;
+        if let Some(hand_map) = &self.outputs.hand_map {
+            hand_map.offer(job.frame.stamp_ns, &header, &job.frame.data);
+        }
         if let Some(publisher) = &self.outputs.hand_frame {
             publisher
                 .publish(HandFrameMsg {
@@ -556,6 +560,29 @@ pub async fn run(
                 &mut node,
                 &config.topic(HAND_FRAME_TOPIC),
                 HandFrameMsg::TYPE,
+            )?)
+        } else {
+            None
+        },
+        hand_map: if config.hand_map_rate_hz != 0.0 {
+            let saliency_model = match (&models.object, config.hand_map_saliency) {
+                (Some(m), true) => Some(m.path.as_path()),
+                (None, true) => {
+                    return Err(RosError::Config(
+                        "hand_map_saliency needs an object model".into(),
+                    ))
+                }
+                _ => None,
+            };
+            Some(crate::hand_map::HandMap::start(
+                layout.clone(),
+                config.hand_map_rate_hz,
+                saliency_model,
+                typed_publisher(
+                    &mut node,
+                    &config.topic(crate::hand_map::HAND_MAP_TOPIC),
+                    tactile_msgs::sensor_msgs::msg::Image::TYPE,
+                )?,
             )?)
         } else {
             None

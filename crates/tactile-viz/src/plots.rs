@@ -301,7 +301,6 @@ pub fn roc_curves(title: &str, curves: &[RocCurve]) -> Result<Image> {
             .margin(12)
             .x_label_area_size(44)
             .y_label_area_size(54)
-            .right_y_label_area_size(220)
             .build_cartesian_2d(0f64..1f64, 0f64..1.0001f64)
             .map_err(draw_err)?;
         chart
@@ -575,7 +574,7 @@ pub fn arch_comparison(title: &str, y_desc: &str, bars: &[Bar]) -> Result<Image>
             chart
                 .draw_series([Text::new(
                     format!("{m:.1}"),
-                    (x0, (hi + 1.5).min(103.0)),
+                    (i as f64 + 0.3, (hi + 5.0).min(104.0)),
                     (FONT, 12).into_font(),
                 )])
                 .map_err(draw_err)?;

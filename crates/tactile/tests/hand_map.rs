@@ -1,0 +1,92 @@
+//! `/tactile/hand_map` (sensor_msgs/Image, rgb8) from the daemon, with the saliency panel,
+//! read back over DDS by `tactile echo` while a demo bag is replayed, inside a private
+//! network namespace (see netns/mod.rs).
+
+mod common;
+mod netns;
+
+use common::repo_root;
+use netns::{random_models, run_isolated};
+use serde_json::Value;
+use tactile_layout::Layout;
+use tactile_viz::colour::blue_to_red;
+use tactile_viz::hand::BACKGROUND;
+use tactile_viz::{HandPicture, Image};
+
+#[test]
+fn the_daemon_publishes_the_hand_map_with_saliency() {
+    let dir = tempfile::tempdir().unwrap();
+    let (obj, props) = random_models(dir.path());
+    let bag = repo_root().join("models/demo/bowl_00");
+    let script = format!(
+        r#"
+timeout 120 "$TACTILE" run $TACTILE_IF --object-model {obj} --properties-model {props} --ros-args -p hand_map_rate_hz:=2.0 -p hand_map_saliency:=true 2> run.err &
+rp=$!
+timeout 90 "$TACTILE" echo $TACTILE_IF /tactile/hand_map --json --count 2 --timeout 80 > hand_map.jsonl &
+hp=$!
+sleep 3
+timeout 90 "$TACTILE" replay $TACTILE_IF {bag} --wait-for-subscribers 2 --wait-timeout 60
+wait $hp
+kill -TERM $rp
+wait $rp
+cat run.err >&2
+"#,
+        obj = obj.display(),
+        props = props.display(),
+        bag = bag.display()
+    );
+    let (ok, out, err) = run_isolated(&script, dir.path());
+    assert!(ok, "script failed:\n{err}\n{out}");
+    let text = std::fs::read_to_string(dir.path().join("hand_map.jsonl")).unwrap();
+    let msgs: Vec<Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(msgs.len(), 2);
+    let layout = Layout::default_layout().unwrap();
+    let pic = HandPicture::with_cell(&layout, 16);
+    let (w, h) = pic.size(true);
+    let mut stamps = Vec::new();
+    for m in &msgs {
+        assert_eq!(m["encoding"], "rgb8");
+        assert_eq!(m["is_bigendian"], 0);
+        let width = m["width"].as_u64().unwrap() as u32;
+        let height = m["height"].as_u64().unwrap() as u32;
+        // Forces and Grad-CAM++ side by side.
+        assert_eq!((width, height), (2 * w + 6, h));
+        assert_eq!(m["step"].as_u64().unwrap() as u32, 3 * width);
+        let data: Vec<u8> = m["data"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_u64().unwrap() as u8)
+            .collect();
+        assert_eq!(data.len(), (3 * width * height) as usize);
+        let im = Image {
+            width,
+            height,
+            data,
+        };
+        for p in layout.patches() {
+            for &cell in &p.taxel_cells {
+                let (x, y) = pic.cell_centre(cell / 16, cell % 16);
+                let force = im.pixel(x, y).unwrap();
+                assert_ne!(force, BACKGROUND, "force taxel {cell} not drawn");
+                let cam = im.pixel(w + 6 + x, y).unwrap();
+                assert!(
+                    (0..=1000).any(|k| {
+                        let c = blue_to_red(k as f32 / 1000.0);
+                        (0..3).all(|i| (c[i] as i16 - cam[i] as i16).abs() <= 2)
+                    }),
+                    "saliency taxel {cell} is {cam:?}"
+                );
+            }
+        }
+        let sec = m["header"]["stamp"]["sec"].as_i64().unwrap();
+        let nsec = m["header"]["stamp"]["nanosec"].as_i64().unwrap();
+        stamps.push(sec * 1_000_000_000 + nsec);
+    }
+    // Bag time, at most 2 pictures per second of it.
+    assert!(stamps[0] > 1_600_000_000_000_000_000, "{stamps:?}");
+    assert!(stamps[1] - stamps[0] >= 500_000_000, "{stamps:?}");
+}
