@@ -24,9 +24,9 @@
 //! widens it back to f32 and accumulates in f32): half the bytes, for the FC1 weights that
 //! dominate the memory traffic. Activations stay f32 in both.
 //!
-//! The kernel has an AVX2 + FMA version (chosen at run time with
-//! `is_x86_feature_detected!`) and a portable one; tests compare both, and the whole net,
-//! against the candle path.
+//! The kernel has AVX-512F and AVX2 + FMA versions (the best one the CPU has is chosen at
+//! run time with `is_x86_feature_detected!`) and a portable one; tests compare each, and
+//! the whole net, against the candle path.
 
 use crate::arch::{Arch, Plan};
 use crate::{ModelError, Result};
@@ -35,6 +35,8 @@ use crate::{ModelError, Result};
 pub const PANEL: usize = 64;
 /// Lanes of one AVX2 register.
 const LANES: usize = 8;
+/// Panel widths are padded to this: a whole number of AVX-512 (and AVX2) registers.
+const ALIGN: usize = 16;
 /// Gather sentinel: the cell is zero padding.
 const PAD: u32 = u32::MAX;
 
@@ -128,7 +130,7 @@ pub fn bf16_to_f32(h: u16) -> f32 {
 pub struct Affine {
     k: usize,
     n: usize,
-    /// Panels: `(start output, width padded to LANES)`; panel data is `k * width` values,
+    /// Panels: `(start output, width padded to ALIGN)`; panel data is `k * width` values,
     /// panels one after the other.
     panels: Vec<(usize, usize)>,
     weights: Weights,
@@ -154,7 +156,7 @@ impl Affine {
         let mut panels = Vec::new();
         let mut start = 0;
         while start < n {
-            let width = (n - start).min(PANEL).div_ceil(LANES) * LANES;
+            let width = (n - start).min(PANEL).div_ceil(ALIGN) * ALIGN;
             panels.push((start, width));
             start += PANEL;
         }
@@ -294,6 +296,9 @@ pub enum Kernel {
     /// AVX2 + FMA intrinsics; only constructed where the CPU has both.
     #[cfg(target_arch = "x86_64")]
     Avx2Fma,
+    /// AVX-512F intrinsics; only constructed where the CPU has them.
+    #[cfg(target_arch = "x86_64")]
+    Avx512,
 }
 
 impl Kernel {
@@ -301,6 +306,9 @@ impl Kernel {
     pub fn detect() -> Kernel {
         #[cfg(target_arch = "x86_64")]
         {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                return Kernel::Avx512;
+            }
             if std::arch::is_x86_feature_detected!("avx2")
                 && std::arch::is_x86_feature_detected!("fma")
             {
@@ -314,8 +322,15 @@ impl Kernel {
     pub fn available() -> Vec<Kernel> {
         let mut v = vec![Kernel::Portable];
         #[cfg(target_arch = "x86_64")]
-        if Kernel::detect() == Kernel::Avx2Fma {
-            v.push(Kernel::Avx2Fma);
+        {
+            if std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
+                v.push(Kernel::Avx2Fma);
+            }
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                v.push(Kernel::Avx512);
+            }
         }
         v
     }
@@ -325,6 +340,8 @@ impl Kernel {
             Kernel::Portable => "portable",
             #[cfg(target_arch = "x86_64")]
             Kernel::Avx2Fma => "avx2+fma",
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx512 => "avx512f",
         }
     }
 }
@@ -373,13 +390,13 @@ impl<'a> Segments<'a> {
 }
 
 /// One panel: `dst[j] = bias[j] + sum_i x[i] * w[i * width + j]` for `j < dst.len()`, where
-/// `width = bias.len()` (a multiple of [`LANES`], at most [`PANEL`]), `x` is the
+/// `width = bias.len()` (a multiple of [`ALIGN`], at most [`PANEL`]), `x` is the
 /// concatenation of the pieces (zeros for padding) and `w.len() == x.len() * width`.
 fn panel<W: AvxLoad>(kernel: Kernel, w: &[W], x: &Segments, bias: &[f32], dst: &mut [f32], relu: bool) {
     let width = bias.len();
     assert!(
-        width % LANES == 0
-            && (LANES..=PANEL).contains(&width)
+        width % ALIGN == 0
+            && (ALIGN..=PANEL).contains(&width)
             && w.len() == x.blocks * x.len * width
             && dst.len() <= width,
         "panel shape"
@@ -390,6 +407,10 @@ fn panel<W: AvxLoad>(kernel: Kernel, w: &[W], x: &Segments, bias: &[f32], dst: &
         // SAFETY: `Kernel::Avx2Fma` is only returned by `Kernel::detect` when the CPU has
         // AVX2 and FMA; the shapes were checked above, which is all `avx2` relies on.
         Kernel::Avx2Fma => unsafe { avx2::panel(w, x, bias, dst, relu) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `Kernel::Avx512` is only returned by `Kernel::detect` when the CPU has
+        // AVX-512F; the shapes were checked above.
+        Kernel::Avx512 => unsafe { avx512::panel(w, x, bias, dst, relu) },
     }
 }
 
@@ -419,6 +440,11 @@ trait AvxLoad: PackedWeight {
     /// # Safety
     /// `p..p + LANES` must be readable; the CPU must have AVX2.
     unsafe fn load8(p: *const Self) -> std::arch::x86_64::__m256;
+    /// Loads 16 weights from `p` widened to f32.
+    ///
+    /// # Safety
+    /// `p..p + 16` must be readable; the CPU must have AVX-512F.
+    unsafe fn load16(p: *const Self) -> std::arch::x86_64::__m512;
 }
 #[cfg(not(target_arch = "x86_64"))]
 trait AvxLoad: PackedWeight {}
@@ -438,6 +464,10 @@ mod avx2 {
         unsafe fn load8(p: *const f32) -> __m256 {
             _mm256_loadu_ps(p)
         }
+        #[inline(always)]
+        unsafe fn load16(p: *const f32) -> __m512 {
+            _mm512_loadu_ps(p)
+        }
     }
     impl AvxLoad for u16 {
         #[inline(always)]
@@ -445,6 +475,11 @@ mod avx2 {
             // bf16 -> f32: zero-extend to 32 bits and shift into the upper half.
             let h = _mm_loadu_si128(p as *const __m128i);
             _mm256_castsi256_ps(_mm256_slli_epi32(_mm256_cvtepu16_epi32(h), 16))
+        }
+        #[inline(always)]
+        unsafe fn load16(p: *const u16) -> __m512 {
+            let h = _mm256_loadu_si256(p as *const __m256i);
+            _mm512_castsi512_ps(_mm512_slli_epi32(_mm512_cvtepu16_epi32(h), 16))
         }
     }
 
@@ -523,6 +558,86 @@ mod avx2 {
                 a = _mm256_max_ps(a, zero);
             }
             _mm256_storeu_ps(out.as_mut_ptr().add(v * LANES), a);
+        }
+        dst.copy_from_slice(&out[..dst.len()]);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    //! The panel kernel with AVX-512F: `width / 16` registers of accumulators (at most 4),
+    //! two sets (even and odd inputs) so that eight FMAs are in flight.
+    use std::arch::x86_64::*;
+
+    use super::{AvxLoad, Segments, PANEL};
+
+    const Z: usize = 16;
+
+    /// # Safety
+    /// The CPU has AVX-512F; `bias.len()` is a multiple of 16 in `16..=64`,
+    /// `w.len() == blocks * piece length * bias.len()`, `dst.len() <= bias.len()` (checked
+    /// by the caller).
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn panel<W: AvxLoad>(
+        w: &[W],
+        x: &Segments,
+        bias: &[f32],
+        dst: &mut [f32],
+        relu: bool,
+    ) {
+        match bias.len() / Z {
+            1 => panel_n::<W, 1>(w, x, bias, dst, relu),
+            2 => panel_n::<W, 2>(w, x, bias, dst, relu),
+            3 => panel_n::<W, 3>(w, x, bias, dst, relu),
+            _ => panel_n::<W, 4>(w, x, bias, dst, relu),
+        }
+    }
+
+    #[target_feature(enable = "avx512f")]
+    unsafe fn panel_n<W: AvxLoad, const NV: usize>(
+        w: &[W],
+        x: &Segments,
+        bias: &[f32],
+        dst: &mut [f32],
+        relu: bool,
+    ) {
+        let width = NV * Z;
+        let mut acc = [_mm512_setzero_ps(); NV];
+        let mut acc2 = [_mm512_setzero_ps(); NV];
+        for (v, a) in acc.iter_mut().enumerate() {
+            *a = _mm512_loadu_ps(bias.as_ptr().add(v * Z));
+        }
+        // As in the AVX2 kernel: every block `pieces` yields is `< x.blocks`, each piece
+        // `x.len` long, so `p` stays inside the block's `x.len * width` weights.
+        let block_len = x.len * width;
+        for (block, mut rest) in x.pieces() {
+            let mut p = w.as_ptr().add(block * block_len);
+            while let [x0, x1, tail @ ..] = rest {
+                let b0 = _mm512_set1_ps(*x0);
+                let b1 = _mm512_set1_ps(*x1);
+                for v in 0..NV {
+                    acc[v] = _mm512_fmadd_ps(b0, W::load16(p.add(v * Z)), acc[v]);
+                    acc2[v] = _mm512_fmadd_ps(b1, W::load16(p.add(width + v * Z)), acc2[v]);
+                }
+                p = p.add(2 * width);
+                rest = tail;
+            }
+            for &xv in rest {
+                let b = _mm512_set1_ps(xv);
+                for v in 0..NV {
+                    acc[v] = _mm512_fmadd_ps(b, W::load16(p.add(v * Z)), acc[v]);
+                }
+                p = p.add(width);
+            }
+        }
+        let mut out = [0f32; PANEL];
+        let zero = _mm512_setzero_ps();
+        for v in 0..NV {
+            let mut a = _mm512_add_ps(acc[v], acc2[v]);
+            if relu {
+                a = _mm512_max_ps(a, zero);
+            }
+            _mm512_storeu_ps(out.as_mut_ptr().add(v * Z), a);
         }
         dst.copy_from_slice(&out[..dst.len()]);
     }
