@@ -54,6 +54,23 @@ fn mcap_err(path: &Path, source: mcap::McapError) -> BagError {
     }
 }
 
+/// Runs one step of an mcap sans-io reader, turning a panic inside the crate into an error
+/// naming the file. mcap 0.26.0 subtracts a record's length from what is left of an
+/// uncompressed chunk without checking (`linear_reader.rs`), which panics in a debug build
+/// when a record claims more than its chunk holds (found by the `bag_mcap` fuzz target;
+/// regression input in `fuzz/regressions/bag_mcap/`). A release build wraps instead, reads
+/// on past the chunk and fails on the records it finds there.
+fn guarded<T>(path: &Path, step: impl FnOnce() -> T) -> Result<T> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(step)).map_err(|panic| {
+        let what = panic
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| panic.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "a panic".into());
+        BagError::corrupt(path, format!("malformed MCAP: the mcap reader failed ({what})"))
+    })
+}
+
 fn open_file(path: &Path) -> Result<File> {
     File::open(path).map_err(|e| BagError::io(path, e))
 }
@@ -66,7 +83,7 @@ fn read_summary(path: &Path, opts: &ReadOptions) -> Result<Option<mcap::Summary>
             .with_file_size(size)
             .with_record_length_limit(limit_usize(opts)),
     );
-    while let Some(event) = reader.next_event() {
+    while let Some(event) = guarded(path, || reader.next_event())? {
         match event.map_err(|e| mcap_err(path, e))? {
             SummaryReadEvent::ReadRequest(n) => {
                 let buf = reader.insert(n.min(MAX_READ));
@@ -286,7 +303,7 @@ impl IndexedStream {
     /// Next message's channel id and log time, without copying its data.
     fn next_header(&mut self) -> Result<Option<(u16, u64)>> {
         loop {
-            let request = match self.reader.next_event() {
+            let request = match guarded(&self.path, || self.reader.next_event())? {
                 None => return Ok(None),
                 Some(Err(e)) => return Err(mcap_err(&self.path, e)),
                 Some(Ok(IndexedReadEvent::Message { header, .. })) => {
@@ -300,7 +317,7 @@ impl IndexedStream {
 
     fn next_message(&mut self) -> Result<Option<Message>> {
         loop {
-            let request = match self.reader.next_event() {
+            let request = match guarded(&self.path, || self.reader.next_event())? {
                 None => return Ok(None),
                 Some(Err(e)) => return Err(mcap_err(&self.path, e)),
                 Some(Ok(IndexedReadEvent::Message { header, data })) => {
@@ -367,7 +384,7 @@ impl LinearCore {
     /// message data is not copied (the returned data is empty).
     fn next_record(&mut self, keep_data: bool) -> Result<Option<Rec>> {
         loop {
-            let need = match self.reader.next_event() {
+            let need = match guarded(&self.path, || self.reader.next_event())? {
                 None => return Ok(None),
                 Some(Err(e)) => return Err(mcap_err(&self.path, e)),
                 Some(Ok(LinearReadEvent::ReadRequest(n))) => n,

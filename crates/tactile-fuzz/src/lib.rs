@@ -169,8 +169,31 @@ fn scratch() -> PathBuf {
     .clone()
 }
 
+/// Panics inside a dependency that tactile-bag catches and turns into an error, by the
+/// source file they come from: the known mcap 0.26.0 unchecked subtraction (see
+/// `tactile-bag/src/mcap_file.rs`, `guarded`).
+const CAUGHT_UPSTREAM_PANICS: &[&str] = &["/mcap-0.26.0/src/sans_io/linear_reader.rs"];
+
+/// libFuzzer's panic hook aborts on every panic, before any `catch_unwind` can see it; let
+/// the known upstream panics unwind to tactile-bag's guard, and abort on all others.
+fn let_caught_upstream_panics_unwind() {
+    static ONCE: OnceLock<()> = OnceLock::new();
+    ONCE.get_or_init(|| {
+        let abort_hook = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            let known = info
+                .location()
+                .is_some_and(|l| CAUGHT_UPSTREAM_PANICS.iter().any(|f| l.file().ends_with(f)));
+            if !known {
+                abort_hook(info);
+            }
+        }));
+    });
+}
+
 /// Opens a bag and reads every message; errors are fine, panics are not.
 fn read_bag(path: &Path) {
+    let_caught_upstream_panics_unwind();
     let Ok(bag) = Bag::open_with(path, &bag_options()) else {
         return;
     };
