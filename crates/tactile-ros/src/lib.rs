@@ -27,6 +27,7 @@ pub mod record;
 pub mod reload;
 pub mod replay;
 mod stats;
+pub mod view;
 
 pub use config::{NodeConfig, QosChoice};
 pub use dds::{DdsOptions, Shutdown};

@@ -22,6 +22,7 @@ pub mod hand;
 pub mod plots;
 pub mod report;
 pub mod saliency;
+pub mod terminal;
 
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;

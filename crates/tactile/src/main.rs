@@ -56,6 +56,8 @@ enum Command {
     Plot(cmd::viz::PlotCommand),
     /// A self-contained HTML report of a model on a dataset.
     Report(cmd::viz::ReportArgs),
+    /// The daemon's live hand map, top classes, properties and latency in a terminal.
+    View(cmd::view::Args),
     /// Run the ROS 2 inference node (live tactile + joint topics in, object/properties out).
     Run(cmd::run::Args),
     /// Play a rosbag2 bag onto its topics (raw CDR, recorded timing).
@@ -94,6 +96,7 @@ fn main() -> ExitCode {
         Command::Saliency(args) => cmd::viz::saliency(args),
         Command::Plot(c) => cmd::viz::plot(c),
         Command::Report(args) => cmd::viz::report(args),
+        Command::View(args) => cmd::view::run(args),
         Command::Run(args) => cmd::run::run(args),
         Command::Replay(args) => cmd::replay::run(args),
         Command::Echo(args) => cmd::echo::run(args),

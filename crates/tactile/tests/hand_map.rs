@@ -90,3 +90,48 @@ cat run.err >&2
     assert!(stamps[0] > 1_600_000_000_000_000_000, "{stamps:?}");
     assert!(stamps[1] - stamps[0] >= 500_000_000, "{stamps:?}");
 }
+
+#[test]
+fn tactile_view_shows_the_live_hand_classes_and_latency() {
+    let dir = tempfile::tempdir().unwrap();
+    let (obj, props) = random_models(dir.path());
+    let bag = repo_root().join("models/demo/bowl_00");
+    let script = format!(
+        r#"
+timeout 120 "$TACTILE" run $TACTILE_IF --object-model {obj} --properties-model {props} --ros-args -r __ns:=/left -p publish_hand_frame:=true 2> run.err &
+rp=$!
+timeout 90 "$TACTILE" view $TACTILE_IF --namespace /left --plain --count 3 --timeout 80 > view.txt &
+vp=$!
+sleep 3
+timeout 90 "$TACTILE" replay $TACTILE_IF {bag} --wait-for-subscribers 2 --wait-timeout 60
+wait $vp
+kill -TERM $rp
+wait $rp
+"#,
+        obj = obj.display(),
+        props = props.display(),
+        bag = bag.display()
+    );
+    let (ok, out, err) = run_isolated(&script, dir.path());
+    assert!(ok, "script failed:\n{err}\n{out}");
+    let text = std::fs::read_to_string(dir.path().join("view.txt")).unwrap();
+    // The last screen: a hand with values, the three classes, nine properties, a latency.
+    let screens: Vec<&str> = text.split("tactile view  ").collect();
+    let last = screens.last().unwrap();
+    assert!(
+        last.starts_with("/left/tactile/inference, /left/tactile/hand_frame"),
+        "{last}"
+    );
+    for label in netns::OBJECTS {
+        assert!(text.contains(label), "{label} missing:\n{text}");
+    }
+    assert!(last.contains("softness_high"), "{last}");
+    assert!(last.contains("latency ") && last.contains(" ms (median "), "{last}");
+    // Screens are separated by an empty line; the hand is the first 18 lines of one.
+    let last_screen = text.trim_end().rsplit("\n\n").next().unwrap();
+    let hand_rows: Vec<&str> = last_screen.lines().take(18).collect();
+    // Some taxel at the darkest and some at the brightest shade (each frame spans its range).
+    assert!(hand_rows.iter().any(|l| l.contains("..")), "{last_screen}");
+    assert!(hand_rows.iter().any(|l| l.contains("@@")), "{last_screen}");
+    assert!(!last_screen.contains("no hand frame yet"), "{last_screen}");
+}

@@ -11,6 +11,7 @@ pub mod record;
 pub mod replay;
 pub mod run;
 pub mod sim;
+pub mod view;
 pub mod viz;
 
 use std::sync::Arc;
