@@ -253,6 +253,8 @@ pub fn training_figure(log_path: &Path, title: &str) -> Result<Option<Figure>> {
 pub struct SavedEvaluation {
     /// What to call it on a plot: the architecture for a model file, else the file stem.
     pub name: String,
+    /// The file it came from (for errors).
+    pub source: String,
     pub metrics: serde_json::Value,
 }
 
@@ -276,6 +278,7 @@ impl SavedEvaluation {
             }
             return Ok(SavedEvaluation {
                 name: m.info.arch.to_string(),
+                source: path.display().to_string(),
                 metrics: m.info.metrics.clone(),
             });
         }
@@ -290,6 +293,7 @@ impl SavedEvaluation {
         }
         Ok(SavedEvaluation {
             name: stem,
+            source: path.display().to_string(),
             metrics,
         })
     }
@@ -299,7 +303,7 @@ impl SavedEvaluation {
             .pointer(pointer)
             .and_then(|v| v.as_f64())
             .ok_or_else(|| VizError::Input {
-                what: self.name.clone(),
+                what: self.source.clone(),
                 reason: format!("the evaluation has no number at {pointer}"),
             })
     }
@@ -320,7 +324,7 @@ impl SavedEvaluation {
             .get("per_class")
             .and_then(|v| v.as_array())
             .ok_or_else(|| VizError::Input {
-                what: self.name.clone(),
+                what: self.source.clone(),
                 reason: "not a recognition evaluation (no per_class)".into(),
             })?;
         let labels = per_class
@@ -367,7 +371,7 @@ pub fn error_rates_figure(evals: &[SavedEvaluation], title: &str) -> Result<Figu
         match &labels {
             Some(known) if known != &l => {
                 return Err(VizError::Input {
-                    what: e.name.clone(),
+                    what: e.source.clone(),
                     reason: "its classes differ from the first evaluation's".into(),
                 })
             }

@@ -407,7 +407,13 @@ pub fn training_curves(title: &str, epochs: &[EpochRecord]) -> Result<Image> {
             .max(1e-6)
             * 1.05;
         type Pick = fn(&EpochRecord) -> f64;
-        let panels: [(&DrawingArea<_, _>, &str, f64, [(&str, Pick); 2]); 2] = [
+        type Panel<'p, 'b> = (
+            &'p DrawingArea<BitMapBackend<'b>, Shift>,
+            &'static str,
+            f64,
+            [(&'static str, Pick); 2],
+        );
+        let panels: [Panel; 2] = [
             (
                 &left,
                 "loss",

@@ -77,7 +77,7 @@ fn load_data(path: &Path, model: &Model) -> Result<Dataset> {
     let data = Dataset::load(path)?;
     if data.task != model.task() {
         bail!(
-            "{} is a {} dataset, the model is a {} model",
+            "{}: a {} dataset, but the model is for the {} task",
             path.display(),
             data.task,
             model.task()
@@ -106,6 +106,9 @@ fn save(fig: &Figure, dir: &Path) -> Result<PathBuf> {
     Ok(path)
 }
 
+/// Stamped frames.
+type Frames = Vec<(u64, Vec<f32>)>;
+
 /// Frames of a bag, through the daemon's driver: the first (the baseline the forces are
 /// shown against) and at most `n`, spread evenly. Two passes (count, then collect) so a
 /// long bag is not held in memory.
@@ -114,8 +117,8 @@ fn bag_frames(
     layout: &Arc<Layout>,
     preset: &Preset,
     n: usize,
-) -> Result<(Vec<f32>, Vec<(u64, Vec<f32>)>)> {
-    let pass = |keep: &dyn Fn(usize) -> bool| -> Result<(usize, Vec<(u64, Vec<f32>)>)> {
+) -> Result<(Vec<f32>, Frames)> {
+    let pass = |keep: &dyn Fn(usize) -> bool| -> Result<(usize, Frames)> {
         let bag = tactile_bag::Bag::open(bag_path)
             .with_context(|| format!("bag {}", bag_path.display()))?;
         let tactile = bag.topic_index(&preset.tactile_topic).with_context(|| {
@@ -159,6 +162,9 @@ fn bag_frames(
 pub fn saliency(args: SaliencyArgs) -> Result<ExitCode> {
     let (layout, preset) = args.layout.load()?;
     let model = Model::load(&args.model, &layout)?;
+    if args.samples == 0 {
+        bail!("--samples 0: draw at least one frame");
+    }
     let class = args
         .class
         .as_deref()
