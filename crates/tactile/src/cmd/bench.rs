@@ -205,8 +205,8 @@ pub fn run(args: Args) -> Result<ExitCode> {
 /// candle reads `RAYON_NUM_THREADS` on every matmul; set it before any work starts.
 fn set_threads(threads: usize) {
     if std::env::var_os("RAYON_NUM_THREADS").is_none() {
-        // SAFETY (edition 2021 `set_var` is safe; noted for 2024): called at the start of
-        // the command, before this process starts any other thread.
+        // Called at the start of the command, before this process starts any other thread
+        // (`set_var` races with threads reading the environment).
         std::env::set_var("RAYON_NUM_THREADS", threads.max(1).to_string());
     }
 }
