@@ -278,11 +278,20 @@ impl Driver {
                 });
             }
             let joint = &self.layout.joints()[slot];
+            // A finite position so large that it overflows f32 once normalised (|q| beyond
+            // ~1e38 rad; found by the `driver` fuzz target) is as unusable as an infinite one.
+            let normalised = joint.normalise(q);
+            if !normalised.is_finite() {
+                return Err(DriverError::JointNotFinite {
+                    name: name.clone(),
+                    value: q,
+                });
+            }
             if !joint.in_range(q) {
                 out_of_range += 1;
             }
             self.joint_seen[slot] = true;
-            self.joint_scratch[slot] = joint.normalise(q);
+            self.joint_scratch[slot] = normalised;
         }
         if let Some(slot) = self.joint_seen.iter().position(|s| !s) {
             return Err(DriverError::JointMissing {

@@ -340,7 +340,8 @@ fn bad_joint_states_are_rejected_and_the_previous_one_kept() {
         }
     );
 
-    for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+    // 1e300 and -f64::MAX are finite, but beyond f32 once normalised (a fuzz find).
+    for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY, 1e300, -f64::MAX] {
         let msg = joints(&names, |i| if i == 9 { bad } else { 0.1 });
         let err = d
             .on_joint_state(MS, &msg.encode_cdr(Endian::Little))
@@ -372,7 +373,7 @@ fn bad_joint_states_are_rejected_and_the_previous_one_kept() {
     ] {
         assert_eq!(rejected.get(reason), Some(&1), "{reason}");
     }
-    assert_eq!(rejected.get("joint_not_finite"), Some(&3));
+    assert_eq!(rejected.get("joint_not_finite"), Some(&5));
     assert_eq!(d.stats().joint_states_accepted, 1);
 }
 
