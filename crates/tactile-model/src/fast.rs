@@ -203,7 +203,12 @@ impl Affine {
 
     /// `out = b + W x`, then ReLU if `relu`. `x.len()` must be `k`, `out.len()` `n`.
     pub fn apply(&self, x: &[f32], out: &mut [f32], relu: bool, kernel: Kernel) {
-        assert!(x.len() == self.k, "affine map of {} inputs given {}", self.k, x.len());
+        assert!(
+            x.len() == self.k,
+            "affine map of {} inputs given {}",
+            self.k,
+            x.len()
+        );
         self.apply_segments(x, &[0], self.k, out, relu, kernel);
     }
 
@@ -392,10 +397,17 @@ impl<'a> Segments<'a> {
 /// One panel: `dst[j] = bias[j] + sum_i x[i] * w[i * width + j]` for `j < dst.len()`, where
 /// `width = bias.len()` (a multiple of [`ALIGN`], at most [`PANEL`]), `x` is the
 /// concatenation of the pieces (zeros for padding) and `w.len() == x.len() * width`.
-fn panel<W: AvxLoad>(kernel: Kernel, w: &[W], x: &Segments, bias: &[f32], dst: &mut [f32], relu: bool) {
+fn panel<W: AvxLoad>(
+    kernel: Kernel,
+    w: &[W],
+    x: &Segments,
+    bias: &[f32],
+    dst: &mut [f32],
+    relu: bool,
+) {
     let width = bias.len();
     assert!(
-        width % ALIGN == 0
+        width.is_multiple_of(ALIGN)
             && (ALIGN..=PANEL).contains(&width)
             && w.len() == x.blocks * x.len * width
             && dst.len() <= width,
@@ -414,7 +426,13 @@ fn panel<W: AvxLoad>(kernel: Kernel, w: &[W], x: &Segments, bias: &[f32], dst: &
     }
 }
 
-fn panel_portable<W: PackedWeight>(w: &[W], x: &Segments, bias: &[f32], dst: &mut [f32], relu: bool) {
+fn panel_portable<W: PackedWeight>(
+    w: &[W],
+    x: &Segments,
+    bias: &[f32],
+    dst: &mut [f32],
+    relu: bool,
+) {
     let width = bias.len();
     let mut acc = [0f32; PANEL];
     acc[..width].copy_from_slice(bias);
@@ -535,8 +553,7 @@ mod avx2 {
                     let b1 = _mm256_set1_ps(*x1);
                     for v in 0..NV {
                         acc[v] = _mm256_fmadd_ps(b0, W::load8(p.add(v * LANES)), acc[v]);
-                        acc2[v] =
-                            _mm256_fmadd_ps(b1, W::load8(p.add(width + v * LANES)), acc2[v]);
+                        acc2[v] = _mm256_fmadd_ps(b1, W::load8(p.add(width + v * LANES)), acc2[v]);
                     }
                     p = p.add(2 * width);
                     rest = tail;
@@ -544,8 +561,8 @@ mod avx2 {
             }
             for &xv in rest {
                 let b = _mm256_set1_ps(xv);
-                for v in 0..NV {
-                    acc[v] = _mm256_fmadd_ps(b, W::load8(p.add(v * LANES)), acc[v]);
+                for (v, a) in acc.iter_mut().enumerate() {
+                    *a = _mm256_fmadd_ps(b, W::load8(p.add(v * LANES)), *a);
                 }
                 p = p.add(width);
             }
@@ -624,8 +641,8 @@ mod avx512 {
             }
             for &xv in rest {
                 let b = _mm512_set1_ps(xv);
-                for v in 0..NV {
-                    acc[v] = _mm512_fmadd_ps(b, W::load16(p.add(v * Z)), acc[v]);
+                for (v, a) in acc.iter_mut().enumerate() {
+                    *a = _mm512_fmadd_ps(b, W::load16(p.add(v * Z)), *a);
                 }
                 p = p.add(width);
             }
@@ -716,7 +733,10 @@ impl FastNet {
         let sized = |name: &str, len: usize| -> Result<Vec<f32>> {
             let v = param(name)?;
             if v.len() != len {
-                return Err(bad(format!("{name} has {} values, expected {len}", v.len())));
+                return Err(bad(format!(
+                    "{name} has {} values, expected {len}",
+                    v.len()
+                )));
             }
             Ok(v)
         };
@@ -787,10 +807,9 @@ impl FastNet {
                                             r.name
                                         )));
                                     }
-                                    u32::try_from(start)
-                                        .ok()
-                                        .filter(|&s| s != PAD)
-                                        .ok_or_else(|| bad("an input offset does not fit 32 bits".into()))?
+                                    u32::try_from(start).ok().filter(|&s| s != PAD).ok_or_else(
+                                        || bad("an input offset does not fit 32 bits".into()),
+                                    )?
                                 }
                             });
                         }
@@ -880,7 +899,12 @@ impl FastNet {
 
     /// Probabilities of one frame into `probs` (`outputs()` values): softmax or sigmoid.
     /// Allocates nothing. `scratch` must come from [`FastNet::scratch`] of this network.
-    pub fn forward(&self, frame: &[f32], scratch: &mut FastScratch, probs: &mut [f32]) -> Result<()> {
+    pub fn forward(
+        &self,
+        frame: &[f32],
+        scratch: &mut FastScratch,
+        probs: &mut [f32],
+    ) -> Result<()> {
         if frame.len() != self.frame_len {
             return Err(ModelError::FrameLen {
                 expected: self.frame_len,
@@ -910,7 +934,8 @@ impl FastNet {
         } = scratch;
         match &self.standardize {
             Some((shift, scale)) => {
-                for ((d, &v), (&s, &k)) in input.iter_mut().zip(frame).zip(shift.iter().zip(scale)) {
+                for ((d, &v), (&s, &k)) in input.iter_mut().zip(frame).zip(shift.iter().zip(scale))
+                {
                     *d = (v - s) * k;
                 }
             }
@@ -918,7 +943,10 @@ impl FastNet {
         }
         // Channel-major hand map -> channel-last.
         let chans = self.map_channels;
-        for (c, plane) in input[..self.map_len].chunks_exact(self.plane_len).enumerate() {
+        for (c, plane) in input[..self.map_len]
+            .chunks_exact(self.plane_len)
+            .enumerate()
+        {
             for (cell, &v) in plane.iter().enumerate() {
                 map[cell * chans + c] = v;
             }
@@ -937,8 +965,10 @@ impl FastNet {
         }
         let conv_len = self.convs.last().map_or(0, FastConv::out_len);
         features[conv_len..].copy_from_slice(&input[self.map_len..]);
-        self.fc1.apply_nonzero(features, nonzero, hidden, true, self.kernel);
-        self.out.apply_nonzero(hidden, nonzero, probs, false, self.kernel);
+        self.fc1
+            .apply_nonzero(features, nonzero, hidden, true, self.kernel);
+        self.out
+            .apply_nonzero(hidden, nonzero, probs, false, self.kernel);
         if self.softmax {
             let max = probs.iter().copied().fold(f32::NEG_INFINITY, f32::max);
             let mut sum = 0.0;
@@ -993,7 +1023,18 @@ mod tests {
     /// Every kernel against the plain definition, on sizes around the panel and lane edges.
     #[test]
     fn affine_kernels_match_the_definition_on_odd_sizes() {
-        for &(n, k) in &[(1, 1), (7, 3), (8, 1), (9, 5), (14, 24), (63, 17), (64, 8), (65, 2), (130, 33), (256, 1360)] {
+        for &(n, k) in &[
+            (1, 1),
+            (7, 3),
+            (8, 1),
+            (9, 5),
+            (14, 24),
+            (63, 17),
+            (64, 8),
+            (65, 2),
+            (130, 33),
+            (256, 1360),
+        ] {
             let w = values(n * k, n as u32 * 31 + k as u32);
             let b = values(n, 7);
             let x = values(k, 11);
@@ -1025,8 +1066,15 @@ mod tests {
                         a.apply_nonzero(&sparse_x, &mut nonzero, &mut got, relu, kernel);
                         let tol = 2e-3 * (k as f32).sqrt() + 1e-5 * k as f32;
                         for o in 0..n {
-                            let want = if relu { want_sparse[o].max(0.0) } else { want_sparse[o] };
-                            assert!((got[o] - want).abs() <= tol, "sparse {n}x{k} {format:?} {kernel:?}");
+                            let want = if relu {
+                                want_sparse[o].max(0.0)
+                            } else {
+                                want_sparse[o]
+                            };
+                            assert!(
+                                (got[o] - want).abs() <= tol,
+                                "sparse {n}x{k} {format:?} {kernel:?}"
+                            );
                         }
                         let mut got = vec![f32::NAN; n];
                         a.apply(&x, &mut got, relu, kernel);

@@ -34,8 +34,14 @@ fn model(layout: &Layout, arch: Arch, task: Task, standardize: bool, seed: u64) 
     let mut tensors: HashMap<String, Tensor> = m.tensors().clone();
     let shift: Vec<f32> = (0..n).map(|_| rng.random::<f32>() * 0.2).collect();
     let scale: Vec<f32> = (0..n).map(|_| 0.5 + rng.random::<f32>() * 3.0).collect();
-    tensors.insert("input.shift".into(), Tensor::from_vec(shift, n, &dev).unwrap());
-    tensors.insert("input.scale".into(), Tensor::from_vec(scale, n, &dev).unwrap());
+    tensors.insert(
+        "input.shift".into(),
+        Tensor::from_vec(shift, n, &dev).unwrap(),
+    );
+    tensors.insert(
+        "input.scale".into(),
+        Tensor::from_vec(scale, n, &dev).unwrap(),
+    );
     Model::from_tensors(m.info.clone(), m.plan().clone(), tensors, &dev).unwrap()
 }
 
@@ -97,10 +103,15 @@ fn candle_backend_is_the_candle_graph_and_bad_frames_are_errors() {
         .with_backend(Backend::Candle)
         .unwrap();
     let xs = frames(&layout, 2, 3);
-    assert_eq!(m.predict_batch(&xs).unwrap(), m.predict_batch_candle(&xs).unwrap());
+    assert_eq!(
+        m.predict_batch(&xs).unwrap(),
+        m.predict_batch_candle(&xs).unwrap()
+    );
     let mut probs = vec![0.0; 20];
     assert!(m.predict_into(&xs[..10], &mut probs).is_err());
-    assert!(m.predict_into(&xs[..layout.len()], &mut probs[..3]).is_err());
+    assert!(m
+        .predict_into(&xs[..layout.len()], &mut probs[..3])
+        .is_err());
     assert!(m.predict(&xs[..layout.len() - 1]).is_err());
     let fast = m.with_backend(Backend::Fast).unwrap();
     assert!(fast.predict(&[]).is_err());

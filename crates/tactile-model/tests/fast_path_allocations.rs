@@ -57,6 +57,10 @@ fn predict_into_allocates_nothing_in_steady_state() {
             m.predict_into(&frame, &mut probs).unwrap();
         }
         let after = ALLOCATIONS.load(Ordering::Relaxed);
-        assert_eq!(after - before, 0, "{arch} {backend}: allocations in 100 forwards");
+        assert_eq!(
+            after - before,
+            0,
+            "{arch} {backend}: allocations in 100 forwards"
+        );
     }
 }

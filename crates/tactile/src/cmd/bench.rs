@@ -249,22 +249,26 @@ fn median(v: &mut [f64]) -> f64 {
     percentile(v, 0.5)
 }
 
-/// Per-call latencies (µs) of `f` over `iters` calls after `warmup` calls.
+/// Appends the per-call latencies (µs) of `f` over `iters` calls after `warmup` calls to
+/// `us`; returns the heap allocations made by those `iters` calls (`us` has room reserved
+/// first, so its pushes allocate nothing).
 fn time_calls(
     warmup: usize,
     iters: usize,
+    us: &mut Vec<f64>,
     mut f: impl FnMut(usize) -> Result<()>,
-) -> Result<Vec<f64>> {
+) -> Result<u64> {
     for i in 0..warmup {
         f(i)?;
     }
-    let mut us = Vec::with_capacity(iters);
+    us.reserve(iters);
+    let before = allocations();
     for i in 0..iters {
         let t = Instant::now();
         f(i)?;
         us.push(t.elapsed().as_secs_f64() * 1e6);
     }
-    Ok(us)
+    Ok(allocations() - before)
 }
 
 #[derive(Debug, Clone, serde::Serialize)]
@@ -287,6 +291,9 @@ impl LatencyFigures {
     }
 }
 
+/// A backend, its batch-1 latency and its heap allocations per call.
+type BackendLatency = (Backend, LatencyFigures, f64);
+
 /// Batch-1 latency of each backend of `model`, interleaved in rounds so that a noisy
 /// neighbour hits them alike; and the forward's heap allocations per call.
 fn latency_by_backend(
@@ -294,7 +301,7 @@ fn latency_by_backend(
     frames: &[f32],
     backends: &[Backend],
     iters: usize,
-) -> Result<(Model, Vec<(Backend, LatencyFigures, f64)>)> {
+) -> Result<(Model, Vec<BackendLatency>)> {
     let n = model.frame_len();
     let count = frames.len() / n;
     let mut models: Vec<(Backend, Model)> = Vec::new();
@@ -323,8 +330,7 @@ fn latency_by_backend(
     for round in 0..rounds {
         for (i, (b, m)) in models.iter().enumerate() {
             let warm = if round == 0 { 100 } else { 10 };
-            let before = allocations();
-            let us = time_calls(warm, per_round, |k| {
+            let allocated = time_calls(warm, per_round, &mut samples[i], |k| {
                 let f = &frames[(k % count) * n..(k % count + 1) * n];
                 if *b == Backend::Candle {
                     m.predict(f)?;
@@ -333,9 +339,8 @@ fn latency_by_backend(
                 }
                 Ok(())
             })?;
-            allocs[i].0 += allocations() - before;
-            allocs[i].1 += (warm + per_round) as u64;
-            samples[i].extend(us);
+            allocs[i].0 += allocated;
+            allocs[i].1 += per_round as u64;
         }
     }
     let mut out = Vec::new();
