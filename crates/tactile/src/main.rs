@@ -58,6 +58,8 @@ enum Command {
     Report(cmd::viz::ReportArgs),
     /// The daemon's live hand map, top classes, properties and latency in a terminal.
     View(cmd::view::Args),
+    /// Linear and SVM baselines beside MS-CNN models on one dataset, same evaluation.
+    Compare(cmd::compare::Args),
     /// Run the ROS 2 inference node (live tactile + joint topics in, object/properties out).
     Run(cmd::run::Args),
     /// Play a rosbag2 bag onto its topics (raw CDR, recorded timing).
@@ -97,6 +99,7 @@ fn main() -> ExitCode {
         Command::Plot(c) => cmd::viz::plot(c),
         Command::Report(args) => cmd::viz::report(args),
         Command::View(args) => cmd::view::run(args),
+        Command::Compare(args) => cmd::compare::run(args),
         Command::Run(args) => cmd::run::run(args),
         Command::Replay(args) => cmd::replay::run(args),
         Command::Echo(args) => cmd::echo::run(args),

@@ -126,7 +126,10 @@ wait $rp
         assert!(text.contains(label), "{label} missing:\n{text}");
     }
     assert!(last.contains("softness_high"), "{last}");
-    assert!(last.contains("latency ") && last.contains(" ms (median "), "{last}");
+    assert!(
+        last.contains("latency ") && last.contains(" ms (median "),
+        "{last}"
+    );
     // Screens are separated by an empty line; the hand is the first 18 lines of one.
     let last_screen = text.trim_end().rsplit("\n\n").next().unwrap();
     let hand_rows: Vec<&str> = last_screen.lines().take(18).collect();

@@ -304,6 +304,38 @@ fn saliency_plots_and_comparison_for_a_small_recognition_corpus() {
         .unwrap();
     assert!(!bad.status.success());
 
+    // tactile compare: the linear and SVM baselines beside the two models, same evaluation.
+    let chart = tmp.path().join("baselines.png");
+    let (out, _) = run_ok(&[
+        "compare",
+        "--data",
+        s(&data),
+        "--model",
+        s(&iv),
+        "--model",
+        s(&vi),
+        "--json",
+        "--out",
+        s(&chart),
+    ]);
+    let rows: Vec<serde_json::Value> = out
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let names: Vec<&str> = rows.iter().map(|r| r["name"].as_str().unwrap()).collect();
+    assert_eq!(names.len(), 4, "{out}");
+    assert!(
+        names[0].starts_with("MS-CNN IV") && names[1].starts_with("MS-CNN VI"),
+        "{out}"
+    );
+    assert_eq!(&names[2..], ["linear", "SVM"]);
+    for r in &rows {
+        let m = r["mean_percent"].as_f64().unwrap();
+        assert!((0.0..=100.0).contains(&m), "{r}");
+        assert_eq!(r["split"], "test");
+    }
+    check_plot(&chart, 500, 400);
+
     // The report, rendered by Chromium.
     let report = tmp.path().join("report.html");
     run_ok(&[

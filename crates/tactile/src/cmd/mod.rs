@@ -1,4 +1,5 @@
 pub mod bag;
+pub mod compare;
 pub mod bench;
 pub mod dataset;
 pub mod demo;

@@ -37,7 +37,10 @@ pub struct Args {
 pub fn run(args: Args) -> Result<ExitCode> {
     let (layout, _) = args.layout.load()?;
     if !(args.rate.is_finite() && args.rate > 0.0) {
-        anyhow::bail!("--rate {}: must be a positive number of screens per second", args.rate);
+        anyhow::bail!(
+            "--rate {}: must be a positive number of screens per second",
+            args.rate
+        );
     }
     let opts = ViewOptions {
         namespace: args.namespace.clone(),

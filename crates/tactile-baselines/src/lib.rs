@@ -1,0 +1,434 @@
+//! Comparison classifiers of the paper's Fig. 9(b), on the same datasets and through the
+//! same evaluation as the MS-CNN ([`tactile_model::eval`]: accuracy over 10 draws of 1 500,
+//! per-class errors or per-label AUC):
+//!
+//! - [`Baseline::Linear`]: a linear classifier on the 880-value frame (softmax for objects,
+//!   one logistic output per property label), Adam, batch 100, in candle.
+//! - [`Baseline::Svm`]: support vector machines with a Gaussian kernel (linfa-svm, SMO, Platt
+//!   probabilities): one per class against the rest (objects, the top probability wins) or
+//!   one per property label. Kernel SVM training grows with the square of the samples, so at
+//!   most `svm_max_train` training samples are used (drawn with the seed).
+//!
+//! Both standardise each frame value with the training samples' mean and spread. The paper's
+//! CNN baselines (ResNet-18/34, MobileNetV2, ShuffleNetV2, MnasNet) are not here.
+
+use candle_core::{DType, Device, Tensor, D};
+use candle_nn::{Module, Optimizer, VarBuilder, VarMap};
+use linfa::prelude::*;
+use linfa_svm::Svm;
+use ndarray::{Array1, Array2};
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use tactile_dataset::{Dataset, Task, PROPERTY_LABELS};
+use tactile_model::eval::{object_eval, property_eval};
+use tactile_model::Evaluation;
+
+/// Errors of this crate.
+#[derive(Debug, thiserror::Error)]
+pub enum BaselineError {
+    #[error("{0}")]
+    Candle(#[from] candle_core::Error),
+    #[error("SVM: {0}")]
+    Svm(String),
+    #[error("cannot train the {baseline} baseline: {reason}")]
+    Data {
+        baseline: &'static str,
+        reason: String,
+    },
+}
+
+pub type Result<T> = std::result::Result<T, BaselineError>;
+
+/// A comparison classifier.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Baseline {
+    Linear,
+    Svm,
+}
+
+impl Baseline {
+    pub const ALL: [Baseline; 2] = [Baseline::Linear, Baseline::Svm];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Baseline::Linear => "linear",
+            Baseline::Svm => "SVM",
+        }
+    }
+}
+
+/// Settings of the baselines.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BaselineOptions {
+    /// Linear classifier: epochs over the training samples.
+    pub epochs: usize,
+    pub learning_rate: f64,
+    /// SVM: most training samples used; the soft-margin constant C.
+    pub svm_max_train: usize,
+    pub svm_c: f64,
+    /// Shuffling, the SVM's sample draw and the evaluation's draws.
+    pub seed: u64,
+}
+
+impl Default for BaselineOptions {
+    fn default() -> Self {
+        BaselineOptions {
+            epochs: 30,
+            learning_rate: 1e-3,
+            svm_max_train: 2000,
+            svm_c: 1.0,
+            seed: 1,
+        }
+    }
+}
+
+/// Mean and 1/std of each value over `train` (1 where a value never varies).
+fn standardisation(data: &Dataset, train: &[usize]) -> (Vec<f32>, Vec<f32>) {
+    let d = data.frame_len;
+    let mut mean = vec![0f64; d];
+    for &i in train {
+        for (m, &v) in mean.iter_mut().zip(data.frame(i)) {
+            *m += v as f64;
+        }
+    }
+    let n = train.len().max(1) as f64;
+    mean.iter_mut().for_each(|m| *m /= n);
+    let mut var = vec![0f64; d];
+    for &i in train {
+        for ((s, &v), m) in var.iter_mut().zip(data.frame(i)).zip(&mean) {
+            *s += (v as f64 - m).powi(2);
+        }
+    }
+    let scale = var
+        .iter()
+        .map(|v| {
+            let sd = (v / n).sqrt();
+            if sd > 1e-12 {
+                (1.0 / sd) as f32
+            } else {
+                1.0
+            }
+        })
+        .collect();
+    (mean.iter().map(|&m| m as f32).collect(), scale)
+}
+
+fn standardised(data: &Dataset, idx: &[usize], shift: &[f32], scale: &[f32]) -> Vec<f32> {
+    let mut out = Vec::with_capacity(idx.len() * data.frame_len);
+    for &i in idx {
+        out.extend(
+            data.frame(i)
+                .iter()
+                .zip(shift)
+                .zip(scale)
+                .map(|((v, m), s)| (v - m) * s),
+        );
+    }
+    out
+}
+
+/// 0/1 targets per output: one-hot classes or the nine property labels.
+fn targets(data: &Dataset, idx: &[usize]) -> Vec<Vec<f32>> {
+    idx.iter()
+        .map(|&i| match data.task {
+            Task::Object => {
+                let mut t = vec![0.0; data.label_names.len()];
+                if let Some(&c) = data.classes.get(i) {
+                    if let Some(slot) = t.get_mut(c as usize) {
+                        *slot = 1.0;
+                    }
+                }
+                t
+            }
+            Task::Properties => data.property_targets(i).to_vec(),
+        })
+        .collect()
+}
+
+fn outputs(data: &Dataset) -> usize {
+    match data.task {
+        Task::Object => data.label_names.len(),
+        Task::Properties => PROPERTY_LABELS.len(),
+    }
+}
+
+/// Trains `baseline` on the samples `train` and evaluates it on `test` as the MS-CNN is.
+pub fn evaluate_baseline(
+    baseline: Baseline,
+    data: &Dataset,
+    train: &[usize],
+    test: &[usize],
+    opts: &BaselineOptions,
+) -> Result<Evaluation> {
+    if train.is_empty() || test.is_empty() {
+        return Err(BaselineError::Data {
+            baseline: baseline.name(),
+            reason: "an empty train or test split".into(),
+        });
+    }
+    let (shift, scale) = standardisation(data, train);
+    let probs = match baseline {
+        Baseline::Linear => linear(data, train, test, &shift, &scale, opts)?,
+        Baseline::Svm => svm(data, train, test, &shift, &scale, opts)?,
+    };
+    Ok(match data.task {
+        Task::Object => {
+            let predicted: Vec<usize> = probs
+                .iter()
+                .map(|p| {
+                    p.iter()
+                        .enumerate()
+                        .max_by(|a, b| a.1.total_cmp(b.1))
+                        .map_or(0, |(i, _)| i)
+                })
+                .collect();
+            let truth: Vec<usize> = test.iter().map(|&i| data.classes[i] as usize).collect();
+            Evaluation::Object(object_eval(
+                &predicted,
+                &truth,
+                &data.label_names,
+                opts.seed,
+            ))
+        }
+        Task::Properties => {
+            let t: Vec<[f32; 9]> = test.iter().map(|&i| data.property_targets(i)).collect();
+            let labels: Vec<String> = PROPERTY_LABELS.iter().map(|s| s.to_string()).collect();
+            Evaluation::Properties(property_eval(&probs, &t, &labels, opts.seed))
+        }
+    })
+}
+
+/// The linear classifier's test probabilities.
+fn linear(
+    data: &Dataset,
+    train: &[usize],
+    test: &[usize],
+    shift: &[f32],
+    scale: &[f32],
+    opts: &BaselineOptions,
+) -> Result<Vec<Vec<f32>>> {
+    let dev = Device::Cpu;
+    let d = data.frame_len;
+    let k = outputs(data);
+    let x = Tensor::from_vec(
+        standardised(data, train, shift, scale),
+        (train.len(), d),
+        &dev,
+    )?;
+    let t: Vec<f32> = targets(data, train).into_iter().flatten().collect();
+    let y = Tensor::from_vec(t, (train.len(), k), &dev)?;
+    let vm = VarMap::new();
+    let vb = VarBuilder::from_varmap(&vm, DType::F32, &dev);
+    // Zero initial weights (the loss is convex; nothing random to seed).
+    let zero = candle_nn::Init::Const(0.0);
+    let layer = candle_nn::Linear::new(
+        vb.get_with_hints((k, d), "linear.weight", zero)?,
+        Some(vb.get_with_hints(k, "linear.bias", zero)?),
+    );
+    let mut opt = candle_nn::AdamW::new(
+        vm.all_vars(),
+        candle_nn::ParamsAdamW {
+            lr: opts.learning_rate,
+            weight_decay: 0.0,
+            ..Default::default()
+        },
+    )?;
+    let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
+    let mut order: Vec<u32> = (0..train.len() as u32).collect();
+    for _ in 0..opts.epochs {
+        order.shuffle(&mut rng);
+        for chunk in order.chunks(100) {
+            let idx = Tensor::from_slice(chunk, chunk.len(), &dev)?;
+            let xb = x.index_select(&idx, 0)?;
+            let yb = y.index_select(&idx, 0)?;
+            let logits = layer.forward(&xb)?;
+            let loss = match data.task {
+                Task::Object => {
+                    let classes = yb.argmax(D::Minus1)?;
+                    candle_nn::loss::cross_entropy(&logits, &classes)?
+                }
+                Task::Properties => candle_nn::loss::binary_cross_entropy_with_logit(&logits, &yb)?,
+            };
+            opt.backward_step(&loss)?;
+        }
+    }
+    let xt = Tensor::from_vec(
+        standardised(data, test, shift, scale),
+        (test.len(), d),
+        &dev,
+    )?;
+    let logits = layer.forward(&xt)?;
+    let p = match data.task {
+        Task::Object => candle_nn::ops::softmax_last_dim(&logits)?,
+        Task::Properties => candle_nn::ops::sigmoid(&logits)?,
+    };
+    Ok(p.to_vec2::<f32>()?)
+}
+
+/// The SVMs' test probabilities (Platt scaling), one SVM per output.
+fn svm(
+    data: &Dataset,
+    train: &[usize],
+    test: &[usize],
+    shift: &[f32],
+    scale: &[f32],
+    opts: &BaselineOptions,
+) -> Result<Vec<Vec<f32>>> {
+    let d = data.frame_len;
+    let k = outputs(data);
+    let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
+    let mut picked = train.to_vec();
+    if picked.len() > opts.svm_max_train.max(1) {
+        picked.shuffle(&mut rng);
+        picked.truncate(opts.svm_max_train.max(1));
+        picked.sort_unstable();
+    }
+    let to_array = |idx: &[usize]| -> Result<Array2<f64>> {
+        let v: Vec<f64> = standardised(data, idx, shift, scale)
+            .into_iter()
+            .map(f64::from)
+            .collect();
+        Array2::from_shape_vec((idx.len(), d), v).map_err(|e| BaselineError::Svm(e.to_string()))
+    };
+    let x = to_array(&picked)?;
+    let xt = to_array(test)?;
+    let t = targets(data, &picked);
+    let mut probs = vec![vec![0f32; k]; test.len()];
+    for out in 0..k {
+        let y: Array1<bool> = t.iter().map(|row| row[out] > 0.5).collect();
+        let positives = y.iter().filter(|&&b| b).count();
+        let column: Vec<f32> = if positives == 0 || positives == y.len() {
+            // One class only: the SVM cannot be fitted; the answer is that class.
+            vec![if positives == 0 { 0.0 } else { 1.0 }; test.len()]
+        } else {
+            let set = linfa::Dataset::new(x.clone(), y);
+            let model = Svm::<f64, Pr>::params()
+                .pos_neg_weights(opts.svm_c, opts.svm_c)
+                // exp(-|a - b|^2 / eps): eps = the number of standardised values, so the
+                // kernel width follows the data's spread (scikit-learn's gamma = "scale").
+                .gaussian_kernel(d as f64)
+                .fit(&set)
+                .map_err(|e| BaselineError::Svm(e.to_string()))?;
+            let p: Array1<Pr> = model.predict(&xt);
+            p.iter().map(|v| **v).collect()
+        };
+        for (row, v) in probs.iter_mut().zip(column) {
+            row[out] = v;
+        }
+    }
+    Ok(probs)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::collections::BTreeMap;
+    use tactile_dataset::Provenance;
+
+    /// Three classes that differ in one value each (plus noise): both baselines must find
+    /// them; the split masks say which samples train and test.
+    fn separable(task: Task) -> Dataset {
+        let d = 40;
+        let n = 150;
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut frames = Vec::with_capacity(n * d);
+        let mut classes = Vec::new();
+        let mut levels = Vec::new();
+        for i in 0..n {
+            let c = i % 3;
+            for j in 0..d {
+                let noise = rand::Rng::random_range(&mut rng, -0.2f32..0.2);
+                frames.push(if j == c { 2.0 + noise } else { noise });
+            }
+            classes.push(c as u32);
+            levels.push([c as u8, (2 - c) as u8, 0]);
+        }
+        let train: Vec<bool> = (0..n).map(|i| i % 5 != 0).collect();
+        let test: Vec<bool> = train.iter().map(|t| !t).collect();
+        let mut splits = BTreeMap::new();
+        splits.insert("train".to_string(), train);
+        splits.insert("test".to_string(), test);
+        Dataset {
+            task,
+            layout_name: "test".into(),
+            layout_hash: "sha256:0".into(),
+            frame_len: d,
+            frames,
+            classes: if task == Task::Object {
+                classes
+            } else {
+                Vec::new()
+            },
+            property_levels: if task == Task::Properties {
+                levels
+            } else {
+                Vec::new()
+            },
+            label_names: match task {
+                Task::Object => vec!["a".into(), "b".into(), "c".into()],
+                Task::Properties => PROPERTY_LABELS.iter().map(|s| s.to_string()).collect(),
+            },
+            trial: vec![0; n],
+            step: (0..n as u32).collect(),
+            trials: vec!["t".into()],
+            splits,
+            provenance: Provenance {
+                source: "test".into(),
+                seed: 3,
+                sampling: "test".into(),
+                synthetic: true,
+            },
+        }
+    }
+
+    #[test]
+    fn both_baselines_separate_separable_classes() {
+        let data = separable(Task::Object);
+        let (train, test) = (data.split("train"), data.split("test"));
+        let opts = BaselineOptions {
+            epochs: 60,
+            learning_rate: 0.05,
+            ..BaselineOptions::default()
+        };
+        for b in Baseline::ALL {
+            let e = evaluate_baseline(b, &data, &train, &test, &opts).unwrap();
+            let Evaluation::Object(o) = e else {
+                panic!("not an object evaluation")
+            };
+            assert_eq!(o.samples, test.len());
+            assert!(
+                o.accuracy_percent > 95.0,
+                "{}: {}",
+                b.name(),
+                o.accuracy_percent
+            );
+        }
+    }
+
+    #[test]
+    fn properties_go_through_the_property_evaluation() {
+        let data = separable(Task::Properties);
+        let (train, test) = (data.split("train"), data.split("test"));
+        let opts = BaselineOptions {
+            epochs: 60,
+            learning_rate: 0.05,
+            ..BaselineOptions::default()
+        };
+        for b in Baseline::ALL {
+            let e = evaluate_baseline(b, &data, &train, &test, &opts).unwrap();
+            let Evaluation::Properties(p) = e else {
+                panic!("not a properties evaluation")
+            };
+            assert_eq!(p.per_label.len(), 9);
+            // heaviness and softness levels follow the class; slipperiness is always low.
+            assert!(
+                p.accuracy_percent > 90.0,
+                "{}: {}",
+                b.name(),
+                p.accuracy_percent
+            );
+        }
+        assert!(evaluate_baseline(Baseline::Svm, &data, &[], &test, &opts).is_err());
+    }
+}

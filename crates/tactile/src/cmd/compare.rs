@@ -1,0 +1,190 @@
+//! `tactile compare`: the comparison classifiers (linear, SVM) beside MS-CNN models on one
+//! dataset, through the same evaluation, as a table and optionally a bar chart.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::{bail, Result};
+use tactile_baselines::{evaluate_baseline, Baseline, BaselineOptions};
+use tactile_dataset::Dataset;
+use tactile_model::{evaluate, Evaluation, Model};
+use tactile_viz::plots::{arch_comparison, Bar};
+
+use super::LayoutArgs;
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The dataset: baselines train on its train split and every row is scored on its test
+    /// split.
+    #[arg(long)]
+    data: PathBuf,
+    /// MS-CNN model files to score beside the baselines.
+    #[arg(long = "model")]
+    models: Vec<PathBuf>,
+    /// Test split (the train split is its name with "test" replaced by "train"; default
+    /// test, or transfer_test when a model was trained by transfer).
+    #[arg(long)]
+    split: Option<String>,
+    /// Linear classifier epochs.
+    #[arg(long, default_value_t = BaselineOptions::default().epochs)]
+    epochs: usize,
+    /// Most training samples the SVM uses (kernel SVM training grows with their square).
+    #[arg(long, default_value_t = BaselineOptions::default().svm_max_train)]
+    svm_max_train: usize,
+    #[arg(long, default_value_t = BaselineOptions::default().seed)]
+    seed: u64,
+    /// Also draw the comparison as a bar chart (PNG).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// One JSON object per row instead of the table.
+    #[arg(long)]
+    json: bool,
+    #[command(flatten)]
+    layout: LayoutArgs,
+}
+
+struct Row {
+    name: String,
+    kind: &'static str,
+    eval: Evaluation,
+    seconds: f64,
+}
+
+fn draws(e: &Evaluation) -> (f64, f64) {
+    match e {
+        Evaluation::Object(o) => (o.draws.mean_percent, o.draws.variance_percent2),
+        Evaluation::Properties(p) => (p.draws.mean_percent, p.draws.variance_percent2),
+    }
+}
+
+pub fn run(args: Args) -> Result<ExitCode> {
+    let (layout, _) = args.layout.load()?;
+    if let Some(out) = &args.out {
+        if out.extension().is_none_or(|e| e != "png") {
+            bail!(
+                "--out {}: the chart is a PNG file (name it .png)",
+                out.display()
+            );
+        }
+    }
+    let data = Dataset::load(&args.data)?;
+    let models = args
+        .models
+        .iter()
+        .map(|p| Model::load(p, &layout).map(|m| (p, m)))
+        .collect::<std::result::Result<Vec<_>, _>>()?;
+    let split = args.split.clone().unwrap_or_else(|| {
+        if models.iter().any(|(_, m)| m.info.transfer_from.is_some()) {
+            "transfer_test".into()
+        } else {
+            "test".into()
+        }
+    });
+    let train_split = split.replace("test", "train");
+    let test = data.split(&split);
+    let train = data.split(&train_split);
+    if test.is_empty() || train.is_empty() {
+        bail!(
+            "{}: split {split:?} or {train_split:?} is empty",
+            args.data.display()
+        );
+    }
+    let mut rows = Vec::new();
+    for (path, m) in &models {
+        let t = Instant::now();
+        let eval = evaluate(m, &data, &test, args.seed)?;
+        rows.push(Row {
+            name: format!(
+                "MS-CNN {} ({})",
+                m.info.arch,
+                path.file_name()
+                    .map_or_else(String::new, |n| n.to_string_lossy().into_owned())
+            ),
+            kind: "ms-cnn",
+            eval,
+            seconds: t.elapsed().as_secs_f64(),
+        });
+    }
+    let opts = BaselineOptions {
+        epochs: args.epochs,
+        svm_max_train: args.svm_max_train,
+        seed: args.seed,
+        ..BaselineOptions::default()
+    };
+    for b in Baseline::ALL {
+        let t = Instant::now();
+        eprintln!(
+            "compare: training the {} baseline on {} samples",
+            b.name(),
+            train.len()
+        );
+        let eval = evaluate_baseline(b, &data, &train, &test, &opts)?;
+        rows.push(Row {
+            name: b.name().to_string(),
+            kind: "baseline",
+            eval,
+            seconds: t.elapsed().as_secs_f64(),
+        });
+    }
+    let mut out = std::io::stdout().lock();
+    if args.json {
+        for r in &rows {
+            let (mean, var) = draws(&r.eval);
+            writeln!(
+                out,
+                "{}",
+                serde_json::json!({
+                    "name": r.name, "kind": r.kind, "mean_percent": mean,
+                    "variance_percent2": var, "accuracy_percent": r.eval.accuracy_percent(),
+                    "seconds": r.seconds, "split": split,
+                })
+            )?;
+        }
+    } else {
+        writeln!(
+            out,
+            "{} ({}: {} train / {} test samples; {} draws)",
+            args.data.display(),
+            data.task,
+            train.len(),
+            test.len(),
+            tactile_model::eval::DRAWS
+        )?;
+        writeln!(
+            out,
+            "  {:<40} {:>11} {:>9} {:>9}",
+            "model", "accuracy %", "variance", "seconds"
+        )?;
+        for r in &rows {
+            let (mean, var) = draws(&r.eval);
+            writeln!(
+                out,
+                "  {:<40} {:>11.2} {:>9.2} {:>9.1}",
+                r.name, mean, var, r.seconds
+            )?;
+        }
+    }
+    if let Some(path) = &args.out {
+        let bars: Vec<Bar> = rows
+            .iter()
+            .map(|r| {
+                let (mean, var) = draws(&r.eval);
+                Bar {
+                    name: r.name.split(" (").next().unwrap_or(&r.name).to_string(),
+                    mean_percent: mean,
+                    variance_percent2: var,
+                }
+            })
+            .collect();
+        arch_comparison(
+            &format!("MS-CNN and baselines on {}", args.data.display()),
+            "accuracy (%)",
+            &bars,
+        )?
+        .save_png(path)?;
+        eprintln!("compare: wrote {}", path.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
