@@ -698,6 +698,8 @@ pub struct FastNet {
     softmax: bool,
     format: WeightFormat,
     kernel: Kernel,
+    /// Fingerprint of the standardisation and the convolution layers.
+    features_id: u64,
 }
 
 /// Every intermediate of one forward pass, allocated once per [`FastNet`] shape.
@@ -839,7 +841,28 @@ impl FastNet {
             fc1_n,
             format,
         );
+        let mut id = Fingerprint::new();
+        id.word(plan.frame_len as u32);
+        id.word(plan.map_len as u32);
+        match &standardize {
+            Some((shift, scale)) => {
+                id.floats(shift);
+                id.floats(scale);
+            }
+            None => id.word(0),
+        }
+        for c in &convs {
+            id.word(c.in_channels as u32);
+            id.word(c.out_cells as u32);
+            for r in &c.regions {
+                id.affine(r);
+            }
+            for &t in &c.taps {
+                id.word(t);
+            }
+        }
         Ok(FastNet {
+            features_id: id.0,
             arch: plan.config.arch,
             standardize,
             convs,
@@ -924,13 +947,79 @@ impl FastNet {
             });
         }
         let _span = tracing::trace_span!("forward_fast").entered();
+        self.features(frame, scratch);
+        let FastScratch {
+            features,
+            hidden,
+            nonzero,
+            ..
+        } = scratch;
+        self.head(features, hidden, nonzero, probs);
+        Ok(())
+    }
+
+    /// Whether `other` has the same input standardisation and convolution layers (same
+    /// plan, same weights, same weight format), as a properties model made by transfer from
+    /// a recognition model has: then one convolution pass serves both
+    /// ([`FastNet::forward_shared`]). Compares a 64-bit FNV-1a fingerprint of those
+    /// parameters taken at packing, and their sizes.
+    pub fn shares_features(&self, other: &FastNet) -> bool {
+        self.features_id == other.features_id
+            && self.frame_len == other.frame_len
+            && self.fc1.inputs() == other.fc1.inputs()
+            && self.convs.len() == other.convs.len()
+    }
+
+    /// [`FastNet::forward`] of `self` into `probs` and of `other` into `other_probs`,
+    /// computing the convolution layers once when the two share them
+    /// ([`FastNet::shares_features`]), twice otherwise. Allocates nothing.
+    pub fn forward_shared(
+        &self,
+        other: &FastNet,
+        frame: &[f32],
+        scratch: &mut FastScratch,
+        probs: &mut [f32],
+        other_scratch: &mut FastScratch,
+        other_probs: &mut [f32],
+    ) -> Result<()> {
+        if !self.shares_features(other) {
+            self.forward(frame, scratch, probs)?;
+            return other.forward(frame, other_scratch, other_probs);
+        }
+        self.forward(frame, scratch, probs)?;
+        if other_probs.len() != other.out.outputs()
+            || other_scratch.hidden.len() != other.fc1.outputs()
+            || other_scratch.nonzero.len() < other.fc1.inputs().max(other.out.inputs())
+        {
+            return Err(ModelError::Architecture {
+                arch: other.arch,
+                reason: format!(
+                    "forward given {} outputs and a scratch for {} hidden values; the net has {} and {}",
+                    other_probs.len(),
+                    other_scratch.hidden.len(),
+                    other.out.outputs(),
+                    other.fc1.outputs()
+                ),
+            });
+        }
+        let _span = tracing::trace_span!("forward_fast_shared_head").entered();
+        other.head(
+            &scratch.features,
+            &mut other_scratch.hidden,
+            &mut other_scratch.nonzero,
+            other_probs,
+        );
+        Ok(())
+    }
+
+    /// Standardisation and the convolution layers: FC1's input into `scratch.features`.
+    fn features(&self, frame: &[f32], scratch: &mut FastScratch) {
         let FastScratch {
             input,
             map,
             acts,
             features,
-            hidden,
-            nonzero,
+            ..
         } = scratch;
         match &self.standardize {
             Some((shift, scale)) => {
@@ -965,6 +1054,10 @@ impl FastNet {
         }
         let conv_len = self.convs.last().map_or(0, FastConv::out_len);
         features[conv_len..].copy_from_slice(&input[self.map_len..]);
+    }
+
+    /// FC1, the output layer and softmax or sigmoid, from FC1's input `features`.
+    fn head(&self, features: &[f32], hidden: &mut [f32], nonzero: &mut [u32], probs: &mut [f32]) {
         self.fc1
             .apply_nonzero(features, nonzero, hidden, true, self.kernel);
         self.out
@@ -984,7 +1077,40 @@ impl FastNet {
                 *p = 1.0 / (1.0 + (-*p).exp());
             }
         }
-        Ok(())
+    }
+}
+
+/// 64-bit FNV-1a over 32-bit words.
+struct Fingerprint(u64);
+
+impl Fingerprint {
+    fn new() -> Fingerprint {
+        Fingerprint(0xcbf2_9ce4_8422_2325)
+    }
+    fn word(&mut self, w: u32) {
+        for b in w.to_le_bytes() {
+            self.0 = (self.0 ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    }
+    fn floats(&mut self, v: &[f32]) {
+        self.word(v.len() as u32);
+        for x in v {
+            self.word(x.to_bits());
+        }
+    }
+    fn affine(&mut self, a: &Affine) {
+        self.word(a.k as u32);
+        self.word(a.n as u32);
+        match &a.weights {
+            Weights::F32(w) => self.floats(w),
+            Weights::Bf16(w) => {
+                self.word(u32::MAX);
+                for &h in w {
+                    self.word(h as u32);
+                }
+            }
+        }
+        self.floats(&a.bias);
     }
 }
 

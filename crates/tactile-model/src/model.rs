@@ -468,6 +468,46 @@ impl Model {
         self.plan.frame_len
     }
 
+    /// [`Model::predict_into`] of `self` into `probs` and of `other` into `other_probs`,
+    /// with one convolution pass when `other` shares this model's feature extractor (a
+    /// properties model made by transfer from this recognition model). A model on the candle
+    /// backend runs its candle graph instead.
+    pub fn predict_pair_into(
+        &self,
+        other: &Model,
+        frame: &[f32],
+        probs: &mut [f32],
+        other_probs: &mut [f32],
+    ) -> Result<()> {
+        if self.backend == Backend::Candle || other.backend == Backend::Candle {
+            for (m, out) in [(self, probs), (other, other_probs)] {
+                let p = m.predict(frame)?;
+                if p.len() != out.len() {
+                    return Err(ModelError::Architecture {
+                        arch: m.info.arch,
+                        reason: format!("{} outputs, given room for {}", p.len(), out.len()),
+                    });
+                }
+                out.copy_from_slice(&p);
+            }
+            return Ok(());
+        }
+        let mut own = self.scratch.try_lock().ok();
+        let mut theirs = other.scratch.try_lock().ok();
+        let mut own_spare = None;
+        let mut their_spare = None;
+        let a = match own.as_deref_mut() {
+            Some(s) => s,
+            None => own_spare.insert(self.fast.scratch()),
+        };
+        let b = match theirs.as_deref_mut() {
+            Some(s) => s,
+            None => their_spare.insert(other.fast.scratch()),
+        };
+        self.fast
+            .forward_shared(&other.fast, frame, a, probs, b, other_probs)
+    }
+
     /// Probabilities for one frame (`frame_len` values): softmax over the objects or the
     /// nine sigmoid property scores, in label order.
     pub fn predict(&self, frame: &[f32]) -> Result<Vec<f32>> {

@@ -139,3 +139,45 @@ fn concurrent_callers_get_the_same_answers() {
         }
     });
 }
+
+#[test]
+fn a_transferred_properties_model_shares_the_conv_pass() {
+    let layout = Layout::default_layout().unwrap();
+    let dev = Device::Cpu;
+    let object = model(&layout, Arch::IV, Task::Object, true, 21);
+    let fresh = model(&layout, Arch::IV, Task::Properties, true, 22);
+    // Transfer: the conv layers and the standardisation are the recognition model's.
+    let mut tensors = fresh.tensors().clone();
+    for (name, t) in object.tensors() {
+        if tactile_model::Plan::is_conv_param(name) {
+            tensors.insert(name.clone(), t.clone());
+        }
+    }
+    let props =
+        Model::from_tensors(fresh.info.clone(), fresh.plan().clone(), tensors, &dev).unwrap();
+    assert!(object.fast_net().shares_features(props.fast_net()));
+    assert!(!object.fast_net().shares_features(fresh.fast_net()));
+    let xs = frames(&layout, 3, 13);
+    let n = layout.len();
+    for other in [&props, &fresh] {
+        for b in 0..3 {
+            let f = &xs[b * n..(b + 1) * n];
+            let (mut a, mut p) = (vec![0.0; 20], vec![0.0; 9]);
+            object.predict_pair_into(other, f, &mut a, &mut p).unwrap();
+            assert_eq!(a, object.predict(f).unwrap());
+            assert_eq!(p, other.predict(f).unwrap());
+        }
+    }
+    // A pair with a candle-backend model, and wrong output sizes.
+    let candle = object.with_backend(Backend::Candle).unwrap();
+    let f = &xs[..n];
+    let (mut a, mut p) = (vec![0.0; 20], vec![0.0; 9]);
+    candle.predict_pair_into(&props, f, &mut a, &mut p).unwrap();
+    let d = max_diff(&[a], &[candle.predict_batch_candle(f).unwrap().remove(0)]);
+    assert!(d <= 1e-6);
+    let fast = candle.with_backend(Backend::Fast).unwrap();
+    let mut short = vec![0.0; 3];
+    assert!(fast
+        .predict_pair_into(&props, f, &mut vec![0.0; 20], &mut short)
+        .is_err());
+}

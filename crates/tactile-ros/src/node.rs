@@ -138,6 +138,26 @@ impl Models {
         &self,
         frame: &[f32],
     ) -> std::result::Result<(Option<Vec<f32>>, Option<Vec<f32>>), String> {
+        if let (Some(o), Some(p)) = (&self.object, &self.properties) {
+            // Both at once: one convolution pass when the properties model shares the
+            // recognition model's (transfer learning copies it).
+            let _s = tracing::debug_span!("forward", task = "object+properties").entered();
+            let mut obj = vec![0.0; o.model.labels().len()];
+            let mut raw = vec![0.0; p.model.labels().len()];
+            o.model
+                .predict_pair_into(&p.model, frame, &mut obj, &mut raw)
+                .map_err(|e| e.to_string())?;
+            let props = self
+                .property_index
+                .iter()
+                .map(|&i| {
+                    raw.get(i)
+                        .copied()
+                        .ok_or_else(|| format!("properties model gave {} outputs", raw.len()))
+                })
+                .collect::<std::result::Result<Vec<f32>, String>>()?;
+            return Ok((Some(obj), Some(props)));
+        }
         let obj = {
             let _s = tracing::debug_span!("forward", task = "object").entered();
             self.object
