@@ -16,7 +16,8 @@ Every valid frame's taxels are written out, so the caller can recompute the pred
 Prints one JSON object: {"phases", "valid", "injected", "inference", "diagnostics"}.
 
 usage: fault_inject.py [--timeout S] [--drain-timeout S] [--seed N] [--phases a,b,...] [--at PHASE=SHELL]...
-  --phases: run only these phases, in this order (steady1..steady4: valid frames only)
+  --phases: run only these phases, in this order (steady1..steady4: valid frames only;
+            until:FILE: valid frames until FILE exists, e.g. the output of an --at command)
   --at PHASE=SHELL: start SHELL (in the background) when PHASE starts, e.g. a SIGHUP
 """
 import argparse
@@ -283,10 +284,18 @@ def main():
     if args.phases:
         known = dict(phases)
         known.update({f"steady{n}": dict(frames=150) for n in range(1, 5)})
-        phases = [(name, known[name]) for name in args.phases.split(",")]
+        phases = [(name, known.get(name, {})) for name in args.phases.split(",")]
     started = {}
     for name, kw in phases:
         started[name] = len(valid)
+        if name.startswith("until:"):
+            # Valid frames, 50 at a time, until the file exists (an --at command finished),
+            # for at most 30 s.
+            path = name.split(":", 1)[1]
+            end = time.monotonic() + 30
+            while not (os.path.exists(path) and os.path.getsize(path) > 0) and time.monotonic() < end:
+                run_phase(name, frames=50)
+            continue
         run_phase(name, **kw)
     phase["name"] = "end"
     # Until the daemon has published every frame it made and they all arrived (its queue

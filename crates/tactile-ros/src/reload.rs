@@ -50,8 +50,8 @@ pub struct ModelReload {
     /// Loaded and checked, waiting for the next frame boundary.
     pending: Mutex<Option<Models>>,
     status: Mutex<ReloadStatus>,
-    /// Failures already shown in a diagnostics period.
-    reported_failures: Mutex<u64>,
+    /// Failures not yet shown in a diagnostics message (each is warned about once).
+    unreported_failures: Mutex<Vec<String>>,
     /// The values of the model parameters now (as set, not as resolved: empty where the
     /// bundled default was found).
     parameter_values: Mutex<[String; 2]>,
@@ -63,8 +63,16 @@ fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
 
 fn ids(models: &Models) -> (String, String) {
     (
-        models.object.as_ref().map(|m| m.id.clone()).unwrap_or_default(),
-        models.properties.as_ref().map(|m| m.id.clone()).unwrap_or_default(),
+        models
+            .object
+            .as_ref()
+            .map(|m| m.id.clone())
+            .unwrap_or_default(),
+        models
+            .properties
+            .as_ref()
+            .map(|m| m.id.clone())
+            .unwrap_or_default(),
     )
 }
 
@@ -84,7 +92,7 @@ impl ModelReload {
                 properties_id,
                 ..ReloadStatus::default()
             }),
-            reported_failures: Mutex::new(0),
+            unreported_failures: Mutex::new(Vec::new()),
             parameter_values: Mutex::new(MODEL_PARAMETERS.map(|name| {
                 config
                     .parameters()
@@ -137,6 +145,7 @@ impl ModelReload {
                 tracing::warn!("{e}");
                 s.failures += 1;
                 s.last_error = e.clone();
+                lock(&self.unreported_failures).push(e.clone());
                 Err(e)
             }
         }
@@ -177,7 +186,11 @@ impl ModelReload {
     /// The parameter validator's answer for a model parameter (`None` for any other):
     /// the current file is accepted as is; another one is loaded, and the set is refused
     /// with the error if it does not load.
-    pub fn validate_parameter(&self, name: &str, value: &ParameterValue) -> Option<Result<(), String>> {
+    pub fn validate_parameter(
+        &self,
+        name: &str,
+        value: &ParameterValue,
+    ) -> Option<Result<(), String>> {
         if !MODEL_PARAMETERS.contains(&name) {
             return None;
         }
@@ -232,12 +245,13 @@ impl ModelReload {
             ("model_reload_failures", s.failures.to_string()),
             ("model_reload_error", s.last_error.clone()),
         ] {
-            status.values.push(KeyValue { key: k.into(), value: v });
+            status.values.push(KeyValue {
+                key: k.into(),
+                value: v,
+            });
         }
-        let mut reported = lock(&self.reported_failures);
-        if s.failures > *reported {
-            *reported = s.failures;
-            crate::health::warn(msg, &s.last_error);
+        for e in lock(&self.unreported_failures).drain(..) {
+            crate::health::warn(msg, &e);
         }
     }
 }

@@ -367,12 +367,13 @@ fn hot_reload_swaps_models_between_frames_with_no_frame_lost() {
     // steady4: the parameter set to C (loaded: C).
     let script = format!(
         r#"
-timeout 200 "$TACTILE" run $TACTILE_IF --queue-depth 100000 --object-model {serving} --properties-model {props} 2> run.err &
+# SIGHUP goes to tactile itself (GNU timeout forwards only the first one it gets): the
+# inner shell writes its pid and becomes tactile.
+timeout 200 bash -c 'echo $$ > tactile.pid; exec "$0" "$@"' "$TACTILE" run $TACTILE_IF --queue-depth 100000 --object-model {serving} --properties-model {props} 2> run.err &
 pid=$!
-sleep 0.5
-# SIGHUP goes to tactile itself: GNU timeout forwards only the first one it gets.
-tpid=$(pgrep -P $pid)
-timeout 180 "$PY" "$PYDIR/fault_inject.py" --timeout 60 --phases warmup,steady1,steady2,steady3,steady4,tail \
+for _ in $(seq 200); do [ -s tactile.pid ] && break; sleep 0.05; done
+tpid=$(cat tactile.pid)
+timeout 180 "$PY" "$PYDIR/fault_inject.py" --timeout 60 --phases warmup,steady1,steady2,steady3,until:param_bad.json,steady4,until:param_ok.json,tail \
   --at "steady2=cp {b} new.tmp && mv new.tmp {serving} && kill -HUP $tpid" \
   --at "steady3=cp truncated.safetensors new.tmp && mv new.tmp {serving} && kill -HUP $tpid; timeout 60 '$PY' '$PYDIR/set_param.py' /tactile object_model $PWD/truncated.safetensors > param_bad.json" \
   --at "steady4=timeout 60 '$PY' '$PYDIR/set_param.py' /tactile object_model {c} > param_ok.json" \
