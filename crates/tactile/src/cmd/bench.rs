@@ -94,6 +94,11 @@ struct LatencyArgs {
     /// Frames to cycle through: raw little-endian f32 (default: 64 random frames).
     #[arg(long)]
     frames: Option<PathBuf>,
+    /// A second model (the daemon's pair, e.g. the properties model): also time both
+    /// forwards one after the other against `Model::predict_pair_into` (one convolution
+    /// pass when the two share it), interleaved.
+    #[arg(long)]
+    pair: Option<PathBuf>,
     #[arg(long)]
     json: bool,
     #[command(flatten)]
@@ -677,6 +682,10 @@ fn latency_cmd(args: LatencyArgs) -> Result<ExitCode> {
         Some(p) => read_f32(p, model.frame_len())?,
         None => random_frames(&layout, 64, 7),
     };
+    if let Some(pair) = &args.pair {
+        let other = load_model(pair, &layout, args.backend)?;
+        return pair_latency(&model, &other, &frames, args.iters, args.json);
+    }
     let (_, figures) = latency_by_backend(model, &frames, &[args.backend], args.iters)?;
     let (b, f, allocs) = &figures[0];
     if args.json {
@@ -689,6 +698,56 @@ fn latency_cmd(args: LatencyArgs) -> Result<ExitCode> {
         println!(
             "{b}: p50 {:.1} us, p99 {:.1} us, mean {:.1} us over {} calls; {allocs:.2} allocations per call",
             f.p50_us, f.p99_us, f.mean_us, f.calls
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Both models of a pair per frame: two `predict_into` calls against one
+/// `predict_pair_into`, in 10 interleaved rounds.
+fn pair_latency(
+    a: &Model,
+    b: &Model,
+    frames: &[f32],
+    iters: usize,
+    json_out: bool,
+) -> Result<ExitCode> {
+    let n = a.frame_len();
+    let count = frames.len() / n;
+    let (mut pa, mut pb) = (
+        vec![0.0f32; a.labels().len()],
+        vec![0.0f32; b.labels().len()],
+    );
+    let (mut separate, mut shared) = (Vec::new(), Vec::new());
+    let per_round = iters.div_ceil(10).max(1);
+    for round in 0..10 {
+        let warm = if round == 0 { 100 } else { 10 };
+        time_calls(warm, per_round, &mut separate, |k| {
+            let f = &frames[(k % count) * n..(k % count + 1) * n];
+            a.predict_into(f, &mut pa)?;
+            b.predict_into(f, &mut pb)?;
+            Ok(())
+        })?;
+        time_calls(warm, per_round, &mut shared, |k| {
+            let f = &frames[(k % count) * n..(k % count + 1) * n];
+            a.predict_pair_into(b, f, &mut pa, &mut pb)?;
+            Ok(())
+        })?;
+    }
+    let shares = a.fast_net().shares_features(b.fast_net());
+    let (s, p) = (LatencyFigures::of(separate), LatencyFigures::of(shared));
+    if json_out {
+        println!(
+            "{}",
+            json!({"shares_features": shares,
+                   "separate": {"p50_us": s.p50_us, "p99_us": s.p99_us},
+                   "pair": {"p50_us": p.p50_us, "p99_us": p.p99_us}})
+        );
+    } else {
+        println!(
+            "both models per frame (shares features: {shares}): separate p50 {:.1} us p99 {:.1} us; \
+             predict_pair_into p50 {:.1} us p99 {:.1} us",
+            s.p50_us, s.p99_us, p.p50_us, p.p99_us
         );
     }
     Ok(ExitCode::SUCCESS)
