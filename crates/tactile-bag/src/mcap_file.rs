@@ -67,7 +67,10 @@ fn guarded<T>(path: &Path, step: impl FnOnce() -> T) -> Result<T> {
             .map(|s| s.to_string())
             .or_else(|| panic.downcast_ref::<String>().cloned())
             .unwrap_or_else(|| "a panic".into());
-        BagError::corrupt(path, format!("malformed MCAP: the mcap reader failed ({what})"))
+        BagError::corrupt(
+            path,
+            format!("malformed MCAP: the mcap reader failed ({what})"),
+        )
     })
 }
 

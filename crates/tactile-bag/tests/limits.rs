@@ -14,7 +14,8 @@ fn copy_folder(from: &Path, to: &Path) {
 }
 
 fn split_bag(tmp: &Path) -> std::path::PathBuf {
-    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/fixtures/rosbag2-upstream/mcap/wbag");
+    let src = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../../shared/fixtures/rosbag2-upstream/mcap/wbag");
     let dir = tmp.join("wbag");
     copy_folder(&src, &dir);
     dir
@@ -25,11 +26,19 @@ fn metadata_larger_than_the_limit_is_refused_before_parsing() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = split_bag(tmp.path());
     let len = std::fs::metadata(dir.join("metadata.yaml")).unwrap().len();
-    let opts = ReadOptions { max_metadata_len: len - 1, ..ReadOptions::default() };
-    let err = Bag::open_with(&dir, &opts).err().expect("refused");
+    let opts = ReadOptions {
+        max_metadata_len: len - 1,
+        ..ReadOptions::default()
+    };
+    let Err(err) = Bag::open_with(&dir, &opts) else {
+        panic!("refused")
+    };
     assert!(matches!(err, BagError::RecordTooLarge { .. }), "{err}");
     assert!(err.to_string().contains("metadata.yaml"), "{err}");
-    let opts = ReadOptions { max_metadata_len: len, ..ReadOptions::default() };
+    let opts = ReadOptions {
+        max_metadata_len: len,
+        ..ReadOptions::default()
+    };
     assert!(Bag::open_with(&dir, &opts).is_ok());
 }
 
@@ -38,12 +47,29 @@ fn more_files_than_the_limit_are_refused() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = split_bag(tmp.path());
     // The split bag lists five files.
-    let opts = ReadOptions { max_bag_files: 4, ..ReadOptions::default() };
-    let err = Bag::open_with(&dir, &opts).err().expect("refused");
-    assert!(matches!(err, BagError::TooManyFiles { count: 5, limit: 4, .. }), "{err}");
+    let opts = ReadOptions {
+        max_bag_files: 4,
+        ..ReadOptions::default()
+    };
+    let Err(err) = Bag::open_with(&dir, &opts) else {
+        panic!("refused")
+    };
+    assert!(
+        matches!(
+            err,
+            BagError::TooManyFiles {
+                count: 5,
+                limit: 4,
+                ..
+            }
+        ),
+        "{err}"
+    );
     // A folder without metadata.yaml, holding more files than the limit.
     std::fs::remove_file(dir.join("metadata.yaml")).unwrap();
-    let err = Bag::open_with(&dir, &opts).err().expect("refused");
+    let Err(err) = Bag::open_with(&dir, &opts) else {
+        panic!("refused")
+    };
     assert!(matches!(err, BagError::TooManyFiles { .. }), "{err}");
 }
 
@@ -51,14 +77,19 @@ fn more_files_than_the_limit_are_refused() {
 fn records_larger_than_the_limit_are_refused() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = split_bag(tmp.path());
-    let opts = ReadOptions { max_record_len: 64, ..ReadOptions::default() };
+    let opts = ReadOptions {
+        max_record_len: 64,
+        ..ReadOptions::default()
+    };
     let result = Bag::open_with(&dir, &opts).and_then(|bag| {
         for m in bag.messages()? {
             m?;
         }
         Ok(())
     });
-    let err = result.err().expect("a 64-byte record limit refuses this bag");
+    let Err(err) = result else {
+        panic!("a 64-byte record limit refuses this bag")
+    };
     assert!(
         matches!(err, BagError::RecordTooLarge { .. } | BagError::Mcap { .. }),
         "{err}"

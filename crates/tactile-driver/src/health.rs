@@ -123,7 +123,11 @@ impl Health {
             return;
         };
         let zero = taxels.iter().all(|x| x.x == 0 && x.y == 0 && x.z == 0);
-        t.zero_run = if zero { t.zero_run.saturating_add(1) } else { 0 };
+        t.zero_run = if zero {
+            t.zero_run.saturating_add(1)
+        } else {
+            0
+        };
         if t.last.as_slice() == taxels {
             t.same_run = t.same_run.saturating_add(1);
         } else {
@@ -202,24 +206,47 @@ mod tests {
     use super::*;
 
     fn taxels(v: u16) -> Vec<Taxel> {
-        (0..16).map(|i| Taxel { x: v, y: v + i, z: v }).collect()
+        (0..16)
+            .map(|i| Taxel {
+                x: v,
+                y: v + i,
+                z: v,
+            })
+            .collect()
     }
 
     #[test]
     fn frozen_and_zero_patches_die_and_recover() {
-        let mut h = Health::new(2, HealthConfig { dead_after_frames: 3 });
+        let mut h = Health::new(
+            2,
+            HealthConfig {
+                dead_after_frames: 3,
+            },
+        );
         for i in 0..3u16 {
             h.observe_patch(0, &taxels(100));
-            h.observe_patch(1, &taxels(0).iter().map(|_| Taxel::default()).collect::<Vec<_>>());
+            h.observe_patch(
+                1,
+                &taxels(0)
+                    .iter()
+                    .map(|_| Taxel::default())
+                    .collect::<Vec<_>>(),
+            );
             assert!(h.dead_patches().iter().all(|&(p, _)| p == 1) || i < 2);
         }
         // Patch 0: 3 identical after the first; patch 1: 3 zero messages.
         assert_eq!(h.dead_patches(), vec![(1, DeadPatch::Zero)]);
         h.observe_patch(0, &taxels(100));
-        assert_eq!(h.dead_patches(), vec![(0, DeadPatch::Frozen), (1, DeadPatch::Zero)]);
+        assert_eq!(
+            h.dead_patches(),
+            vec![(0, DeadPatch::Frozen), (1, DeadPatch::Zero)]
+        );
         h.observe_patch(0, &taxels(101));
         h.observe_patch(1, &taxels(5));
-        assert!(h.dead_patches().is_empty(), "one changed message revives a patch");
+        assert!(
+            h.dead_patches().is_empty(),
+            "one changed message revives a patch"
+        );
         assert_eq!(h.patch_deaths(), vec![1, 1]);
     }
 

@@ -26,15 +26,42 @@ pub struct Target {
 
 /// Every target, in the order `fuzz/run.sh` runs them.
 pub const TARGETS: &[Target] = &[
-    Target { name: "cdr_sens_stream", run: cdr_sens_stream },
-    Target { name: "cdr_joint_state", run: cdr_joint_state },
-    Target { name: "cdr_messages", run: cdr_messages },
-    Target { name: "driver", run: driver },
-    Target { name: "bag_mcap", run: bag_mcap },
-    Target { name: "bag_sqlite", run: bag_sqlite },
-    Target { name: "bag_metadata", run: bag_metadata },
-    Target { name: "manifest", run: manifest },
-    Target { name: "model_file", run: model_file },
+    Target {
+        name: "cdr_sens_stream",
+        run: cdr_sens_stream,
+    },
+    Target {
+        name: "cdr_joint_state",
+        run: cdr_joint_state,
+    },
+    Target {
+        name: "cdr_messages",
+        run: cdr_messages,
+    },
+    Target {
+        name: "driver",
+        run: driver,
+    },
+    Target {
+        name: "bag_mcap",
+        run: bag_mcap,
+    },
+    Target {
+        name: "bag_sqlite",
+        run: bag_sqlite,
+    },
+    Target {
+        name: "bag_metadata",
+        run: bag_metadata,
+    },
+    Target {
+        name: "manifest",
+        run: manifest,
+    },
+    Target {
+        name: "model_file",
+        run: model_file,
+    },
 ];
 
 /// The target called `name`.
@@ -69,9 +96,15 @@ fn layout() -> &'static Arc<Layout> {
 fn round_trip<M: RosMessage>(data: &[u8]) {
     if let Ok(m) = M::decode_cdr_with(data, &CDR_LIMITS) {
         let once = m.encode_cdr(Endian::Little);
-        let again = M::decode_cdr_with(&once, &CDR_LIMITS)
-            .unwrap_or_else(|e| panic!("{}: re-encoded message does not decode: {e}", M::TYPE_NAME));
-        assert_eq!(again.encode_cdr(Endian::Little), once, "{}: unstable encoding", M::TYPE_NAME);
+        let again = M::decode_cdr_with(&once, &CDR_LIMITS).unwrap_or_else(|e| {
+            panic!("{}: re-encoded message does not decode: {e}", M::TYPE_NAME)
+        });
+        assert_eq!(
+            again.encode_cdr(Endian::Little),
+            once,
+            "{}: unstable encoding",
+            M::TYPE_NAME
+        );
     }
 }
 
@@ -118,13 +151,25 @@ pub fn driver(data: &[u8]) {
     let Some((&policy, mut rest)) = data.split_first() else {
         return;
     };
-    let preset = match layout().preset(if policy & 4 == 0 { "allegro-ros2" } else { "allegro-legacy" }) {
+    let preset = match layout().preset(if policy & 4 == 0 {
+        "allegro-ros2"
+    } else {
+        "allegro-legacy"
+    }) {
         Ok(p) => p.clone(),
         Err(_) => return,
     };
     let config = DriverConfig {
-        missing_patch: if policy & 1 == 0 { MissingPatchPolicy::Drop } else { MissingPatchPolicy::ZeroFill },
-        unknown_joints: if policy & 2 == 0 { UnknownJointPolicy::Reject } else { UnknownJointPolicy::Ignore },
+        missing_patch: if policy & 1 == 0 {
+            MissingPatchPolicy::Drop
+        } else {
+            MissingPatchPolicy::ZeroFill
+        },
+        unknown_joints: if policy & 2 == 0 {
+            UnknownJointPolicy::Reject
+        } else {
+            UnknownJointPolicy::Ignore
+        },
         limits: CDR_LIMITS,
         ..DriverConfig::default()
     };
@@ -144,15 +189,26 @@ pub fn driver(data: &[u8]) {
         } else {
             stamp.saturating_add(u64::from(step) * 1_000_000)
         };
-        let input = if kind % 2 == 0 { Input::Tactile } else { Input::Joints };
+        let input = if kind % 2 == 0 {
+            Input::Tactile
+        } else {
+            Input::Joints
+        };
         if let Ok(Some(frame)) = driver.on_message(input, stamp, msg) {
             assert_eq!(frame.data.len(), layout().len(), "frame size");
-            assert!(frame.data.iter().all(|v| v.is_finite()), "a frame value is not finite");
+            assert!(
+                frame.data.iter().all(|v| v.is_finite()),
+                "a frame value is not finite"
+            );
         }
         messages += 1;
     }
     let s = driver.stats();
-    assert_eq!(s.tactile_messages + s.joint_messages, messages, "every message counted");
+    assert_eq!(
+        s.tactile_messages + s.joint_messages,
+        messages,
+        "every message counted"
+    );
     assert!(s.frames <= s.tactile_messages);
 }
 
@@ -160,7 +216,11 @@ pub fn driver(data: &[u8]) {
 fn scratch() -> PathBuf {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| {
-        let base = if Path::new("/dev/shm").is_dir() { PathBuf::from("/dev/shm") } else { std::env::temp_dir() };
+        let base = if Path::new("/dev/shm").is_dir() {
+            PathBuf::from("/dev/shm")
+        } else {
+            std::env::temp_dir()
+        };
         let d = base.join(format!("tactile-fuzz-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&d);
         std::fs::create_dir_all(&d).expect("scratch folder");
@@ -264,8 +324,9 @@ pub fn manifest(data: &[u8]) {
     };
     let folder = Path::new("/nonexistent-fuzz-folder");
     if let Ok(m) = tactile_dataset::Manifest::parse(text, folder, &folder.join("trials.csv")) {
-        let again = tactile_dataset::Manifest::parse(&m.to_csv(), folder, &folder.join("trials.csv"))
-            .unwrap_or_else(|e| panic!("a manifest's own CSV does not parse: {e}"));
+        let again =
+            tactile_dataset::Manifest::parse(&m.to_csv(), folder, &folder.join("trials.csv"))
+                .unwrap_or_else(|e| panic!("a manifest's own CSV does not parse: {e}"));
         assert_eq!(again.trials.len(), m.trials.len());
     }
 }

@@ -11,7 +11,10 @@ fn fuzz_dir() -> PathBuf {
 fn inputs(kind: &str, target: &str) -> Vec<PathBuf> {
     let dir = fuzz_dir().join(kind).join(target);
     let mut files: Vec<PathBuf> = match std::fs::read_dir(&dir) {
-        Ok(rd) => rd.map(|e| e.unwrap().path()).filter(|p| p.is_file()).collect(),
+        Ok(rd) => rd
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.is_file())
+            .collect(),
         Err(_) => Vec::new(),
     };
     files.sort();
@@ -21,10 +24,21 @@ fn inputs(kind: &str, target: &str) -> Vec<PathBuf> {
 #[test]
 fn every_target_has_a_fuzz_target_file_and_seeds() {
     for t in tactile_fuzz::TARGETS {
-        let file = fuzz_dir().join("fuzz_targets").join(format!("{}.rs", t.name));
-        let text = std::fs::read_to_string(&file).unwrap_or_else(|e| panic!("{}: {e}", file.display()));
-        assert!(text.contains(&format!("tactile_fuzz::{}(", t.name)), "{} calls its body", file.display());
-        assert!(!inputs("seeds", t.name).is_empty(), "fuzz/seeds/{} is empty", t.name);
+        let file = fuzz_dir()
+            .join("fuzz_targets")
+            .join(format!("{}.rs", t.name));
+        let text =
+            std::fs::read_to_string(&file).unwrap_or_else(|e| panic!("{}: {e}", file.display()));
+        assert!(
+            text.contains(&format!("tactile_fuzz::{}(", t.name)),
+            "{} calls its body",
+            file.display()
+        );
+        assert!(
+            !inputs("seeds", t.name).is_empty(),
+            "fuzz/seeds/{} is empty",
+            t.name
+        );
     }
 }
 
@@ -58,7 +72,11 @@ fn truncated_and_corrupted_seeds_run_clean() {
         for f in inputs("seeds", t.name) {
             let data = std::fs::read(&f).unwrap();
             // Every byte of the small seeds; 256 places spread over the large ones.
-            let step = if data.len() > 4096 { data.len() / 256 } else { 1 };
+            let step = if data.len() > 4096 {
+                data.len() / 256
+            } else {
+                1
+            };
             for cut in (0..data.len()).step_by(step) {
                 (t.run)(&data[..cut]);
                 let mut bad = data.clone();

@@ -70,7 +70,11 @@ impl HealthDiagnostics {
             *before = n;
         }
         if let Some(status) = msg.status.first_mut() {
-            status.values.extend(values.into_iter().map(|(key, value)| KeyValue { key, value }));
+            status.values.extend(
+                values
+                    .into_iter()
+                    .map(|(key, value)| KeyValue { key, value }),
+            );
         }
         if !dead.is_empty() {
             warn(msg, &format!("dead patches: {}", dead.join(",")));
@@ -92,7 +96,10 @@ impl HealthDiagnostics {
             _ => {}
         }
         if !backwards_now.is_empty() {
-            warn(msg, &format!("stamps went backwards: {}", backwards_now.join(", ")));
+            warn(
+                msg,
+                &format!("stamps went backwards: {}", backwards_now.join(", ")),
+            );
         }
     }
 }

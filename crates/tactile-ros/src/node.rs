@@ -521,9 +521,9 @@ pub async fn run(
             // Except the model files: a new one is loaded, checked and swapped in.
             let reload = reload.clone();
             Box::new(move |name: &str, value| match declared.get(name) {
-                _ if reload::MODEL_PARAMETERS.contains(&name) => reload
-                    .validate_parameter(name, value)
-                    .unwrap_or(Ok(())),
+                _ if reload::MODEL_PARAMETERS.contains(&name) => {
+                    reload.validate_parameter(name, value).unwrap_or(Ok(()))
+                }
                 Some(v) if v == value => Ok(()),
                 Some(_) => Err(format!(
                     "{name}: tactile reads its parameters at start; restart the node to change it"

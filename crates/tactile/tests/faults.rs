@@ -266,9 +266,8 @@ cat run.err >&2
         in_phase("joint_resume") > 0,
         "frames again once joint states return"
     );
-    assert_eq!(
-        in_phase("joint_stall") as u64 + num(last, "dropped.stale_joint_state") >= 140,
-        true,
+    assert!(
+        in_phase("joint_stall") as u64 + num(last, "dropped.stale_joint_state") >= 150,
         "the stalled frames were dropped as stale (a few within the age limit are served)"
     );
 

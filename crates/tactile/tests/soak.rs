@@ -18,8 +18,22 @@ fn short_soak_loses_nothing_and_memory_stays_flat() {
     let out = std::process::Command::new("timeout")
         .arg("120")
         .arg(repo_root().join("launch-scripts/soak"))
-        .args(["--duration", "20", "--rate", "100", "--warmup", "8", "--interval", "5"])
-        .args(["--queue-depth", "64", "--tactile", env!("CARGO_BIN_EXE_tactile")])
+        .args([
+            "--duration",
+            "20",
+            "--rate",
+            "100",
+            "--warmup",
+            "8",
+            "--interval",
+            "5",
+        ])
+        .args([
+            "--queue-depth",
+            "64",
+            "--tactile",
+            env!("CARGO_BIN_EXE_tactile"),
+        ])
         .arg("--object-model")
         .arg(&obj)
         .arg("--json")
@@ -31,10 +45,16 @@ fn short_soak_loses_nothing_and_memory_stays_flat() {
     eprintln!("{text}{err}");
     assert!(out.status.success(), "soak failed");
     let r: Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-    let n = |k: &str| r[k].as_u64().unwrap_or_else(|| r[k].as_f64().unwrap() as u64);
+    let n = |k: &str| {
+        r[k].as_u64()
+            .unwrap_or_else(|| r[k].as_f64().unwrap() as u64)
+    };
     let sent = n("sent");
     assert!(sent >= 1800, "about 2000 tactile messages in 20 s: {sent}");
-    assert!(n("tactile_in") * 100 >= sent * 99, "loopback loses (almost) nothing: {r}");
+    assert!(
+        n("tactile_in") * 100 >= sent * 99,
+        "loopback loses (almost) nothing: {r}"
+    );
     let queue_full = r["dropped"]["queue_full"].as_u64().unwrap_or(0);
     assert_eq!(n("frames_out") + queue_full, n("frames_made"));
     assert_eq!(n("refused"), 0);
