@@ -521,7 +521,10 @@ pub fn arch_comparison(title: &str, y_desc: &str, bars: &[Bar]) -> Result<Image>
         });
     }
     let n = bars.len();
-    let width = (160 + 70 * n as u32).max(520);
+    // Wide enough for the bars and the title (about 10 pixels a character at 18 px).
+    let width = (160 + 70 * n as u32)
+        .max(520)
+        .max(40 + 10 * title.chars().count() as u32);
     canvas(width, 460, |root| {
         let mut chart = ChartBuilder::on(root)
             .caption(title, (FONT, 18))

@@ -179,7 +179,13 @@ pub fn run(args: Args) -> Result<ExitCode> {
             })
             .collect();
         arch_comparison(
-            &format!("MS-CNN and baselines on {}", args.data.display()),
+            &format!(
+                "MS-CNN and baselines on {}",
+                args.data.file_name().map_or_else(
+                    || args.data.display().to_string(),
+                    |n| n.to_string_lossy().into_owned()
+                )
+            ),
             "accuracy (%)",
             &bars,
         )?
