@@ -83,7 +83,7 @@ impl Default for BaselineOptions {
     }
 }
 
-/// Mean and 1/std of each value over `train` (1 where a value never varies).
+/// Mean and 1/std of each value over `train` (1 where a value does not vary).
 fn standardisation(data: &Dataset, train: &[usize]) -> (Vec<f32>, Vec<f32>) {
     let d = data.frame_len;
     let mut mean = vec![0f64; d];
@@ -104,7 +104,8 @@ fn standardisation(data: &Dataset, train: &[usize]) -> (Vec<f32>, Vec<f32>) {
         .iter()
         .map(|v| {
             let sd = (v / n).sqrt();
-            if sd > 1e-12 {
+            // Below 1e-6 a value is constant up to rounding (a taxel step is 1/65535).
+            if sd > 1e-6 {
                 (1.0 / sd) as f32
             } else {
                 1.0
@@ -199,6 +200,14 @@ pub fn evaluate_baseline(
     })
 }
 
+/// Mean binary cross-entropy of logits `x` against 0/1 targets `t`, in the form that does not
+/// overflow for large logits: `max(x, 0) - x t + log(1 + exp(-|x|))` (candle-nn's
+/// `binary_cross_entropy_with_logit` takes the log of a saturated sigmoid and gives NaN).
+fn stable_bce_with_logits(x: &Tensor, t: &Tensor) -> candle_core::Result<Tensor> {
+    let softplus = (x.abs()?.neg()?.exp()? + 1.0)?.log()?;
+    (x.relu()? - x.mul(t)?)?.add(&softplus)?.mean_all()
+}
+
 /// The linear classifier's test probabilities.
 fn linear(
     data: &Dataset,
@@ -248,7 +257,7 @@ fn linear(
                     let classes = yb.argmax(D::Minus1)?;
                     candle_nn::loss::cross_entropy(&logits, &classes)?
                 }
-                Task::Properties => candle_nn::loss::binary_cross_entropy_with_logit(&logits, &yb)?,
+                Task::Properties => stable_bce_with_logits(&logits, &yb)?,
             };
             opt.backward_step(&loss)?;
         }
@@ -380,6 +389,16 @@ mod tests {
                 synthetic: true,
             },
         }
+    }
+
+    #[test]
+    fn the_loss_stays_finite_for_saturated_logits() {
+        let dev = Device::Cpu;
+        let x = Tensor::new(&[[-200f32, 200.0, 0.0]], &dev).unwrap();
+        let t = Tensor::new(&[[1f32, 0.0, 1.0]], &dev).unwrap();
+        let l = stable_bce_with_logits(&x, &t).unwrap().to_scalar::<f32>().unwrap();
+        // (200 + 200 + ln 2) / 3
+        assert!((l - (400.0 + 2f32.ln()) / 3.0).abs() < 1e-3, "{l}");
     }
 
     #[test]
