@@ -178,9 +178,9 @@ pub struct NetConfig {
     /// Outputs: the number of objects (softmax) or 9 properties (sigmoid).
     pub outputs: usize,
     /// Whether the network standardises its input with per-value `input.shift` and
-    /// `input.scale` tensors (training-set mean and 1/std) before conv1. Off in the paper,
-    /// which only normalises by the full sensor range; the raw uSkin values sit on a large
-    /// per-taxel baseline, so this speeds learning up a lot.
+    /// `input.scale` tensors (training-set mean and 1/std; identity for values left alone)
+    /// before conv1. The paper only normalises by the full sensor range; `tactile train`
+    /// standardises the joint values by default (see `train::Standardize`).
     #[serde(default)]
     pub standardize: bool,
 }

@@ -58,7 +58,7 @@ pub use fast::{Backend, FastNet, FastScratch, WeightFormat};
 pub use model::{Expect, Model, ModelInfo, FORMAT};
 pub use net::{MorphConv, MsCnn};
 pub use tactile_dataset::Task;
-pub use train::{train, EpochReport, TrainOptions, TrainSpec, Trained};
+pub use train::{train, EpochReport, Standardize, TrainOptions, TrainSpec, Trained};
 
 /// Errors of this crate.
 #[derive(Debug, thiserror::Error)]

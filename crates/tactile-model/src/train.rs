@@ -82,6 +82,8 @@ pub struct TrainSpec<'a> {
     pub transfer_name: Option<String>,
     /// Channels and FC1 width (`arch` and `outputs` are set from the spec and the data).
     pub net: NetConfig,
+    /// Which values `net.standardize` standardises (a transferred model keeps its source's).
+    pub standardize_values: Standardize,
 }
 
 impl<'a> TrainSpec<'a> {
@@ -96,6 +98,7 @@ impl<'a> TrainSpec<'a> {
             dataset_name: String::new(),
             transfer_name: None,
             net: NetConfig::new(arch, data.outputs()),
+            standardize_values: Standardize::default(),
         }
     }
 
@@ -320,8 +323,27 @@ impl Adam {
     }
 }
 
-/// Per-value mean and 1/std over the samples `idx` (values that never vary get scale 1).
-pub fn standardisation(data: &Dataset, idx: &[usize], dev: &Device) -> Result<(Tensor, Tensor)> {
+/// Which frame values a network standardises with the training split's mean and spread.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Standardize {
+    /// The 16 joint values only: the taxels keep the layout's normalisation. Joint angles
+    /// tell objects apart by small, consistent differences (how far the fingers closed);
+    /// standardised, they weigh at FC1 as much as the convolution features do.
+    #[default]
+    Joints,
+    /// Every value, taxels included (a taxel that barely varies gets a large scale, which
+    /// lets the network fit sensor noise).
+    All,
+}
+
+/// Per-value mean and 1/std over the samples `idx` (values that never vary get scale 1), for
+/// the values from `first` on; the values before it get shift 0 and scale 1.
+pub fn standardisation(
+    data: &Dataset,
+    idx: &[usize],
+    first: usize,
+    dev: &Device,
+) -> Result<(Tensor, Tensor)> {
     let n = data.frame_len;
     let mut sum = vec![0f64; n];
     let mut sq = vec![0f64; n];
@@ -334,7 +356,7 @@ pub fn standardisation(data: &Dataset, idx: &[usize], dev: &Device) -> Result<(T
     let m = idx.len().max(1) as f64;
     let mut shift = vec![0f32; n];
     let mut scale = vec![1f32; n];
-    for j in 0..n {
+    for j in first.min(n)..n {
         let mean = sum[j] / m;
         let std = (sq[j] / m - mean * mean).max(0.0).sqrt();
         shift[j] = mean as f32;
@@ -421,7 +443,11 @@ pub fn train(
             let mut net = MsCnn::new(&plan, VarBuilder::from_varmap(&vm, DType::F32, &dev))?;
             let mut constants = HashMap::new();
             if config.standardize {
-                let (shift, scale) = standardisation(data, &spec.train, &dev)?;
+                let first = match spec.standardize_values {
+                    Standardize::Joints => plan.map_len,
+                    Standardize::All => 0,
+                };
+                let (shift, scale) = standardisation(data, &spec.train, first, &dev)?;
                 net.set_input(&shift, &scale)?;
                 constants.insert("input.shift".to_string(), shift);
                 constants.insert("input.scale".to_string(), scale);

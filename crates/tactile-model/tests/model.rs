@@ -10,7 +10,9 @@ use rand_chacha::ChaCha8Rng;
 use tactile_dataset::{Dataset, Provenance, Task, PROPERTY_LABELS};
 use tactile_layout::Layout;
 use tactile_model::arch::{Arch, NetConfig, Plan};
-use tactile_model::{evaluate, train, Expect, Model, ModelError, TrainOptions, TrainSpec};
+use tactile_model::{
+    evaluate, train, Expect, Model, ModelError, Standardize, TrainOptions, TrainSpec,
+};
 
 fn layout() -> Layout {
     Layout::default_layout().unwrap()
@@ -406,6 +408,7 @@ fn training_lowers_the_loss_and_transfer_keeps_the_conv_weights() {
     let mut spec = TrainSpec::new(Arch::IV, &objects, tr, te.clone());
     spec.dataset_name = "objects".into();
     spec.net.standardize = true;
+    spec.standardize_values = Standardize::All;
     let mut seen = Vec::new();
     let mut log = Vec::new();
     let trained = train(
@@ -512,4 +515,29 @@ fn training_lowers_the_loss_and_transfer_keeps_the_conv_weights() {
         train(&layout, &spec, &quick(1), &mut |_| {}, None),
         Err(ModelError::Transfer { .. })
     ));
+}
+
+#[test]
+fn joint_standardisation_leaves_the_taxels_alone() {
+    let layout = layout();
+    let data = synthetic(&layout, Task::Object, 60, 3, 5);
+    let idx: Vec<usize> = (0..data.len()).collect();
+    let map_len = layout.map_len();
+    let (shift, scale) =
+        tactile_model::train::standardisation(&data, &idx, map_len, &Device::Cpu).unwrap();
+    let shift = shift.to_vec1::<f32>().unwrap();
+    let scale = scale.to_vec1::<f32>().unwrap();
+    assert!(shift[..map_len].iter().all(|&v| v == 0.0));
+    assert!(scale[..map_len].iter().all(|&v| v == 1.0));
+    // The joints: standardised to mean 0 and spread 1 over the samples.
+    for j in map_len..data.frame_len {
+        let z: Vec<f64> = idx
+            .iter()
+            .map(|&i| ((data.frame(i)[j] - shift[j]) * scale[j]) as f64)
+            .collect();
+        let mean = z.iter().sum::<f64>() / z.len() as f64;
+        let var = z.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / z.len() as f64;
+        assert!(mean.abs() < 1e-3, "joint {j} mean {mean}");
+        assert!((var - 1.0).abs() < 1e-2 || var == 0.0, "joint {j} variance {var}");
+    }
 }

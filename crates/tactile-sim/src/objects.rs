@@ -212,7 +212,7 @@ pub fn recognition_objects() -> Vec<ObjectSpec> {
         o("solid_dice_pack", Box { half: [40.0, 28.0, 22.0], rc: 4.0, texture: Cubes { size: 9.0, amp: 2.2 } }, 160.0, mat(0.04, 1.5, 0.4)),
         // Metal cans.
         o("tuna_can", Disc { r: 43.0, h: 36.0 }, 170.0, mat(0.02, 2.0, 0.35)),
-        o("large_can", side(Circle { r: 52.0 }, 150.0, 0.0, Ridges { spacing: 8.0, amp: -1.2, width: 3.0, across: true }), 400.0, mat(0.02, 2.0, 0.35)),
+        o("large_can", side(Circle { r: 52.0 }, 150.0, 0.0, Ridges { spacing: 12.0, amp: -2.0, width: 5.0, across: true }), 400.0, mat(0.02, 2.0, 0.35)),
         o("spam_can", Box { half: [50.0, 28.0, 40.0], rc: 8.0, texture: NONE }, 340.0, mat(0.02, 2.0, 0.35)),
         o("bowl", Bowl { r: 62.0 }, 110.0, mat(0.03, 2.0, 0.4)),
         o("clipper", Box { half: [75.0, 20.0, 14.0], rc: 5.0, texture: Bumps { spacing: 6.0, amp: 0.4 } }, 130.0, mat(0.05, 1.5, 0.5)),

@@ -135,7 +135,8 @@ pub struct TrialPlan {
     pub t_lift: f32,
     pub t_power: f32,
     pub t_hold: f32,
-    /// Grasp force scale of this trial (how hard the operator squeezed).
+    /// Grasp force scale of this trial (how hard the operator squeezed; close to 1 for the
+    /// position-controlled recognition grasps).
     pub grip: f32,
 }
 
@@ -279,10 +280,21 @@ pub fn plan(
     rng: &mut ChaCha8Rng,
 ) -> TrialPlan {
     let body = object.body;
-    let r = body.grasp_radius();
+    // Recognition grasps are position-controlled with a constant gain (the paper's section
+    // II-C): the fingers close until the object stops them, so a soft object, squeezed, lets
+    // them close further, and the force follows from the object, not from an operator.
+    // Property grasps are teleoperated: the operator's grip varies from trial to trial.
+    let squeeze = match motion {
+        Motion::Squish => 1.0 - 0.15 * object.material.conform,
+        Motion::PinchToPower => 1.0,
+    };
+    let r = body.grasp_radius() * squeeze;
     let nf = hand.fingers.len();
     let thumb = hand.thumb;
-    let grip = u(rng, 0.8, 1.25);
+    let grip = match motion {
+        Motion::Squish => u(rng, 0.95, 1.05),
+        Motion::PinchToPower => u(rng, 0.8, 1.25),
+    };
     let roll = u(rng, 0.0, TAU);
     let x0 = gauss(rng, 16.0);
     let mut contacts = Vec::new();
@@ -317,7 +329,12 @@ pub fn plan(
         };
         // Wrap angle of each segment around a cylinder of radius r (+ skin).
         let wrap = |len: f32| 2.0 * (len / (2.0 * (r + 9.0))).atan();
-        let noise = 0.05;
+        // Joint scatter between trials: small for the repeatable position controller, large
+        // for the teleoperating hand in the data glove.
+        let noise = match motion {
+            Motion::Squish => 0.008,
+            Motion::PinchToPower => 0.05,
+        };
         let j0 = if f == thumb {
             1.05 + gauss(rng, 0.08)
         } else {
@@ -392,10 +409,16 @@ pub fn plan(
             let geom = hand.fingers[f][s];
             let surface = local_surface(&body, rng, contact_phi, x_c, axis_tilt);
             let soft = object.material.conform;
-            let base_force = u(rng, 1.4, 2.3) * grip * (1.0 - 0.3 * soft);
             let force = match motion {
-                Motion::Squish => base_force,
-                Motion::PinchToPower => base_force + object.mass_g * GRAVITY * 0.25,
+                // The finger stops earlier on a larger object, so the position error, and with
+                // it the force, grows with the size; a soft object gives way.
+                Motion::Squish => {
+                    let size = (r / 40.0).clamp(0.6, 1.8).sqrt();
+                    1.85 * u(rng, 0.9, 1.1) * grip * size * (1.0 - 0.5 * soft)
+                }
+                Motion::PinchToPower => {
+                    u(rng, 1.4, 2.3) * grip * (1.0 - 0.3 * soft) + object.mass_g * GRAVITY * 0.25
+                }
             };
             let onset = match motion {
                 Motion::Squish => u(rng, 0.2, 0.9),

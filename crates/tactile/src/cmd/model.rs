@@ -8,7 +8,9 @@ use anyhow::{bail, Context, Result};
 use tactile_dataset::{Dataset, Task, PROPERTY_LABELS};
 use tactile_driver::{Driver, DriverConfig};
 use tactile_model::model::log_path_for;
-use tactile_model::{arch_table, evaluate, train, Arch, Expect, Model, TrainOptions, TrainSpec};
+use tactile_model::{
+    arch_table, evaluate, train, Arch, Expect, Model, Standardize, TrainOptions, TrainSpec,
+};
 use tactile_ros::node::{argmax, Models};
 use tactile_ros::NodeConfig;
 
@@ -52,6 +54,14 @@ pub fn arch(args: ArchArgs) -> Result<ExitCode> {
 
 /// Trains an MS-CNN on a dataset file; writes the model and a per-epoch JSON-lines log
 /// beside it (MODEL.log.jsonl).
+/// Which frame values `tactile train` standardises.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum StandardizeArg {
+    None,
+    Joints,
+    All,
+}
+
 #[derive(Debug, clap::Args)]
 pub struct TrainArgs {
     /// I..IX.
@@ -77,9 +87,10 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = TrainOptions::default().learning_rate)]
     lr: f64,
     /// Standardise inputs with the training split's per-value mean and spread (stored in the
-    /// model, frozen by transfer).
-    #[arg(long)]
-    standardize: bool,
+    /// model, kept by transfer): the 16 joint values (default), every value, or none (the
+    /// paper: only the layout's normalisation).
+    #[arg(long, value_enum, default_value = "joints")]
+    standardize: StandardizeArg,
     /// Copy and freeze the convolution layers of this trained recognition model; FC1 and the
     /// output start fresh; trains on the transfer split.
     #[arg(long)]
@@ -127,7 +138,11 @@ pub fn train_cmd(args: TrainArgs) -> Result<ExitCode> {
     spec.dataset_name = file_name(&args.data);
     spec.transfer_from = source.as_ref();
     spec.transfer_name = args.transfer_from.as_deref().map(file_name);
-    spec.net.standardize = args.standardize;
+    spec.net.standardize = args.standardize != StandardizeArg::None;
+    spec.standardize_values = match args.standardize {
+        StandardizeArg::All => Standardize::All,
+        StandardizeArg::Joints | StandardizeArg::None => Standardize::Joints,
+    };
     eprintln!(
         "train: architecture {arch}, {} task, {} train / {} held-out samples{}",
         data.task,
