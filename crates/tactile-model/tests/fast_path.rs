@@ -178,6 +178,6 @@ fn a_transferred_properties_model_shares_the_conv_pass() {
     let fast = candle.with_backend(Backend::Fast).unwrap();
     let mut short = vec![0.0; 3];
     assert!(fast
-        .predict_pair_into(&props, f, &mut vec![0.0; 20], &mut short)
+        .predict_pair_into(&props, f, &mut [0.0; 20], &mut short)
         .is_err());
 }
