@@ -2,9 +2,11 @@
 # Rebuilds the bundled models from scratch: simulates the default corpora (synthetic data),
 # builds the datasets, trains the architecture IV recognition model, then the property model
 # by transfer from it, and evaluates both. Everything is seeded: the same commit gives the
-# same files. The learning rate is 1e-3, not the paper's 1e-4: on this data both reach the
-# same held-out accuracy (79.3 % at 1e-4 after 210 epochs, 25 minutes; 79.2 % at 1e-3 after 43),
-# and a 2-core CPU affords the second.
+# same files. The learning rate is 1e-3, not the paper's 1e-4: on an earlier version of this
+# simulator's corpus both reached the same held-out accuracy (79.3 % at 1e-4 after 210 epochs,
+# 25 minutes; 79.2 % at 1e-3 after 43), and a 2-core CPU affords the second. The joint values
+# are standardised with the training split's mean and spread (`--standardize joints`, the
+# default of `tactile train`; docs/results.md says what it changes).
 #
 # usage: models/train-bundled.sh [WORK_DIR]   (default target/bundled; needs about 700 MB)
 set -euo pipefail
@@ -25,7 +27,7 @@ done
 "$t" baselines "$work/object.safetensors"
 "$t" train --arch IV --task object --data "$work/object.safetensors" \
     --out models/ms-cnn-iv-object.safetensors --seed "$seed" --lr 1e-3 \
-    --epochs 80 --patience 12
+    --standardize joints --epochs 80 --patience 12
 "$t" train --arch IV --task properties --data "$work/properties.safetensors" \
     --out models/ms-cnn-iv-properties.safetensors --seed "$seed" \
     --transfer-from models/ms-cnn-iv-object.safetensors --lr 1e-3 --epochs 80 --patience 12

@@ -15,8 +15,12 @@ fn bundled(name: &str) -> PathBuf {
 }
 
 /// Recorded and re-measured accuracy may differ by this many percentage points: the fresh set
-/// is one trial per object (500 samples), so a handful of trials decides it.
-const TOLERANCE_POINTS: f64 = 15.0;
+/// is two trials per object (1 000 samples), and errors come in whole trials (2.5 points
+/// each), so this allows three more or fewer misread trials than the recorded rate predicts.
+const TOLERANCE_POINTS: f64 = 7.5;
+
+/// The accuracy the bundled models must have reached on the simulator's test splits.
+const TARGET_PERCENT: f64 = 95.0;
 
 fn recorded_accuracy(m: &Model) -> f64 {
     m.info.metrics["accuracy_percent"]
@@ -36,7 +40,11 @@ fn bundled_models_load_and_describe_themselves() {
         .map(|s| s.to_string())
         .collect();
     assert_eq!(obj.labels(), &names[..]);
-    assert!(recorded_accuracy(&obj) > 50.0);
+    assert!(
+        recorded_accuracy(&obj) >= TARGET_PERCENT,
+        "recognition {:.2} %",
+        recorded_accuracy(&obj)
+    );
 
     let props = Model::load(&bundled("ms-cnn-iv-properties.safetensors"), &layout).unwrap();
     assert_eq!(props.task(), Task::Properties);
@@ -46,8 +54,9 @@ fn bundled_models_load_and_describe_themselves() {
         Some("ms-cnn-iv-object.safetensors")
     );
     assert!(
-        recorded_accuracy(&props) > 66.7,
-        "above the all-negative floor"
+        recorded_accuracy(&props) >= TARGET_PERCENT,
+        "properties {:.2} %",
+        recorded_accuracy(&props)
     );
 }
 
@@ -57,7 +66,7 @@ fn bundled_object_model_scores_as_recorded_on_fresh_trials() {
     let corpus = tmp.path().join("corpus");
     let out = common::tactile()
         .args([
-            "sim", "--task", "object", "--trials", "1", "--seed", "20261213", "--out",
+            "sim", "--task", "object", "--trials", "2", "--seed", "20261213", "--out",
         ])
         .arg(&corpus)
         .output()

@@ -64,6 +64,7 @@ rosbag2_bagfile_information:
     message_count: 390
   custom_data:
     generator: tactile sim 0.1.0 (synthetic data, not a recording)
+    hand_seed: '1'
     object: powder_can
     seed: '1'
     synthetic: 'true'
