@@ -8,14 +8,14 @@
 # (fig6.png, fig7.png) into WORK_DIR, and prints one table per figure.
 #
 # usage: launch-scripts/paper-figures.sh [DATA_DIR] [WORK_DIR]
-#        (defaults target/bundled and target/figures; about an hour on 2 cores)
-# FIG9_EPOCHS (default 10) bounds the property trainings, which otherwise take the longest.
+#        (defaults target/bundled and target/figures; about 45 minutes on 2 cores)
+# FIG9_EPOCHS (default 8) bounds the property trainings, which otherwise take the longest.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 cd "$root"
 data=${1:-target/bundled}
 work=${2:-target/figures}
-fig9_epochs=${FIG9_EPOCHS:-10}
+fig9_epochs=${FIG9_EPOCHS:-8}
 for f in object properties; do
     [ -f "$data/$f.safetensors" ] || {
         echo "paper-figures: $data/$f.safetensors is missing: run models/train-bundled.sh first" >&2
@@ -36,7 +36,7 @@ for a in I II III IV V VI VII VIII IX; do
     if [ ! -f "$work/object-$a.json" ]; then
         "$t" train --arch "$a" --task object --data "$data/object.safetensors" \
             --out "$work/object-$a.safetensors" --lr 1e-3 --standardize joints \
-            --epochs 30 --patience 6 --seed 1
+            --epochs 20 --patience 4 --seed 1
         "$t" eval --model "$work/object-$a.safetensors" --data "$data/object.safetensors" \
             --json > "$work/object-$a.json"
     fi
@@ -49,7 +49,7 @@ for a in I III IV VI VII; do
     if [ ! -f "$work/properties-$a-scratch.json" ]; then
         "$t" train --arch "$a" --task properties --data "$data/properties.safetensors" \
             --out "$work/properties-$a-scratch.safetensors" --lr 1e-3 --standardize joints \
-            --epochs "$fig9_epochs" --patience 6 --seed 1
+            --epochs "$fig9_epochs" --patience 4 --seed 1
         "$t" eval --model "$work/properties-$a-scratch.safetensors" \
             --data "$data/properties.safetensors" --json > "$work/properties-$a-scratch.json"
     fi
@@ -57,7 +57,7 @@ for a in I III IV VI VII; do
         "$t" train --arch "$a" --task properties --data "$data/properties.safetensors" \
             --out "$work/properties-$a-transfer.safetensors" --lr 1e-3 \
             --transfer-from "$work/object-$a.safetensors" \
-            --epochs "$fig9_epochs" --patience 6 --seed 1
+            --epochs "$fig9_epochs" --patience 4 --seed 1
         "$t" eval --model "$work/properties-$a-transfer.safetensors" \
             --data "$data/properties.safetensors" --json > "$work/properties-$a-transfer.json"
     fi
