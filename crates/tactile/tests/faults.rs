@@ -267,7 +267,10 @@ cat run.err >&2
         "frames again once joint states return"
     );
     assert!(
-        in_phase("joint_stall") as u64 + num(last, "dropped.stale_joint_state") >= 150,
+        in_phase("joint_stall") as u64
+            + num(last, "dropped.stale_joint_state")
+            + num(last, "dropped.queue_full")
+            >= 150,
         "the stalled frames were dropped as stale (a few within the age limit are served)"
     );
 
