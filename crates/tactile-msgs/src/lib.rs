@@ -115,7 +115,7 @@ mod tests {
     #[test]
     fn registry_lists_every_type() {
         let all: Vec<_> = known_types().collect();
-        assert_eq!(all.len(), 16);
+        assert_eq!(all.len(), 17);
         for t in &all {
             assert!(definition_for(t).is_some(), "{t}");
         }

@@ -28,6 +28,7 @@ fn generated() -> Vec<Entry> {
         diagnostic_msgs::DiagnosticStatus,
         diagnostic_msgs::KeyValue,
         rosgraph_msgs::Clock,
+        sensor_msgs::Image,
         sensor_msgs::JointState,
         std_msgs::Header,
         std_msgs::String,
