@@ -10,12 +10,15 @@
 # usage: launch-scripts/paper-figures.sh [DATA_DIR] [WORK_DIR]
 #        (defaults target/bundled and target/figures; about 45 minutes on 2 cores)
 # FIG9_EPOCHS (default 8) bounds the property trainings, which otherwise take the longest.
+# FIG6_ARCHS (default all nine) picks the recognition models to train; Fig. 9(a) needs at
+# least I III IV VI VII (its transfer sources), and Fig. 6's table and plots need all nine.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 cd "$root"
 data=${1:-target/bundled}
 work=${2:-target/figures}
 fig9_epochs=${FIG9_EPOCHS:-8}
+fig6_archs=${FIG6_ARCHS:-I II III IV V VI VII VIII IX}
 for f in object properties; do
     [ -f "$data/$f.safetensors" ] || {
         echo "paper-figures: $data/$f.safetensors is missing: run models/train-bundled.sh first" >&2
@@ -32,7 +35,7 @@ fi
 mkdir -p "$work"
 
 echo "== Fig. 6: recognition, nine architectures" >&2
-for a in I II III IV V VI VII VIII IX; do
+for a in $fig6_archs; do
     if [ ! -f "$work/object-$a.json" ]; then
         "$t" train --arch "$a" --task object --data "$data/object.safetensors" \
             --out "$work/object-$a.safetensors" --lr 1e-3 --standardize joints \
@@ -41,8 +44,14 @@ for a in I II III IV V VI VII VIII IX; do
             --json > "$work/object-$a.json"
     fi
 done
-"$t" plot compare "$work"/object-{I,II,III,IV,V,VI,VII,VIII,IX}.json --out "$work/fig6.png"
-"$t" plot errors "$work"/object-{I,II,III,IV,V,VI,VII,VIII,IX}.json --out "$work/fig7.png"
+all_fig6=yes
+for a in I II III IV V VI VII VIII IX; do
+    [ -f "$work/object-$a.json" ] || all_fig6=no
+done
+if [ $all_fig6 = yes ]; then
+    "$t" plot compare "$work"/object-{I,II,III,IV,V,VI,VII,VIII,IX}.json --out "$work/fig6.png"
+    "$t" plot errors "$work"/object-{I,II,III,IV,V,VI,VII,VIII,IX}.json --out "$work/fig7.png"
+fi
 
 echo "== Fig. 9(a), Fig. 11: properties without and with transfer" >&2
 for a in I III IV VI VII; do
@@ -72,9 +81,11 @@ def load(name):
 def draws(e):
     d = e["draws"]
     return f"{d['mean_percent']:6.2f} / {d['variance_percent2']:.2f}"
+import os
 print("Fig. 6 (synthetic): architecture, mean / variance (%) over 10 draws of 1500 test samples")
 for a in "I II III IV V VI VII VIII IX".split():
-    print(f"  {a:>4}  {draws(load(f'object-{a}'))}")
+    if os.path.exists(f"{work}/object-{a}.json"):
+        print(f"  {a:>4}  {draws(load(f'object-{a}'))}")
 print("Fig. 9(a) (synthetic): architecture, no transfer / with transfer, mean / variance (%)")
 for a in "I III IV VI VII".split():
     print(f"  {a:>4}  {draws(load(f'properties-{a}-scratch'))}"
