@@ -9,8 +9,15 @@
 //!   one per property label. Kernel SVM training grows with the square of the samples, so at
 //!   most `svm_max_train` training samples are used (drawn with the seed).
 //!
-//! Both standardise each frame value with the training samples' mean and spread. The paper's
-//! CNN baselines (ResNet-18/34, MobileNetV2, ShuffleNetV2, MnasNet) are not here.
+//! - [`Baseline::ResNet18`]: candle's ResNet-18 on the hand map, the joints joining its pooled
+//!   features at the output layer ([`resnet`]), Adam, batch 100; at most `resnet_max_train`
+//!   training samples (drawn with the seed), since a 2-core CPU trains it at a few hundred
+//!   samples per second.
+//!
+//! All standardise each frame value with the training samples' mean and spread. The paper's
+//! other CNN baselines (ResNet-34, MobileNetV2, ShuffleNetV2, MnasNet) are not here.
+
+pub mod resnet;
 
 use candle_core::{DType, Device, Tensor, D};
 use candle_nn::{Module, Optimizer, VarBuilder, VarMap};
@@ -23,6 +30,8 @@ use rand_chacha::ChaCha8Rng;
 use tactile_dataset::{Dataset, Task, PROPERTY_LABELS};
 use tactile_model::eval::{object_eval, property_eval};
 use tactile_model::Evaluation;
+
+pub use resnet::MapShape;
 
 /// Errors of this crate.
 #[derive(Debug, thiserror::Error)]
@@ -45,15 +54,27 @@ pub type Result<T> = std::result::Result<T, BaselineError>;
 pub enum Baseline {
     Linear,
     Svm,
+    ResNet18,
 }
 
 impl Baseline {
-    pub const ALL: [Baseline; 2] = [Baseline::Linear, Baseline::Svm];
+    pub const ALL: [Baseline; 3] = [Baseline::Linear, Baseline::Svm, Baseline::ResNet18];
 
     pub fn name(self) -> &'static str {
         match self {
             Baseline::Linear => "linear",
             Baseline::Svm => "SVM",
+            Baseline::ResNet18 => "ResNet-18",
+        }
+    }
+
+    /// The baseline a command-line name means (`linear`, `svm`, `resnet18`, any case).
+    pub fn from_name(name: &str) -> Option<Baseline> {
+        match name.to_ascii_lowercase().replace('-', "").as_str() {
+            "linear" => Some(Baseline::Linear),
+            "svm" => Some(Baseline::Svm),
+            "resnet18" => Some(Baseline::ResNet18),
+            _ => None,
         }
     }
 }
@@ -67,6 +88,10 @@ pub struct BaselineOptions {
     /// SVM: most training samples used; the soft-margin constant C.
     pub svm_max_train: usize,
     pub svm_c: f64,
+    /// ResNet-18: epochs, most training samples used, learning rate.
+    pub resnet_epochs: usize,
+    pub resnet_max_train: usize,
+    pub resnet_learning_rate: f64,
     /// Shuffling, the SVM's sample draw and the evaluation's draws.
     pub seed: u64,
 }
@@ -78,6 +103,9 @@ impl Default for BaselineOptions {
             learning_rate: 1e-3,
             svm_max_train: 2000,
             svm_c: 1.0,
+            resnet_epochs: 8,
+            resnet_max_train: 6000,
+            resnet_learning_rate: 1e-3,
             seed: 1,
         }
     }
@@ -155,12 +183,16 @@ fn outputs(data: &Dataset) -> usize {
 }
 
 /// Trains `baseline` on the samples `train` and evaluates it on `test` as the MS-CNN is.
+/// `map` is the hand map at the start of each frame (the ResNet's input); `progress` gets a
+/// line per epoch of the baselines that train by epochs.
 pub fn evaluate_baseline(
     baseline: Baseline,
     data: &Dataset,
+    map: MapShape,
     train: &[usize],
     test: &[usize],
     opts: &BaselineOptions,
+    progress: &mut dyn FnMut(String),
 ) -> Result<Evaluation> {
     if train.is_empty() || test.is_empty() {
         return Err(BaselineError::Data {
@@ -168,10 +200,20 @@ pub fn evaluate_baseline(
             reason: "an empty train or test split".into(),
         });
     }
+    if map.len() > data.frame_len {
+        return Err(BaselineError::Data {
+            baseline: baseline.name(),
+            reason: format!(
+                "a {}x{}x{} hand map does not fit in {}-value frames",
+                map.channels, map.rows, map.cols, data.frame_len
+            ),
+        });
+    }
     let (shift, scale) = standardisation(data, train);
     let probs = match baseline {
         Baseline::Linear => linear(data, train, test, &shift, &scale, opts)?,
         Baseline::Svm => svm(data, train, test, &shift, &scale, opts)?,
+        Baseline::ResNet18 => resnet18(data, map, train, test, &shift, &scale, opts, progress)?,
     };
     Ok(match data.task {
         Task::Object => {
@@ -275,6 +317,82 @@ fn linear(
     Ok(p.to_vec2::<f32>()?)
 }
 
+/// `train`, or `max` of its samples drawn with `seed` (in their original order).
+fn at_most(train: &[usize], max: usize, seed: u64) -> Vec<usize> {
+    let mut picked = train.to_vec();
+    if picked.len() > max.max(1) {
+        picked.shuffle(&mut ChaCha8Rng::seed_from_u64(seed));
+        picked.truncate(max.max(1));
+        picked.sort_unstable();
+    }
+    picked
+}
+
+/// ResNet-18's test probabilities.
+#[allow(clippy::too_many_arguments)]
+fn resnet18(
+    data: &Dataset,
+    map: MapShape,
+    train: &[usize],
+    test: &[usize],
+    shift: &[f32],
+    scale: &[f32],
+    opts: &BaselineOptions,
+    progress: &mut dyn FnMut(String),
+) -> Result<Vec<Vec<f32>>> {
+    let dev = Device::Cpu;
+    let d = data.frame_len;
+    let k = outputs(data);
+    let picked = at_most(train, opts.resnet_max_train, opts.seed);
+    let x = Tensor::from_vec(
+        standardised(data, &picked, shift, scale),
+        (picked.len(), d),
+        &dev,
+    )?;
+    let (y, head) = match data.task {
+        Task::Object => {
+            let c: Vec<u32> = picked.iter().map(|&i| data.classes[i]).collect();
+            (
+                Tensor::from_vec(c, picked.len(), &dev)?,
+                resnet::Head::Softmax,
+            )
+        }
+        Task::Properties => {
+            let t: Vec<f32> = targets(data, &picked).into_iter().flatten().collect();
+            (
+                Tensor::from_vec(t, (picked.len(), k), &dev)?,
+                resnet::Head::Sigmoid,
+            )
+        }
+    };
+    let xt = Tensor::from_vec(
+        standardised(data, test, shift, scale),
+        (test.len(), d),
+        &dev,
+    )?;
+    let ropts = resnet::ResNetOptions {
+        epochs: opts.resnet_epochs,
+        learning_rate: opts.resnet_learning_rate,
+        batch: 100,
+        seed: opts.seed,
+    };
+    let epochs = opts.resnet_epochs;
+    let n = picked.len();
+    let started = std::time::Instant::now();
+    let probs = resnet::train_and_predict(&x, &y, &xt, map, k, head, &ropts, |e, loss| {
+        let s = started.elapsed().as_secs_f64();
+        progress(format!(
+            "ResNet-18 epoch {e}/{epochs}: loss {loss:.4}, {:.0} samples/s",
+            (e * n) as f64 / s.max(1e-9)
+        ))
+    })
+    .map_err(|e| BaselineError::Data {
+        baseline: Baseline::ResNet18.name(),
+        reason: e.to_string(),
+    })?;
+    Ok(probs)
+}
+
 /// The SVMs' test probabilities (Platt scaling), one SVM per output.
 fn svm(
     data: &Dataset,
@@ -286,13 +404,7 @@ fn svm(
 ) -> Result<Vec<Vec<f32>>> {
     let d = data.frame_len;
     let k = outputs(data);
-    let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
-    let mut picked = train.to_vec();
-    if picked.len() > opts.svm_max_train.max(1) {
-        picked.shuffle(&mut rng);
-        picked.truncate(opts.svm_max_train.max(1));
-        picked.sort_unstable();
-    }
+    let picked = at_most(train, opts.svm_max_train, opts.seed);
     let to_array = |idx: &[usize]| -> Result<Array2<f64>> {
         let v: Vec<f64> = standardised(data, idx, shift, scale)
             .into_iter()
@@ -335,11 +447,26 @@ mod tests {
     use std::collections::BTreeMap;
     use tactile_dataset::Provenance;
 
-    /// Three classes that differ in one value each (plus noise): both baselines must find
-    /// them; the split masks say which samples train and test.
-    fn separable(task: Task) -> Dataset {
-        let d = 40;
-        let n = 150;
+    /// A 3 x 6 x 4 hand map and 4 joints.
+    const MAP: MapShape = MapShape {
+        channels: 3,
+        rows: 6,
+        cols: 4,
+    };
+
+    /// The baselines that look at single values (linear, SVM) get three classes that differ
+    /// in one value each; the ResNet, a CNN, three classes that differ in one channel of the
+    /// map each (over every cell). Plus noise; the split masks say which samples train and
+    /// test.
+    fn separable_for(b: Baseline, task: Task) -> Dataset {
+        match b {
+            Baseline::ResNet18 => separable(task, |c, j| j / (MAP.rows * MAP.cols) == c, 150),
+            _ => separable(task, |c, j| j == c, 300),
+        }
+    }
+
+    fn separable(task: Task, signal: fn(usize, usize) -> bool, n: usize) -> Dataset {
+        let d = MAP.len() + 4;
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         let mut frames = Vec::with_capacity(n * d);
         let mut classes = Vec::new();
@@ -348,7 +475,7 @@ mod tests {
             let c = i % 3;
             for j in 0..d {
                 let noise = rand::Rng::random_range(&mut rng, -0.2f32..0.2);
-                frames.push(if j == c { 2.0 + noise } else { noise });
+                frames.push(if signal(c, j) { 2.0 + noise } else { noise });
             }
             classes.push(c as u32);
             levels.push([c as u8, (2 - c) as u8, 0]);
@@ -396,22 +523,35 @@ mod tests {
         let dev = Device::Cpu;
         let x = Tensor::new(&[[-200f32, 200.0, 0.0]], &dev).unwrap();
         let t = Tensor::new(&[[1f32, 0.0, 1.0]], &dev).unwrap();
-        let l = stable_bce_with_logits(&x, &t).unwrap().to_scalar::<f32>().unwrap();
+        let l = stable_bce_with_logits(&x, &t)
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
         // (200 + 200 + ln 2) / 3
         assert!((l - (400.0 + 2f32.ln()) / 3.0).abs() < 1e-3, "{l}");
     }
 
     #[test]
-    fn both_baselines_separate_separable_classes() {
-        let data = separable(Task::Object);
-        let (train, test) = (data.split("train"), data.split("test"));
+    fn every_baseline_separates_separable_classes() {
         let opts = BaselineOptions {
             epochs: 60,
             learning_rate: 0.05,
+            resnet_epochs: 20,
             ..BaselineOptions::default()
         };
         for b in Baseline::ALL {
-            let e = evaluate_baseline(b, &data, &train, &test, &opts).unwrap();
+            let data = separable_for(b, Task::Object);
+            let (train, test) = (data.split("train"), data.split("test"));
+            let mut lines = Vec::new();
+            let e = evaluate_baseline(b, &data, MAP, &train, &test, &opts, &mut |l| lines.push(l))
+                .unwrap();
+            if b == Baseline::ResNet18 {
+                assert_eq!(lines.len(), 20, "{lines:?}");
+                assert!(
+                    lines[19].starts_with("ResNet-18 epoch 20/20: loss "),
+                    "{lines:?}"
+                );
+            }
             let Evaluation::Object(o) = e else {
                 panic!("not an object evaluation")
             };
@@ -427,15 +567,16 @@ mod tests {
 
     #[test]
     fn properties_go_through_the_property_evaluation() {
-        let data = separable(Task::Properties);
-        let (train, test) = (data.split("train"), data.split("test"));
         let opts = BaselineOptions {
             epochs: 60,
             learning_rate: 0.05,
+            resnet_epochs: 20,
             ..BaselineOptions::default()
         };
         for b in Baseline::ALL {
-            let e = evaluate_baseline(b, &data, &train, &test, &opts).unwrap();
+            let data = separable_for(b, Task::Properties);
+            let (train, test) = (data.split("train"), data.split("test"));
+            let e = evaluate_baseline(b, &data, MAP, &train, &test, &opts, &mut |_| {}).unwrap();
             let Evaluation::Properties(p) = e else {
                 panic!("not a properties evaluation")
             };
@@ -448,6 +589,26 @@ mod tests {
                 p.accuracy_percent
             );
         }
-        assert!(evaluate_baseline(Baseline::Svm, &data, &[], &test, &opts).is_err());
+        let data = separable_for(Baseline::Svm, Task::Properties);
+        let (train, test) = (data.split("train"), data.split("test"));
+        assert!(
+            evaluate_baseline(Baseline::Svm, &data, MAP, &[], &test, &opts, &mut |_| {}).is_err()
+        );
+        let too_big = MapShape { rows: 7, ..MAP };
+        let err = evaluate_baseline(
+            Baseline::ResNet18,
+            &data,
+            too_big,
+            &train,
+            &test,
+            &opts,
+            &mut |_| {},
+        )
+        .unwrap_err();
+        assert!(
+            err.to_string()
+                .contains("3x7x4 hand map does not fit in 76-value frames"),
+            "{err}"
+        );
     }
 }

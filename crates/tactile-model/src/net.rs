@@ -358,7 +358,9 @@ impl MsCnn {
     ) -> candle_core::Result<Tensor> {
         let batch = xs.dims2()?.0;
         let h = sample_major(activations, batch)?;
-        let joints = self.standardized(xs)?.narrow(1, self.map_len, self.joints)?;
+        let joints = self
+            .standardized(xs)?
+            .narrow(1, self.map_len, self.joints)?;
         let h = activation(&self.fc1.forward(&Tensor::cat(&[&h, &joints], 1)?)?)?;
         self.out.forward(&h)
     }
@@ -563,7 +565,13 @@ mod tests {
             assert!(diff < 1e-5, "{arch}: {diff}");
             let grads = split.sum_all().unwrap().backward().unwrap();
             let g = grads.get(x.as_tensor()).expect("a gradient for the input");
-            let norm = g.abs().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap();
+            let norm = g
+                .abs()
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap();
             assert!(norm > 0.0, "{arch}: zero input gradient");
         }
     }

@@ -538,6 +538,9 @@ fn joint_standardisation_leaves_the_taxels_alone() {
         let mean = z.iter().sum::<f64>() / z.len() as f64;
         let var = z.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / z.len() as f64;
         assert!(mean.abs() < 1e-3, "joint {j} mean {mean}");
-        assert!((var - 1.0).abs() < 1e-2 || var == 0.0, "joint {j} variance {var}");
+        assert!(
+            (var - 1.0).abs() < 1e-2 || var == 0.0,
+            "joint {j} variance {var}"
+        );
     }
 }

@@ -304,9 +304,10 @@ fn saliency_plots_and_comparison_for_a_small_recognition_corpus() {
         .unwrap();
     assert!(!bad.status.success());
 
-    // tactile compare: the linear and SVM baselines beside the two models, same evaluation.
+    // tactile compare: the linear, SVM and ResNet-18 baselines beside the two models, same
+    // evaluation.
     let chart = tmp.path().join("baselines.png");
-    let (out, _) = run_ok(&[
+    let (out, err) = run_ok(&[
         "compare",
         "--data",
         s(&data),
@@ -314,6 +315,8 @@ fn saliency_plots_and_comparison_for_a_small_recognition_corpus() {
         s(&iv),
         "--model",
         s(&vi),
+        "--resnet-epochs",
+        "2",
         "--json",
         "--out",
         s(&chart),
@@ -323,12 +326,23 @@ fn saliency_plots_and_comparison_for_a_small_recognition_corpus() {
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
     let names: Vec<&str> = rows.iter().map(|r| r["name"].as_str().unwrap()).collect();
-    assert_eq!(names.len(), 4, "{out}");
+    assert_eq!(names.len(), 5, "{out}");
     assert!(
         names[0].starts_with("MS-CNN IV") && names[1].starts_with("MS-CNN VI"),
         "{out}"
     );
-    assert_eq!(&names[2..], ["linear", "SVM"]);
+    assert_eq!(&names[2..], ["linear", "SVM", "ResNet-18"]);
+    assert!(err.contains("compare: ResNet-18 epoch 2/2: loss "), "{err}");
+    let unknown = common::tactile()
+        .args(["compare", "--data", s(&data), "--baselines", "linear,vgg"])
+        .output()
+        .unwrap();
+    assert!(!unknown.status.success());
+    assert!(
+        String::from_utf8_lossy(&unknown.stderr).contains("unknown baseline \"vgg\""),
+        "{}",
+        String::from_utf8_lossy(&unknown.stderr)
+    );
     for r in &rows {
         let m = r["mean_percent"].as_f64().unwrap();
         assert!((0.0..=100.0).contains(&m), "{r}");

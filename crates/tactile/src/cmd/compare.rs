@@ -1,4 +1,4 @@
-//! `tactile compare`: the comparison classifiers (linear, SVM) beside MS-CNN models on one
+//! `tactile compare`: the comparison classifiers (linear, SVM, ResNet-18) beside MS-CNN models on one
 //! dataset, through the same evaluation, as a table and optionally a bar chart.
 
 use std::io::Write;
@@ -7,7 +7,7 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::{bail, Result};
-use tactile_baselines::{evaluate_baseline, Baseline, BaselineOptions};
+use tactile_baselines::{evaluate_baseline, Baseline, BaselineOptions, MapShape};
 use tactile_dataset::Dataset;
 use tactile_model::{evaluate, Evaluation, Model};
 use tactile_viz::plots::{arch_comparison, Bar};
@@ -33,6 +33,16 @@ pub struct Args {
     /// Most training samples the SVM uses (kernel SVM training grows with their square).
     #[arg(long, default_value_t = BaselineOptions::default().svm_max_train)]
     svm_max_train: usize,
+    /// The baselines to train, comma-separated: linear, svm, resnet18.
+    #[arg(long, value_delimiter = ',', default_value = "linear,svm,resnet18")]
+    baselines: Vec<String>,
+    /// ResNet-18 epochs.
+    #[arg(long, default_value_t = BaselineOptions::default().resnet_epochs)]
+    resnet_epochs: usize,
+    /// Most training samples ResNet-18 uses (a 2-core CPU trains it at a few hundred per
+    /// second).
+    #[arg(long, default_value_t = BaselineOptions::default().resnet_max_train)]
+    resnet_max_train: usize,
     #[arg(long, default_value_t = BaselineOptions::default().seed)]
     seed: u64,
     /// Also draw the comparison as a bar chart (PNG).
@@ -69,7 +79,33 @@ pub fn run(args: Args) -> Result<ExitCode> {
             );
         }
     }
+    let baselines = args
+        .baselines
+        .iter()
+        .filter(|n| !n.is_empty())
+        .map(|n| {
+            Baseline::from_name(n).ok_or_else(|| {
+                anyhow::anyhow!(
+                    "--baselines: unknown baseline {n:?} (known: linear, svm, resnet18)"
+                )
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
     let data = Dataset::load(&args.data)?;
+    if data.frame_len != layout.len() {
+        bail!(
+            "{}: {}-value frames, but layout {} makes {}-value frames",
+            args.data.display(),
+            data.frame_len,
+            layout.name(),
+            layout.len()
+        );
+    }
+    let map = MapShape {
+        channels: layout.channels().len(),
+        rows: layout.rows(),
+        cols: layout.cols(),
+    };
     let models = args
         .models
         .iter()
@@ -110,17 +146,26 @@ pub fn run(args: Args) -> Result<ExitCode> {
     let opts = BaselineOptions {
         epochs: args.epochs,
         svm_max_train: args.svm_max_train,
+        resnet_epochs: args.resnet_epochs,
+        resnet_max_train: args.resnet_max_train,
         seed: args.seed,
         ..BaselineOptions::default()
     };
-    for b in Baseline::ALL {
+    for b in baselines {
         let t = Instant::now();
+        let used = match b {
+            Baseline::Linear => train.len(),
+            Baseline::Svm => train.len().min(opts.svm_max_train),
+            Baseline::ResNet18 => train.len().min(opts.resnet_max_train),
+        };
         eprintln!(
-            "compare: training the {} baseline on {} samples",
+            "compare: training the {} baseline on {used} of {} training samples",
             b.name(),
             train.len()
         );
-        let eval = evaluate_baseline(b, &data, &train, &test, &opts)?;
+        let eval = evaluate_baseline(b, &data, map, &train, &test, &opts, &mut |line| {
+            eprintln!("compare: {line}")
+        })?;
         rows.push(Row {
             name: b.name().to_string(),
             kind: "baseline",

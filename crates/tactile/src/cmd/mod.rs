@@ -1,6 +1,6 @@
 pub mod bag;
-pub mod compare;
 pub mod bench;
+pub mod compare;
 pub mod dataset;
 pub mod demo;
 pub mod echo;
