@@ -9,7 +9,9 @@
 #
 # usage: launch-scripts/paper-figures.sh [DATA_DIR] [WORK_DIR]
 #        (defaults target/bundled and target/figures; about 45 minutes on 2 cores)
-# FIG9_EPOCHS (default 8) bounds the property trainings, which otherwise take the longest.
+# FIG9_EPOCHS (default 8) bounds the property trainings without transfer, which train every
+# layer on 23 571 samples and take the longest; FIG9_TRANSFER_EPOCHS (default 40) those with
+# transfer, which train FC1 and the output only and are several times faster per epoch.
 # FIG6_ARCHS (default all nine) picks the recognition models to train; Fig. 9(a) needs at
 # least I III IV VI VII (its transfer sources), and Fig. 6's table and plots need all nine.
 set -euo pipefail
@@ -18,6 +20,7 @@ cd "$root"
 data=${1:-target/bundled}
 work=${2:-target/figures}
 fig9_epochs=${FIG9_EPOCHS:-8}
+fig9_transfer_epochs=${FIG9_TRANSFER_EPOCHS:-40}
 fig6_archs=${FIG6_ARCHS:-I II III IV V VI VII VIII IX}
 for f in object properties; do
     [ -f "$data/$f.safetensors" ] || {
@@ -66,12 +69,11 @@ for a in I III IV VI VII; do
         "$t" train --arch "$a" --task properties --data "$data/properties.safetensors" \
             --out "$work/properties-$a-transfer.safetensors" --lr 1e-3 \
             --transfer-from "$work/object-$a.safetensors" \
-            --epochs "$fig9_epochs" --patience 4 --seed 1
+            --epochs "$fig9_transfer_epochs" --patience 4 --seed 1
         "$t" eval --model "$work/properties-$a-transfer.safetensors" \
             --data "$data/properties.safetensors" --json > "$work/properties-$a-transfer.json"
     fi
 done
-
 python3 - "$work" <<'EOF'
 import json, sys
 work = sys.argv[1]
