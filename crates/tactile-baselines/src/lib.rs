@@ -11,8 +11,8 @@
 //!
 //! - [`Baseline::ResNet18`]: candle's ResNet-18 on the hand map, the joints joining its pooled
 //!   features at the output layer ([`resnet`]), Adam, batch 100; at most `resnet_max_train`
-//!   training samples (drawn with the seed), since a 2-core CPU trains it at a few hundred
-//!   samples per second.
+//!   training samples (drawn with the seed), since a 2-core CPU trains it at about 50 samples
+//!   per second.
 //!
 //! All standardise each frame value with the training samples' mean and spread. The paper's
 //! other CNN baselines (ResNet-34, MobileNetV2, ShuffleNetV2, MnasNet) are not here.
@@ -103,8 +103,8 @@ impl Default for BaselineOptions {
             learning_rate: 1e-3,
             svm_max_train: 2000,
             svm_c: 1.0,
-            resnet_epochs: 8,
-            resnet_max_train: 6000,
+            resnet_epochs: 4,
+            resnet_max_train: 4000,
             resnet_learning_rate: 1e-3,
             seed: 1,
         }

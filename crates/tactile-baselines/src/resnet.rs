@@ -286,6 +286,15 @@ pub fn train_and_predict(
             map.channels
         );
     }
+    for (what, t) in [("training", x), ("test", xt)] {
+        if t.dim(1)? < map.len() {
+            candle_core::bail!(
+                "{what} frames of {} values cannot hold a {}-value hand map",
+                t.dim(1)?,
+                map.len()
+            );
+        }
+    }
     let dev = x.device().clone();
     let n = x.dim(0)?;
     let joints = x.dim(1)? - map.len();

@@ -1,5 +1,5 @@
-//! `tactile compare`: the comparison classifiers (linear, SVM, ResNet-18) beside MS-CNN models on one
-//! dataset, through the same evaluation, as a table and optionally a bar chart.
+//! `tactile compare`: the comparison classifiers (linear, SVM, ResNet-18) beside MS-CNN models
+//! on one dataset, through the same evaluation, as a table and optionally a bar chart.
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -39,8 +39,7 @@ pub struct Args {
     /// ResNet-18 epochs.
     #[arg(long, default_value_t = BaselineOptions::default().resnet_epochs)]
     resnet_epochs: usize,
-    /// Most training samples ResNet-18 uses (a 2-core CPU trains it at a few hundred per
-    /// second).
+    /// Most training samples ResNet-18 uses (a 2-core CPU trains it at about 50 samples/s).
     #[arg(long, default_value_t = BaselineOptions::default().resnet_max_train)]
     resnet_max_train: usize,
     #[arg(long, default_value_t = BaselineOptions::default().seed)]
