@@ -5,7 +5,7 @@
 #   Fig. 11   ROC AUC per property label of each of those property models.
 # Uses the datasets that models/train-bundled.sh builds (default target/bundled) and the
 # bundled models' training settings. Writes models, `tactile eval --json` files and plots
-# (fig6.png, fig7.png) into WORK_DIR, and prints one table per figure.
+# (fig6.png, fig7.png, fig9a.png) into WORK_DIR, and prints one table per figure.
 #
 # usage: launch-scripts/paper-figures.sh [DATA_DIR] [WORK_DIR]
 #        (defaults target/bundled and target/figures; about 45 minutes on 2 cores)
@@ -74,6 +74,14 @@ for a in I III IV VI VII; do
             --data "$data/properties.safetensors" --json > "$work/properties-$a-transfer.json"
     fi
 done
+
+fig9=()
+for a in I III IV VI VII; do
+    fig9+=("$work/properties-$a-scratch.json" "$work/properties-$a-transfer.json")
+done
+"$t" plot compare "${fig9[@]}" --out "$work/fig9a.png" \
+    --title "Property recognition without (scratch) and with transfer (synthetic)"
+
 python3 - "$work" <<'EOF'
 import json, sys
 work = sys.argv[1]

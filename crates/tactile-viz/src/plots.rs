@@ -521,8 +521,11 @@ pub fn arch_comparison(title: &str, y_desc: &str, bars: &[Bar]) -> Result<Image>
         });
     }
     let n = bars.len();
-    // Wide enough for the bars and the title (about 10 pixels a character at 18 px).
-    let width = (160 + 70 * n as u32)
+    // Wide enough for the title (about 10 pixels a character at 18 px) and for each bar's
+    // name under it (about 8 pixels a character at 13 px), so that names do not overlap.
+    let longest = bars.iter().map(|b| b.name.chars().count()).max().unwrap_or(0) as u32;
+    let per_bar = 70u32.max(16 + 8 * longest);
+    let width = (160 + per_bar * n as u32)
         .max(520)
         .max(40 + 10 * title.chars().count() as u32);
     canvas(width, 460, |root| {
@@ -684,5 +687,16 @@ mod tests {
         )
         .unwrap();
         assert!(b.data.chunks_exact(3).filter(|p| *p == PALETTE[0]).count() > 2000);
+        assert_eq!(b.width, 520);
+        // Ten long names: the chart widens so that each name has room under its bar.
+        let long: Vec<Bar> = (0..10)
+            .map(|i| Bar {
+                name: format!("properties-VII-transfer-{i}"),
+                mean_percent: 99.0,
+                variance_percent2: 0.0,
+            })
+            .collect();
+        let w = arch_comparison("archs", "accuracy (%)", &long).unwrap().width;
+        assert_eq!(w, 160 + 10 * (16 + 8 * 25));
     }
 }
