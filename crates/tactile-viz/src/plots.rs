@@ -523,7 +523,11 @@ pub fn arch_comparison(title: &str, y_desc: &str, bars: &[Bar]) -> Result<Image>
     let n = bars.len();
     // Wide enough for the title (about 10 pixels a character at 18 px) and for each bar's
     // name under it (about 8 pixels a character at 13 px), so that names do not overlap.
-    let longest = bars.iter().map(|b| b.name.chars().count()).max().unwrap_or(0) as u32;
+    let longest = bars
+        .iter()
+        .map(|b| b.name.chars().count())
+        .max()
+        .unwrap_or(0) as u32;
     let per_bar = 70u32.max(16 + 8 * longest);
     let width = (160 + per_bar * n as u32)
         .max(520)
@@ -696,7 +700,9 @@ mod tests {
                 variance_percent2: 0.0,
             })
             .collect();
-        let w = arch_comparison("archs", "accuracy (%)", &long).unwrap().width;
+        let w = arch_comparison("archs", "accuracy (%)", &long)
+            .unwrap()
+            .width;
         assert_eq!(w, 160 + 10 * (16 + 8 * 25));
     }
 }
