@@ -194,13 +194,27 @@ fn max_pool_3_stride_2(x: &Tensor) -> candle_core::Result<Tensor> {
     out.ok_or_else(|| candle_core::Error::Msg("no max pool taps".into()))
 }
 
+/// The parameters of `map`, by name.
+fn lock(
+    map: &VarMap,
+) -> candle_core::Result<
+    std::sync::MutexGuard<'_, std::collections::HashMap<String, candle_core::Var>>,
+> {
+    map.data()
+        .lock()
+        .map_err(|_| candle_core::Error::Msg("the ResNet parameter map's lock is poisoned".into()))
+}
+
+/// A batch norm's running mean or variance: updated by the batch norm, not the optimiser.
+fn is_running_statistic(name: &str) -> bool {
+    name.ends_with("running_mean") || name.ends_with("running_var")
+}
+
 /// Seeded initial values for every parameter of `map`, in name order: convolutions Kaiming
 /// normal (std sqrt(2 / fan-in), as torchvision's ResNet), batch norms the identity, the
 /// output layer uniform within 1/sqrt(fan-in) with zero bias.
 pub fn seed_parameters(map: &VarMap, seed: u64) -> candle_core::Result<()> {
-    let data = map.data().lock().map_err(|_| {
-        candle_core::Error::Msg("the ResNet parameter map's lock is poisoned".into())
-    })?;
+    let data = lock(map)?;
     let mut names: Vec<&String> = data.keys().collect();
     names.sort();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -304,12 +318,10 @@ pub fn train_and_predict(
     seed_parameters(&vm, opts.seed)?;
     // Running statistics change by the batch norms' own update, not by the optimiser.
     let trained: Vec<_> = {
-        let data = vm.data().lock().map_err(|_| {
-            candle_core::Error::Msg("the ResNet parameter map's lock is poisoned".into())
-        })?;
+        let data = lock(&vm)?;
         let mut named: Vec<_> = data
             .iter()
-            .filter(|(k, _)| !k.ends_with("running_mean") && !k.ends_with("running_var"))
+            .filter(|(k, _)| !is_running_statistic(k))
             .map(|(k, v)| (k.clone(), v.clone()))
             .collect();
         named.sort_by(|a, b| a.0.cmp(&b.0));
