@@ -14,8 +14,10 @@
 //! changes no frame; the counts tell a clock jump, a restarted publisher or a second
 //! publisher on the same topic.
 
-use tactile_msgs::sensor_msgs::msg::JointState;
-use tactile_msgs::xela_server_ros2::msg::{SensStream, Taxel};
+use tactile_msgs::builtin_interfaces::msg::Time;
+use tactile_msgs::xela_server_ros2::msg::Taxel;
+
+use crate::wire::SensStreamView;
 
 /// Frames of identical (or all-zero) taxels after which a patch counts as dead.
 pub const DEFAULT_DEAD_AFTER_FRAMES: u32 = 50;
@@ -172,10 +174,10 @@ impl Health {
         self.last_stamp[i] = Some(ns);
     }
 
-    pub(crate) fn observe_tactile(&mut self, receive_ns: u64, msg: &SensStream) {
+    pub(crate) fn observe_tactile(&mut self, receive_ns: u64, msg: &SensStreamView) {
         self.observe_stamp(Stamp::TactileReceive, receive_ns);
         let newest = msg
-            .sensors
+            .sensors()
             .iter()
             .map(|s| s.time)
             .filter(|t| t.is_finite() && *t >= 0.0)
@@ -186,9 +188,9 @@ impl Health {
         }
     }
 
-    pub(crate) fn observe_joints(&mut self, receive_ns: u64, msg: &JointState) {
+    pub(crate) fn observe_joints(&mut self, receive_ns: u64, header_stamp: &Time) {
         self.observe_stamp(Stamp::JointReceive, receive_ns);
-        let s = &msg.header.stamp;
+        let s = header_stamp;
         if s.sec != 0 || s.nanosec != 0 {
             let ns = i128::from(s.sec) * 1_000_000_000 + i128::from(s.nanosec);
             self.observe_stamp(Stamp::JointHeader, ns.clamp(0, i128::from(u64::MAX)) as u64);

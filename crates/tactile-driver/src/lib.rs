@@ -18,15 +18,15 @@
 mod error;
 mod health;
 mod stats;
+pub mod wire;
 
 use std::collections::HashMap;
 use std::sync::Arc;
 
 use tactile_layout::{Layout, Preset};
 use tactile_msgs::cdr::Limits;
-use tactile_msgs::sensor_msgs::msg::JointState;
-use tactile_msgs::xela_server_ros2::msg::SensStream;
-use tactile_msgs::RosMessage;
+
+use wire::{JointStateView, SensStreamView};
 
 pub use error::{DriverError, Input, Reason, Result};
 pub use health::{DeadPatch, Health, HealthConfig, Stamp, DEFAULT_DEAD_AFTER_FRAMES};
@@ -127,6 +127,12 @@ pub struct Driver {
     /// Scratch: which joint slots the current message filled.
     joint_seen: Vec<bool>,
     joint_scratch: Vec<f32>,
+    /// The current messages, walked into buffers kept between messages.
+    tactile_view: SensStreamView,
+    joint_view: JointStateView,
+    /// Per name position in the JointStates seen so far, its slot (`usize::MAX`: none), so
+    /// names in the same order as last time are matched without hashing.
+    joint_order: Vec<usize>,
 }
 
 impl Driver {
@@ -158,6 +164,9 @@ impl Driver {
             seen: vec![false; patches],
             joint_seen: vec![false; joints],
             joint_scratch: vec![0.0; joints],
+            tactile_view: SensStreamView::new(),
+            joint_view: JointStateView::new(),
+            joint_order: Vec::new(),
             layout,
         })
     }
@@ -245,35 +254,48 @@ impl Driver {
     }
 
     fn decode_joint_state(&mut self, stamp_ns: u64, cdr: &[u8]) -> Result<()> {
-        let msg = JointState::decode_cdr_with(cdr, &self.config.limits).map_err(|source| {
-            DriverError::Cdr {
+        let msg = &mut self.joint_view;
+        msg.parse(cdr, &self.config.limits)
+            .map_err(|source| DriverError::Cdr {
                 input: Input::Joints,
                 source,
-            }
-        })?;
-        if msg.name.len() != msg.position.len() {
+            })?;
+        if msg.name_count() != msg.positions().len() {
             return Err(DriverError::JointLengths {
-                names: msg.name.len(),
-                positions: msg.position.len(),
+                names: msg.name_count(),
+                positions: msg.positions().len(),
             });
         }
         self.joint_seen.fill(false);
+        self.joint_order.resize(msg.name_count(), usize::MAX);
         let mut out_of_range = 0u64;
-        for (name, &q) in msg.name.iter().zip(&msg.position) {
-            let Some(&slot) = self.joint_slots.get(name.as_str()) else {
-                match self.config.unknown_joints {
-                    UnknownJointPolicy::Reject => {
-                        return Err(DriverError::JointUnknown { name: name.clone() })
+        for (i, (name, &q)) in msg.names().zip(msg.positions()).enumerate() {
+            let hint = self.joint_order[i];
+            let slot = match self.joint_names.get(hint) {
+                Some(n) if n == name => hint,
+                _ => match self.joint_slots.get(name) {
+                    Some(&slot) => {
+                        self.joint_order[i] = slot;
+                        slot
                     }
-                    UnknownJointPolicy::Ignore => continue,
-                }
+                    None => match self.config.unknown_joints {
+                        UnknownJointPolicy::Reject => {
+                            return Err(DriverError::JointUnknown {
+                                name: name.to_string(),
+                            })
+                        }
+                        UnknownJointPolicy::Ignore => continue,
+                    },
+                },
             };
             if self.joint_seen[slot] {
-                return Err(DriverError::JointDuplicate { name: name.clone() });
+                return Err(DriverError::JointDuplicate {
+                    name: name.to_string(),
+                });
             }
             if !q.is_finite() {
                 return Err(DriverError::JointNotFinite {
-                    name: name.clone(),
+                    name: name.to_string(),
                     value: q,
                 });
             }
@@ -283,7 +305,7 @@ impl Driver {
             let normalised = joint.normalise(q);
             if !normalised.is_finite() {
                 return Err(DriverError::JointNotFinite {
-                    name: name.clone(),
+                    name: name.to_string(),
                     value: q,
                 });
             }
@@ -299,7 +321,7 @@ impl Driver {
             });
         }
         self.stats.joints_out_of_range += out_of_range;
-        self.health.observe_joints(stamp_ns, &msg);
+        self.health.observe_joints(stamp_ns, &msg.stamp);
         match &mut self.joint {
             Some(sample) => {
                 sample.stamp_ns = stamp_ns;
@@ -317,12 +339,12 @@ impl Driver {
     }
 
     fn make_frame(&mut self, stamp_ns: u64, cdr: &[u8], out: &mut HandFrame) -> Result<()> {
-        let msg = SensStream::decode_cdr_with(cdr, &self.config.limits).map_err(|source| {
-            DriverError::Cdr {
+        let msg = &mut self.tactile_view;
+        msg.parse(cdr, &self.config.limits)
+            .map_err(|source| DriverError::Cdr {
                 input: Input::Tactile,
                 source,
-            }
-        })?;
+            })?;
         let layout = &*self.layout;
         if out.data.len() != layout.len() {
             out.data.resize(layout.len(), 0.0);
@@ -334,7 +356,7 @@ impl Driver {
 
         let full_scale = layout.normalisation().taxel_full_scale as f32;
         let plane = layout.plane_len();
-        for sensor in &msg.sensors {
+        for sensor in msg.sensors() {
             let Some(p) = layout.patch_for_sensor_pos(sensor.sensor_pos) else {
                 return Err(DriverError::UnknownSensorPos {
                     sensor_pos: sensor.sensor_pos,
@@ -347,16 +369,17 @@ impl Driver {
                 });
             }
             let patch = &layout.patches()[p];
-            if sensor.taxels.len() != patch.taxels() {
+            let taxels = msg.taxels(sensor);
+            if taxels.len() != patch.taxels() {
                 return Err(DriverError::TaxelCount {
                     sensor_pos: sensor.sensor_pos,
                     patch: patch.name.clone(),
                     expected: patch.taxels(),
-                    got: sensor.taxels.len(),
+                    got: taxels.len(),
                 });
             }
             self.seen[p] = true;
-            for (taxel, &cell) in sensor.taxels.iter().zip(&patch.taxel_cells) {
+            for (taxel, &cell) in taxels.iter().zip(&patch.taxel_cells) {
                 let cell = cell as usize;
                 out.data[cell] = f32::from(taxel.x);
                 out.data[plane + cell] = f32::from(taxel.y);
@@ -364,10 +387,10 @@ impl Driver {
             }
         }
 
-        self.health.observe_tactile(stamp_ns, &msg);
-        for sensor in &msg.sensors {
+        self.health.observe_tactile(stamp_ns, msg);
+        for sensor in msg.sensors() {
             if let Some(p) = layout.patch_for_sensor_pos(sensor.sensor_pos) {
-                self.health.observe_patch(p, &sensor.taxels);
+                self.health.observe_patch(p, msg.taxels(sensor));
             }
         }
 

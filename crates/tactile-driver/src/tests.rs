@@ -2,6 +2,7 @@ use super::*;
 use tactile_msgs::cdr::Endian;
 use tactile_msgs::sensor_msgs::msg::JointState;
 use tactile_msgs::xela_server_ros2::msg::{SensStream, SensorFull, Taxel};
+use tactile_msgs::RosMessage;
 
 const MS: u64 = 1_000_000;
 

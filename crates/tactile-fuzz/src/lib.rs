@@ -108,14 +108,54 @@ fn round_trip<M: RosMessage>(data: &[u8]) {
     }
 }
 
-/// `xela_server_ros2/msg/SensStream` from raw CDR.
+/// `xela_server_ros2/msg/SensStream` from raw CDR; the driver's walk
+/// (`tactile_driver::wire`) must accept exactly what the generated decoder accepts, refuse
+/// the rest with the same error, and read the same fields.
 pub fn cdr_sens_stream(data: &[u8]) {
-    round_trip::<tactile_msgs::xela_server_ros2::msg::SensStream>(data);
+    use tactile_msgs::xela_server_ros2::msg::SensStream;
+    round_trip::<SensStream>(data);
+    let mut view = tactile_driver::wire::SensStreamView::new();
+    match (
+        SensStream::decode_cdr_with(data, &CDR_LIMITS),
+        view.parse(data, &CDR_LIMITS),
+    ) {
+        (Ok(m), Ok(())) => {
+            assert_eq!(view.sensors().len(), m.sensors.len(), "walk: sensor count");
+            for (v, s) in view.sensors().iter().zip(&m.sensors) {
+                assert_eq!(v.sensor_pos, s.sensor_pos, "walk: sensor_pos");
+                assert_eq!(v.time.to_bits(), s.time.to_bits(), "walk: time");
+                assert_eq!(view.taxels(v), &s.taxels[..], "walk: taxels");
+            }
+        }
+        (Err(a), Err(b)) => assert_eq!(a, b, "walk: another error"),
+        (owned, walked) => panic!("walk disagrees: decoder {owned:?}, walk {walked:?}"),
+    }
 }
 
-/// `sensor_msgs/msg/JointState` from raw CDR.
+/// `sensor_msgs/msg/JointState` from raw CDR; the driver's walk against the generated
+/// decoder, as for `cdr_sens_stream`.
 pub fn cdr_joint_state(data: &[u8]) {
-    round_trip::<tactile_msgs::sensor_msgs::msg::JointState>(data);
+    use tactile_msgs::sensor_msgs::msg::JointState;
+    round_trip::<JointState>(data);
+    let mut view = tactile_driver::wire::JointStateView::new();
+    match (
+        JointState::decode_cdr_with(data, &CDR_LIMITS),
+        view.parse(data, &CDR_LIMITS),
+    ) {
+        (Ok(m), Ok(())) => {
+            assert_eq!(view.stamp, m.header.stamp, "walk: stamp");
+            assert!(
+                view.names().eq(m.name.iter().map(String::as_str)),
+                "walk: names"
+            );
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(view.positions()), bits(&m.position), "walk: positions");
+            assert_eq!(view.velocity_len, m.velocity.len(), "walk: velocity");
+            assert_eq!(view.effort_len, m.effort.len(), "walk: effort");
+        }
+        (Err(a), Err(b)) => assert_eq!(a, b, "walk: another error"),
+        (owned, walked) => panic!("walk disagrees: decoder {owned:?}, walk {walked:?}"),
+    }
 }
 
 /// Every generated message type: the first byte picks the type, the rest is the CDR.

@@ -250,10 +250,18 @@ impl<'a> CdrReader<'a> {
     }
 
     /// Reads a string of at most `bound` bytes (a `string<=N` field).
+    #[inline]
     pub fn read_string_bounded(&mut self, bound: u32) -> Result<String> {
+        self.read_str_bounded(bound).map(str::to_owned)
+    }
+
+    /// Reads a string of at most `bound` bytes without copying it: the same checks as
+    /// [`Self::read_string_bounded`] (limits, bound, NUL terminator, UTF-8), borrowing the
+    /// text from the input.
+    pub fn read_str_bounded(&mut self, bound: u32) -> Result<&'a str> {
         let len = self.read::<u32>()?;
         if len == 0 {
-            return Ok(String::new());
+            return Ok("");
         }
         let chars = len - 1;
         if chars > self.limits.max_string_len {
@@ -270,10 +278,7 @@ impl<'a> CdrReader<'a> {
         let Some((&0, text)) = bytes.split_last() else {
             return Err(CdrError::MissingNul { at });
         };
-        match std::str::from_utf8(text) {
-            Ok(s) => Ok(s.to_owned()),
-            Err(_) => Err(CdrError::InvalidUtf8 { at }),
-        }
+        std::str::from_utf8(text).map_err(|_| CdrError::InvalidUtf8 { at })
     }
 
     /// Reads a sequence count and checks it against the limits, the `bound` of the definition

@@ -56,6 +56,26 @@ enum What {
     /// A model's architecture as JSON (regions, their input cells, filter sizes), for
     /// building the same network elsewhere.
     Plan(PlanArgs),
+    /// Decode plus pairing: frames/s from the bag file, and from the messages in memory
+    /// (what the daemon does per message), with allocations per frame.
+    Decode(DecodeArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct DecodeArgs {
+    /// A bag (default: a simulated one-trial object bag in a temporary folder).
+    #[arg(long)]
+    bag: Option<PathBuf>,
+    /// Tactile messages of the simulated bag.
+    #[arg(long, default_value_t = 30000)]
+    steps: usize,
+    /// Rounds of each measurement; the figures are medians.
+    #[arg(long, default_value_t = 5)]
+    rounds: usize,
+    #[arg(long)]
+    json: bool,
+    #[command(flatten)]
+    layout: LayoutArgs,
 }
 
 #[derive(Debug, clap::Args)]
@@ -204,6 +224,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
         Some(What::Train(a)) => train_cmd(a),
         Some(What::Plan(a)) => plan_cmd(a),
         Some(What::Accuracy(a)) => accuracy_cmd(a),
+        Some(What::Decode(a)) => decode_cmd(a),
     }
 }
 
@@ -454,18 +475,7 @@ fn suite(args: SuiteArgs) -> Result<ExitCode> {
         Some(b) => b.clone(),
         None => simulate_bag(&layout, &preset, Task::Object, args.steps, tmp.path())?,
     };
-    let mut rates = Vec::new();
-    let mut frames_made = 0;
-    for _ in 0..3 {
-        let (n, secs) = decode_count(&bag, &layout, &preset)?;
-        frames_made = n;
-        rates.push(n as f64 / secs);
-    }
-    report.insert(
-        "decode".into(),
-        json!({"bag": bag.display().to_string(), "frames": frames_made,
-               "frames_per_s_median_of_3": median(&mut rates)}),
-    );
+    report.insert("decode".into(), decode_figures(&bag, &layout, &preset, 3)?);
 
     // Training.
     let (samples, epochs) = if args.quick { (1200, 2) } else { (3000, 3) };
@@ -526,8 +536,9 @@ fn suite_table(r: &Value) -> String {
         f(&b["candle"]["frames_per_s"])
     ));
     s.push_str(&format!(
-        "decode + pairing: {:.0} frames/s ({} frames, median of 3)\n",
-        f(&r["decode"]["frames_per_s_median_of_3"]),
+        "decode + pairing: {:.0} frames/s from the bag file, {:.0} from memory ({} frames, median of 3)\n",
+        f(&r["decode"]["frames_per_s_median"]),
+        f(&r["decode"]["in_memory_frames_per_s_median"]),
         r["decode"]["frames"]
     ));
     s.push_str(&format!(
@@ -566,6 +577,111 @@ fn simulate_bag(
         .find(|p| p.is_dir() || p.extension().is_some_and(|e| e == "mcap"))
         .context("the simulator wrote no bag")?;
     Ok(bag)
+}
+
+/// Decode plus pairing of `bag`, median of `rounds`: from the file (the loop of
+/// `tactile frames --count-only`: bag reading and decompression included) and from the
+/// messages held in memory (the driver alone, as the daemon runs it per DDS sample), with
+/// the heap allocations per frame of the in-memory loop.
+fn decode_figures(
+    bag: &Path,
+    layout: &Arc<Layout>,
+    preset: &tactile_layout::Preset,
+    rounds: usize,
+) -> Result<Value> {
+    let mut from_file = Vec::new();
+    let mut frames_made = 0;
+    for _ in 0..rounds.max(1) {
+        let (n, secs) = decode_count(bag, layout, preset)?;
+        frames_made = n;
+        from_file.push(n as f64 / secs);
+    }
+    let messages = bag_messages(bag, preset)?;
+    let mut in_memory = Vec::new();
+    let mut allocs_per_frame = 0.0;
+    // One untimed round first: the driver's buffers grow to the messages' sizes.
+    decode_messages(&messages, layout, preset)?;
+    for _ in 0..rounds.max(1) {
+        let (n, secs, allocs) = decode_messages(&messages, layout, preset)?;
+        in_memory.push(n as f64 / secs);
+        allocs_per_frame = allocs as f64 / n.max(1) as f64;
+    }
+    let joints = messages.iter().filter(|m| !m.0).count();
+    Ok(json!({
+        "bag": bag.display().to_string(),
+        "frames": frames_made,
+        "tactile_messages": messages.len() - joints,
+        "joint_messages": joints,
+        "rounds": rounds.max(1),
+        "frames_per_s_median": median(&mut from_file),
+        "in_memory_frames_per_s_median": median(&mut in_memory),
+        "in_memory_allocations_per_frame": allocs_per_frame,
+    }))
+}
+
+/// The tactile (`true`) and joint messages of `bag` in log order: (tactile?, log time, CDR).
+fn bag_messages(bag: &Path, preset: &tactile_layout::Preset) -> Result<Vec<(bool, u64, Vec<u8>)>> {
+    let b = Bag::open(bag).with_context(|| format!("bag {}", bag.display()))?;
+    let tactile = b
+        .topic_index(&preset.tactile_topic)
+        .with_context(|| format!("bag {} has no {}", bag.display(), preset.tactile_topic))?;
+    let joints = b.topic_index(&preset.joint_topic);
+    let wanted: Vec<usize> = std::iter::once(tactile).chain(joints).collect();
+    let mut out = Vec::new();
+    for msg in b.messages_filtered(&wanted)? {
+        let msg = msg?;
+        out.push((msg.topic == tactile, msg.log_time_ns, msg.data));
+    }
+    Ok(out)
+}
+
+/// Frames made from messages in memory, the seconds it took and the heap allocations made.
+fn decode_messages(
+    messages: &[(bool, u64, Vec<u8>)],
+    layout: &Arc<Layout>,
+    preset: &tactile_layout::Preset,
+) -> Result<(u64, f64, u64)> {
+    let mut driver = Driver::new(layout.clone(), preset, DriverConfig::default())?;
+    let mut frame = HandFrame::zeros(layout);
+    let before = allocations();
+    let t = Instant::now();
+    for (tactile, stamp, data) in messages {
+        if *tactile {
+            let _ = driver.on_tactile_into(*stamp, data, &mut frame);
+        } else {
+            let _ = driver.on_joint_state(*stamp, data);
+        }
+    }
+    let secs = t.elapsed().as_secs_f64();
+    Ok((driver.stats().frames, secs, allocations() - before))
+}
+
+fn decode_cmd(a: DecodeArgs) -> Result<ExitCode> {
+    let (layout, preset) = a.layout.load()?;
+    let tmp = tempfile::tempdir()?;
+    let bag = match &a.bag {
+        Some(b) => b.clone(),
+        None => simulate_bag(&layout, &preset, Task::Object, a.steps, tmp.path())?,
+    };
+    let r = decode_figures(&bag, &layout, &preset, a.rounds)?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+    } else {
+        println!(
+            "decode + pairing of {} ({} frames from {} tactile and {} joint messages), median of {}:\n\
+             \x20 from the bag file: {:.0} frames/s\n\
+             \x20 from memory:       {:.0} frames/s, {:.2} allocations per frame",
+            r["bag"].as_str().unwrap_or(""),
+            r["frames"],
+            r["tactile_messages"],
+            r["joint_messages"],
+            r["rounds"],
+            r["frames_per_s_median"].as_f64().unwrap_or(0.0),
+            r["in_memory_frames_per_s_median"].as_f64().unwrap_or(0.0),
+            r["in_memory_allocations_per_frame"].as_f64().unwrap_or(0.0),
+        );
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 /// Frames made from `bag` and the seconds it took: the loop of `tactile frames --count-only`.
