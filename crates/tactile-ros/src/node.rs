@@ -138,53 +138,72 @@ impl Models {
         &self,
         frame: &[f32],
     ) -> std::result::Result<(Option<Vec<f32>>, Option<Vec<f32>>), String> {
-        if let (Some(o), Some(p)) = (&self.object, &self.properties) {
-            // Both at once: one convolution pass when the properties model shares the
-            // recognition model's (transfer learning copies it).
-            let _s = tracing::debug_span!("forward", task = "object+properties").entered();
-            let mut obj = vec![0.0; o.model.labels().len()];
-            let mut raw = vec![0.0; p.model.labels().len()];
-            o.model
-                .predict_pair_into(&p.model, frame, &mut obj, &mut raw)
-                .map_err(|e| e.to_string())?;
-            let props = self
-                .property_index
-                .iter()
-                .map(|&i| {
-                    raw.get(i)
-                        .copied()
-                        .ok_or_else(|| format!("properties model gave {} outputs", raw.len()))
-                })
-                .collect::<std::result::Result<Vec<f32>, String>>()?;
-            return Ok((Some(obj), Some(props)));
-        }
-        let obj = {
-            let _s = tracing::debug_span!("forward", task = "object").entered();
-            self.object
-                .as_ref()
-                .map(|m| m.model.predict(frame))
-                .transpose()
-                .map_err(|e| e.to_string())?
-        };
-        let props =
-            {
-                let _s = tracing::debug_span!("forward", task = "properties").entered();
-                match &self.properties {
-                    Some(m) => {
-                        let p = m.model.predict(frame).map_err(|e| e.to_string())?;
-                        let mut out = Vec::with_capacity(PROPERTY_LABELS.len());
-                        for &i in &self.property_index {
-                            out.push(p.get(i).copied().ok_or_else(|| {
-                                format!("properties model gave {} outputs", p.len())
-                            })?);
-                        }
-                        Some(out)
-                    }
-                    None => None,
-                }
-            };
-        Ok((obj, props))
+        let mut out = Predictions::default();
+        self.predict_into(frame, &mut out)?;
+        Ok((
+            self.object.as_ref().map(|_| out.object),
+            self.properties.as_ref().map(|_| out.properties),
+        ))
     }
+
+    /// [`Models::predict`] into buffers kept from one frame to the next: once they have
+    /// grown to the models' outputs, a frame allocates nothing. A model that is not loaded
+    /// leaves its buffer empty.
+    pub fn predict_into(
+        &self,
+        frame: &[f32],
+        out: &mut Predictions,
+    ) -> std::result::Result<(), String> {
+        let size = |v: &mut Vec<f32>, m: Option<&LoadedModel>| {
+            v.resize(m.map_or(0, |m| m.model.labels().len()), 0.0);
+        };
+        size(&mut out.object, self.object.as_ref());
+        size(&mut out.raw, self.properties.as_ref());
+        match (&self.object, &self.properties) {
+            (Some(o), Some(p)) => {
+                // Both at once: one convolution pass when the properties model shares the
+                // recognition model's (transfer learning copies it).
+                let _s = tracing::debug_span!("forward", task = "object+properties").entered();
+                o.model
+                    .predict_pair_into(&p.model, frame, &mut out.object, &mut out.raw)
+                    .map_err(|e| e.to_string())?;
+            }
+            (Some(o), None) => {
+                let _s = tracing::debug_span!("forward", task = "object").entered();
+                o.model
+                    .predict_into(frame, &mut out.object)
+                    .map_err(|e| e.to_string())?;
+            }
+            (None, Some(p)) => {
+                let _s = tracing::debug_span!("forward", task = "properties").entered();
+                p.model
+                    .predict_into(frame, &mut out.raw)
+                    .map_err(|e| e.to_string())?;
+            }
+            (None, None) => {}
+        }
+        out.properties.clear();
+        if self.properties.is_some() {
+            for &i in &self.property_index {
+                let Some(&v) = out.raw.get(i) else {
+                    return Err(format!("properties model gave {} outputs", out.raw.len()));
+                };
+                out.properties.push(v);
+            }
+        }
+        Ok(())
+    }
+}
+
+/// One frame's outputs (see [`Models::predict_into`]).
+#[derive(Debug, Default, Clone)]
+pub struct Predictions {
+    /// In the object model's label order.
+    pub object: Vec<f32>,
+    /// In the contract's order ([`PROPERTY_LABELS`]).
+    pub properties: Vec<f32>,
+    /// The properties model's outputs in its own order.
+    raw: Vec<f32>,
 }
 
 /// What the node reports to its caller while and after it runs.
@@ -221,11 +240,15 @@ struct Job {
 #[derive(Default)]
 struct QueueInner {
     items: VecDeque<Job>,
+    /// Frames the inference thread is done with, reused by the next pushes.
+    free: Vec<HandFrame>,
     closed: bool,
     dropped: u64,
 }
 
-/// Frames waiting for inference: bounded, and full means the oldest is dropped.
+/// Frames waiting for inference: bounded, and full means the oldest is dropped. The frames
+/// go round (receive task -> queue -> inference thread -> back), so once `depth + 2` of them
+/// exist a push allocates nothing.
 struct FrameQueue {
     inner: Mutex<QueueInner>,
     ready: Condvar,
@@ -234,22 +257,41 @@ struct FrameQueue {
 
 impl FrameQueue {
     fn new(depth: usize) -> FrameQueue {
+        let depth = depth.max(1);
         FrameQueue {
-            inner: Mutex::new(QueueInner::default()),
+            inner: Mutex::new(QueueInner {
+                items: VecDeque::with_capacity(depth + 1),
+                free: Vec::with_capacity(depth + 2),
+                ..QueueInner::default()
+            }),
             ready: Condvar::new(),
-            depth: depth.max(1),
+            depth,
         }
     }
     fn lock(&self) -> MutexGuard<'_, QueueInner> {
         self.inner.lock().unwrap_or_else(|e| e.into_inner())
     }
-    fn push(&self, job: Job) {
+    /// Queues a copy of `frame` (into a reused frame: the copy is made outside the lock).
+    fn push(&self, frame: &HandFrame, received: Instant) {
+        let mut copy = self.lock().free.pop().unwrap_or_else(|| HandFrame {
+            stamp_ns: 0,
+            data: Vec::with_capacity(frame.data.len()),
+            missing_patches: Vec::new(),
+        });
+        copy.stamp_ns = frame.stamp_ns;
+        copy.data.clone_from(&frame.data);
+        copy.missing_patches.clone_from(&frame.missing_patches);
         let mut q = self.lock();
         while q.items.len() >= self.depth {
-            q.items.pop_front();
+            if let Some(old) = q.items.pop_front() {
+                q.free.push(old.frame);
+            }
             q.dropped += 1;
         }
-        q.items.push_back(job);
+        q.items.push_back(Job {
+            frame: copy,
+            received,
+        });
         drop(q);
         self.ready.notify_one();
     }
@@ -266,6 +308,13 @@ impl FrameQueue {
             q = self.ready.wait(q).unwrap_or_else(|e| e.into_inner());
         }
     }
+    /// Gives a popped frame back for reuse.
+    fn recycle(&self, frame: HandFrame) {
+        let mut q = self.lock();
+        if q.free.len() < self.depth + 2 {
+            q.free.push(frame);
+        }
+    }
     fn close(&self) {
         self.lock().closed = true;
         self.ready.notify_all();
@@ -279,11 +328,152 @@ impl FrameQueue {
 // Inference thread
 
 struct Outputs {
-    object: Option<Publisher<Classification>>,
-    properties: Option<Publisher<Classification>>,
-    inference: Publisher<TactileInference>,
-    hand_frame: Option<Publisher<HandFrameMsg>>,
+    object: Option<Publisher<Shared<Classification>>>,
+    properties: Option<Publisher<Shared<Classification>>>,
+    inference: Publisher<Shared<TactileInference>>,
+    hand_frame: Option<Publisher<Shared<HandFrameMsg, HAND_FRAME_ROOM>>>,
     hand_map: Option<crate::hand_map::HandMap>,
+}
+
+/// A message published by reference: the publisher serialises it through the `Arc` and
+/// drops its clone, so the next frame updates the same message in place
+/// ([`Arc::make_mut`] copies only if a clone were still alive) instead of building one.
+///
+/// RustDDS sizes the buffer it serialises into as twice the size of the value it is given
+/// (`CDRSerializerAdapter::to_bytes`) and grows it from there: for an `Arc` alone that is
+/// 16 bytes, doubled five or six times for a 1 KB message. `room` makes the value as large as
+/// half the buffer the message needs (`ROOM`: half the largest encoding expected), so the
+/// buffer is allocated once and not grown. It is never read.
+pub struct Shared<M, const ROOM: usize = 1024> {
+    msg: Arc<M>,
+    room: [u8; ROOM],
+}
+
+impl<M, const ROOM: usize> Shared<M, ROOM> {
+    pub fn new(msg: &Arc<M>) -> Self {
+        Shared {
+            msg: msg.clone(),
+            room: [0; ROOM],
+        }
+    }
+}
+
+/// Write errors carry the message back; their one-line report leaves its contents out.
+impl<M, const ROOM: usize> std::fmt::Debug for Shared<M, ROOM> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("message")
+    }
+}
+
+impl<M: serde::Serialize, const ROOM: usize> serde::Serialize for Shared<M, ROOM> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        let _ = &self.room;
+        (*self.msg).serialize(s)
+    }
+}
+
+/// A hand frame's encoding: 880 f32 and the header, about 3.6 KB.
+const HAND_FRAME_ROOM: usize = 2048;
+
+/// The messages of one frame, kept from one frame to the next and updated in place: labels,
+/// model ids and frame ids are written once (and again after a model swap), a frame changes
+/// only stamps, probabilities and the order of the object hypotheses.
+struct OutMessages {
+    object: Arc<Classification>,
+    /// For each position of `object.results`, the label it holds.
+    object_order: Vec<usize>,
+    properties: Arc<Classification>,
+    inference: Arc<TactileInference>,
+    hand_frame: Arc<HandFrameMsg>,
+}
+
+impl OutMessages {
+    fn new(models: &Models, frame_id: &str, layout_name: &str, layout_hash: &str) -> OutMessages {
+        let header = Header {
+            stamp: Default::default(),
+            frame_id: frame_id.to_string(),
+        };
+        let labels = models
+            .object
+            .as_ref()
+            .map(|m| m.model.labels().to_vec())
+            .unwrap_or_default();
+        let object = object_classification(header.clone(), &labels, &vec![0.0; labels.len()]);
+        let properties = properties_classification(header.clone(), &[0.0; PROPERTY_LABELS.len()]);
+        let inference = TactileInference {
+            header: header.clone(),
+            layout: layout_name.to_string(),
+            object_model_id: models
+                .object
+                .as_ref()
+                .map(|m| m.id.clone())
+                .unwrap_or_default(),
+            properties_model_id: models
+                .properties
+                .as_ref()
+                .map(|m| m.id.clone())
+                .unwrap_or_default(),
+            object_labels: labels.clone(),
+            object_probabilities: vec![0.0; labels.len()],
+            object_class: -1,
+            object_confidence: 0.0,
+            property_labels: if models.properties.is_some() {
+                PROPERTY_LABELS.iter().map(|s| s.to_string()).collect()
+            } else {
+                Vec::new()
+            },
+            property_probabilities: if models.properties.is_some() {
+                vec![0.0; PROPERTY_LABELS.len()]
+            } else {
+                Vec::new()
+            },
+            receive_to_publish_ns: 0,
+        };
+        OutMessages {
+            object: Arc::new(object),
+            object_order: (0..labels.len()).collect(),
+            properties: Arc::new(properties),
+            inference: Arc::new(inference),
+            hand_frame: Arc::new(HandFrameMsg {
+                header,
+                layout: layout_name.to_string(),
+                layout_hash: layout_hash.to_string(),
+                data: Vec::new(),
+            }),
+        }
+    }
+}
+
+/// `/tactile/object` for new probabilities, in place: what [`object_classification`] builds
+/// (every class, highest score first, ties in label order), without building it. `order`
+/// says which label each position holds and is kept in step; the results are already nearly
+/// in order from the last frame, so the insertion sort is short.
+fn update_object_classification(c: &mut Classification, order: &mut [usize], p: &[f32]) {
+    for (h, &i) in c.results.iter_mut().zip(order.iter()) {
+        h.score = p.get(i).copied().unwrap_or(0.0) as f64;
+    }
+    let n = c.results.len().min(order.len());
+    for k in 1..n {
+        let mut j = k;
+        // Before: a higher score, or the same and an earlier label.
+        while j > 0
+            && match c.results[j].score.total_cmp(&c.results[j - 1].score) {
+                std::cmp::Ordering::Greater => true,
+                std::cmp::Ordering::Equal => order[j] < order[j - 1],
+                std::cmp::Ordering::Less => false,
+            }
+        {
+            c.results.swap(j, j - 1);
+            order.swap(j, j - 1);
+            j -= 1;
+        }
+    }
+}
+
+/// Copies `src` into `dst`, allocating only if `dst` is too small.
+fn copy_into<T: Copy>(dst: &mut Vec<T>, src: &[T]) {
+    dst.clear();
+    dst.extend_from_slice(src);
 }
 
 #[derive(Default)]
@@ -298,6 +488,8 @@ struct Inference {
     /// Models loaded by a hot reload, swapped in between two frames.
     reload: Arc<crate::reload::ModelReload>,
     outputs: Outputs,
+    messages: OutMessages,
+    predictions: Predictions,
     layout_name: String,
     layout_hash: String,
     frame_id: String,
@@ -314,6 +506,12 @@ impl Inference {
         while let Some(job) = queue.pop() {
             if let Some(models) = self.reload.take() {
                 self.models = models;
+                self.messages = OutMessages::new(
+                    &self.models,
+                    &self.frame_id,
+                    &self.layout_name,
+                    &self.layout_hash,
+                );
             }
             let _span = tracing::debug_span!("frame", stamp_ns = job.frame.stamp_ns).entered();
             match self.infer(&job) {
@@ -330,73 +528,62 @@ impl Inference {
                     lock(&self.shared).publish_errors += 1;
                 }
             }
+            queue.recycle(job.frame);
         }
     }
 
-    fn infer(&self, job: &Job) -> std::result::Result<u64, InferFail> {
-        let header = Header {
-            stamp: dds::ros_time(job.frame.stamp_ns),
-            frame_id: self.frame_id.clone(),
-        };
-        let (obj, props) = self
-            .models
-            .predict(&job.frame.data)
+    fn infer(&mut self, job: &Job) -> std::result::Result<u64, InferFail> {
+        let stamp = dds::ros_time(job.frame.stamp_ns);
+        self.models
+            .predict_into(&job.frame.data, &mut self.predictions)
             .map_err(InferFail::Model)?;
         let _s = tracing::debug_span!("publish").entered();
-        let mut inference = TactileInference {
-            header: header.clone(),
-            layout: self.layout_name.clone(),
-            object_model_id: String::new(),
-            properties_model_id: String::new(),
-            object_labels: Vec::new(),
-            object_probabilities: Vec::new(),
-            object_class: -1,
-            object_confidence: 0.0,
-            property_labels: Vec::new(),
-            property_probabilities: Vec::new(),
-            receive_to_publish_ns: 0,
-        };
-        if let (Some(m), Some(p)) = (&self.models.object, &obj) {
-            let labels = m.model.labels();
-            let (best, conf) = argmax(p);
-            inference.object_model_id = m.id.clone();
-            inference.object_labels = labels.to_vec();
-            inference.object_probabilities = p.clone();
+        let (obj, props) = (&self.predictions.object, &self.predictions.properties);
+        let m = &mut self.messages;
+        let inference = Arc::make_mut(&mut m.inference);
+        inference.header.stamp = stamp.clone();
+        if self.models.object.is_some() {
+            let (best, conf) = argmax(obj);
+            copy_into(&mut inference.object_probabilities, obj);
             inference.object_class = best as i32;
             inference.object_confidence = conf;
             if let Some(publisher) = &self.outputs.object {
+                let c = Arc::make_mut(&mut m.object);
+                c.header.stamp = stamp.clone();
+                update_object_classification(c, &mut m.object_order, obj);
                 publisher
-                    .publish(object_classification(header.clone(), labels, p))
+                    .publish(Shared::new(&m.object))
                     .map_err(|e| InferFail::Publish(format!("{OBJECT_TOPIC}: {e:?}")))?;
             }
         }
-        if let (Some(m), Some(p)) = (&self.models.properties, &props) {
-            inference.properties_model_id = m.id.clone();
-            inference.property_labels = PROPERTY_LABELS.iter().map(|s| s.to_string()).collect();
-            inference.property_probabilities = p.clone();
+        if self.models.properties.is_some() {
+            copy_into(&mut inference.property_probabilities, props);
             if let Some(publisher) = &self.outputs.properties {
+                let c = Arc::make_mut(&mut m.properties);
+                c.header.stamp = stamp.clone();
+                for (h, &v) in c.results.iter_mut().zip(props) {
+                    h.score = v as f64;
+                }
                 publisher
-                    .publish(properties_classification(header.clone(), p))
+                    .publish(Shared::new(&m.properties))
                     .map_err(|e| InferFail::Publish(format!("{PROPERTIES_TOPIC}: {e:?}")))?;
             }
         }
         let latency_ns = job.received.elapsed().as_nanos() as u64;
-        inference.receive_to_publish_ns = latency_ns;
+        Arc::make_mut(&mut m.inference).receive_to_publish_ns = latency_ns;
         self.outputs
             .inference
-            .publish(inference)
+            .publish(Shared::new(&m.inference))
             .map_err(|e| InferFail::Publish(format!("{INFERENCE_TOPIC}: {e:?}")))?;
         if let Some(hand_map) = &self.outputs.hand_map {
-            hand_map.offer(job.frame.stamp_ns, &header, &job.frame.data);
+            hand_map.offer(job.frame.stamp_ns, &m.inference.header, &job.frame.data);
         }
         if let Some(publisher) = &self.outputs.hand_frame {
+            let h = Arc::make_mut(&mut m.hand_frame);
+            h.header.stamp = stamp.clone();
+            copy_into(&mut h.data, &job.frame.data);
             publisher
-                .publish(HandFrameMsg {
-                    header,
-                    layout: self.layout_name.clone(),
-                    layout_hash: self.layout_hash.clone(),
-                    data: job.frame.data.clone(),
-                })
+                .publish(Shared::new(&m.hand_frame))
                 .map_err(|e| InferFail::Publish(format!("{HAND_FRAME_TOPIC}: {e:?}")))?;
         }
         Ok(latency_ns)
@@ -640,10 +827,13 @@ pub async fn run(
     );
     let queue = Arc::new(FrameQueue::new(config.queue_depth));
     let shared = Arc::new(Mutex::new(InferShared::default()));
+    let messages = OutMessages::new(&models, &config.frame_id, layout.name(), layout.hash());
     let inference = Inference {
         models,
         reload: reload.clone(),
         outputs,
+        messages,
+        predictions: Predictions::default(),
         layout_name: layout.name().to_string(),
         layout_hash: layout.hash().to_string(),
         frame_id: config.frame_id.clone(),
@@ -710,7 +900,7 @@ pub async fn run(
                     let _s = tracing::debug_span!("decode", input = "tactile", bytes = raw.0.len()).entered();
                     if driver.on_tactile_into(stamp, &raw.0, &mut frame).is_ok() {
                         diag.stale.observe(&frame.data);
-                        queue.push(Job { frame: frame.clone(), received });
+                        queue.push(&frame, received);
                     }
                 }
                 Some(Err(e)) => {
@@ -1026,20 +1216,76 @@ mod tests {
     fn queue_drops_oldest() {
         let q = FrameQueue::new(2);
         for i in 0..5u64 {
-            q.push(Job {
-                frame: HandFrame {
-                    stamp_ns: i,
-                    data: vec![],
-                    missing_patches: vec![],
-                },
-                received: Instant::now(),
-            });
+            let frame = HandFrame {
+                stamp_ns: i,
+                data: vec![i as f32; 3],
+                missing_patches: vec![i as usize],
+            };
+            q.push(&frame, Instant::now());
         }
         assert_eq!(q.dropped(), 3);
         q.close();
-        assert_eq!(q.pop().map(|j| j.frame.stamp_ns), Some(3));
+        let f = q.pop().map(|j| j.frame);
+        assert_eq!(f.as_ref().map(|f| f.stamp_ns), Some(3));
+        assert_eq!(
+            f.as_ref()
+                .map(|f| (f.data.clone(), f.missing_patches.clone())),
+            Some((vec![3.0; 3], vec![3]))
+        );
         assert_eq!(q.pop().map(|j| j.frame.stamp_ns), Some(4));
         assert!(q.pop().is_none());
+    }
+
+    #[test]
+    fn object_classification_updated_in_place_is_the_one_built() {
+        let labels: Vec<String> = (0..20).map(|i| format!("object{i}")).collect();
+        let header = Header::default();
+        let mut c = object_classification(header.clone(), &labels, &[0.0; 20]);
+        let mut order: Vec<usize> = (0..20).collect();
+        let mut x = 0x2545_f491u64;
+        for frame in 0..2000 {
+            let p: Vec<f32> = (0..20)
+                .map(|_| {
+                    x = x
+                        .wrapping_mul(6364136223846793005)
+                        .wrapping_add(1442695040888963407);
+                    match (x >> 60, frame % 7) {
+                        // Ties, zeros, NaN and infinities, as well as ordinary scores.
+                        (0, _) => 0.25,
+                        (1, 3) => f32::NAN,
+                        (2, 5) => f32::INFINITY,
+                        (3, _) => 0.0,
+                        _ => (x >> 40) as f32 / (1u64 << 24) as f32,
+                    }
+                })
+                .collect();
+            update_object_classification(&mut c, &mut order, &p);
+            let built = object_classification(header.clone(), &labels, &p);
+            assert_eq!(c.results.len(), built.results.len());
+            for (a, b) in c.results.iter().zip(&built.results) {
+                assert_eq!(a.class_id, b.class_id, "frame {frame}");
+                assert_eq!(a.score.to_bits(), b.score.to_bits(), "frame {frame}");
+            }
+        }
+    }
+
+    #[test]
+    fn queue_reuses_frames() {
+        let q = FrameQueue::new(2);
+        let frame = HandFrame {
+            stamp_ns: 7,
+            data: vec![1.0; 880],
+            missing_patches: vec![],
+        };
+        q.push(&frame, Instant::now());
+        let job = q.pop().unwrap();
+        let data = job.frame.data.as_ptr();
+        q.recycle(job.frame);
+        q.push(&frame, Instant::now());
+        let again = q.pop().unwrap();
+        // The same buffer came back, holding the new frame.
+        assert_eq!(again.frame.data.as_ptr(), data);
+        assert_eq!(again.frame, frame);
     }
 
     #[test]
