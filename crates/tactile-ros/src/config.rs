@@ -30,6 +30,14 @@ impl Default for QosChoice {
     }
 }
 
+/// Frames that may wait for inference before the oldest is dropped. Not the inference
+/// thread's speed but the receive side's stalls set it: a receive task held off the CPU for
+/// a few milliseconds (4 ms measured on 2 shared cores) then hands over every frame that
+/// arrived meanwhile at once. 32 absorbs that at 2 kHz (16 ms) and, at 100 Hz, bounds the
+/// backlog to 320 ms should inference itself fall behind; 4 dropped 0.65 % of a 60 s run at
+/// 2 kHz here, 32 none (docs/performance.md).
+pub const DEFAULT_QUEUE_DEPTH: usize = 32;
+
 /// Everything `tactile run` can be told. Field names are the ROS parameter names.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -89,7 +97,7 @@ impl Default for NodeConfig {
             dds: DdsOptions::default(),
             publish_hand_frame: false,
             frame_id: String::new(),
-            queue_depth: 4,
+            queue_depth: DEFAULT_QUEUE_DEPTH,
             diagnostics_period_s: 1.0,
             hand_map_rate_hz: 0.0,
             hand_map_saliency: false,

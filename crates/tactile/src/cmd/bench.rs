@@ -200,7 +200,7 @@ struct DaemonArgs {
     #[arg(long)]
     properties_model: Option<PathBuf>,
     /// The node's frame queue depth.
-    #[arg(long, default_value_t = 4)]
+    #[arg(long, default_value_t = tactile_ros::config::DEFAULT_QUEUE_DEPTH)]
     queue_depth: usize,
     /// DDS domain (default: 150 + pid % 50).
     #[arg(long)]

@@ -93,7 +93,7 @@ pub struct Args {
     /// Also publish tactile/hand_frame (tactile_msgs/HandFrame).
     #[arg(long)]
     pub publish_hand_frame: bool,
-    /// Frames waiting for inference (oldest dropped when full; default 4).
+    /// Frames waiting for inference (oldest dropped when full; default 32).
     #[arg(long)]
     pub queue_depth: Option<usize>,
     /// Topic remapping FROM:=TO (repeat).
