@@ -344,13 +344,13 @@ struct Outputs {
 /// 16 bytes, doubled five or six times for a 1 KB message. `room` makes the value as large as
 /// half the buffer the message needs (`ROOM`: half the largest encoding expected), so the
 /// buffer is allocated once and not grown. It is never read.
-pub struct Shared<M, const ROOM: usize = 1024> {
+struct Shared<M, const ROOM: usize = 1024> {
     msg: Arc<M>,
     room: [u8; ROOM],
 }
 
 impl<M, const ROOM: usize> Shared<M, ROOM> {
-    pub fn new(msg: &Arc<M>) -> Self {
+    fn new(msg: &Arc<M>) -> Self {
         Shared {
             msg: msg.clone(),
             room: [0; ROOM],
