@@ -278,13 +278,20 @@ mod tests {
         }
     }
 
-    #[test]
-    fn sens_stream_walk_agrees_with_the_generated_decoder() {
-        let mut rng = Rng(0x5eed_0001);
-        let mut view = SensStreamView::new();
+    /// Runs the generated decoder of `M` and `walk` on 400 generated messages (both byte
+    /// orders) and 24 corruptions of each, under default and tight limits: both accept, and
+    /// then `same` compares what they read, or both refuse with the same error. Each outcome
+    /// must occur more than 1 000 times.
+    fn walk_agrees<M: RosMessage + std::fmt::Debug>(
+        seed: u64,
+        make: fn(&mut Rng) -> M,
+        mut walk: impl FnMut(&[u8], &Limits) -> cdr::Result<()>,
+        same: impl Fn(&M),
+    ) {
+        let mut rng = Rng(seed);
         let (mut ok, mut refused) = (0, 0);
         for case in 0..400 {
-            let msg = sens_stream(&mut rng);
+            let msg = make(&mut rng);
             let endian = if case % 3 == 0 {
                 Endian::Big
             } else {
@@ -292,17 +299,12 @@ mod tests {
             };
             for bytes in variants(&mut rng, msg.encode_cdr(endian)) {
                 let limits = limits(&mut rng);
-                let owned = SensStream::decode_cdr_with(&bytes, &limits);
-                let walked = view.parse(&bytes, &limits);
+                let owned = M::decode_cdr_with(&bytes, &limits);
+                let walked = walk(&bytes, &limits);
                 match (&owned, &walked) {
                     (Ok(m), Ok(())) => {
                         ok += 1;
-                        assert_eq!(view.sensors().len(), m.sensors.len());
-                        for (v, s) in view.sensors().iter().zip(&m.sensors) {
-                            assert_eq!(v.sensor_pos, s.sensor_pos);
-                            assert_eq!(v.time.to_bits(), s.time.to_bits());
-                            assert_eq!(view.taxels(v), &s.taxels[..]);
-                        }
+                        same(m);
                     }
                     (Err(a), Err(b)) => {
                         refused += 1;
@@ -312,7 +314,6 @@ mod tests {
                 }
             }
         }
-        // Both outcomes were exercised, many times.
         assert!(
             ok > 1000 && refused > 1000,
             "{ok} accepted, {refused} refused"
@@ -320,42 +321,40 @@ mod tests {
     }
 
     #[test]
-    fn joint_state_walk_agrees_with_the_generated_decoder() {
-        let mut rng = Rng(0x5eed_0002);
-        let mut view = JointStateView::new();
-        let (mut ok, mut refused) = (0, 0);
-        for case in 0..400 {
-            let msg = joint_state(&mut rng);
-            let endian = if case % 3 == 0 {
-                Endian::Big
-            } else {
-                Endian::Little
-            };
-            for bytes in variants(&mut rng, msg.encode_cdr(endian)) {
-                let limits = limits(&mut rng);
-                let owned = JointState::decode_cdr_with(&bytes, &limits);
-                let walked = view.parse(&bytes, &limits);
-                match (&owned, &walked) {
-                    (Ok(m), Ok(())) => {
-                        ok += 1;
-                        assert_eq!(view.stamp, m.header.stamp);
-                        assert!(view.names().eq(m.name.iter().map(String::as_str)));
-                        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-                        assert_eq!(bits(view.positions()), bits(&m.position));
-                        assert_eq!(view.velocity_len, m.velocity.len());
-                        assert_eq!(view.effort_len, m.effort.len());
-                    }
-                    (Err(a), Err(b)) => {
-                        refused += 1;
-                        assert_eq!(a, b, "case {case}: {bytes:02x?}");
-                    }
-                    _ => panic!("case {case}: owned {owned:?}, walked {walked:?}: {bytes:02x?}"),
+    fn sens_stream_walk_agrees_with_the_generated_decoder() {
+        let view = std::cell::RefCell::new(SensStreamView::new());
+        walk_agrees(
+            0x5eed_0001,
+            sens_stream,
+            |b, l| view.borrow_mut().parse(b, l),
+            |m: &SensStream| {
+                let view = view.borrow();
+                assert_eq!(view.sensors().len(), m.sensors.len());
+                for (v, s) in view.sensors().iter().zip(&m.sensors) {
+                    assert_eq!(v.sensor_pos, s.sensor_pos);
+                    assert_eq!(v.time.to_bits(), s.time.to_bits());
+                    assert_eq!(view.taxels(v), &s.taxels[..]);
                 }
-            }
-        }
-        assert!(
-            ok > 1000 && refused > 1000,
-            "{ok} accepted, {refused} refused"
+            },
+        );
+    }
+
+    #[test]
+    fn joint_state_walk_agrees_with_the_generated_decoder() {
+        let view = std::cell::RefCell::new(JointStateView::new());
+        walk_agrees(
+            0x5eed_0002,
+            joint_state,
+            |b, l| view.borrow_mut().parse(b, l),
+            |m: &JointState| {
+                let view = view.borrow();
+                assert_eq!(view.stamp, m.header.stamp);
+                assert!(view.names().eq(m.name.iter().map(String::as_str)));
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(view.positions()), bits(&m.position));
+                assert_eq!(view.velocity_len, m.velocity.len());
+                assert_eq!(view.effort_len, m.effort.len());
+            },
         );
     }
 

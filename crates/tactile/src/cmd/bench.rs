@@ -619,14 +619,21 @@ fn decode_figures(
     }))
 }
 
-/// The tactile (`true`) and joint messages of `bag` in log order: (tactile?, log time, CDR).
-fn bag_messages(bag: &Path, preset: &tactile_layout::Preset) -> Result<Vec<(bool, u64, Vec<u8>)>> {
+/// `bag` opened, its tactile topic's index, and the topics the driver reads (tactile, then
+/// joints if the bag has them).
+fn open_inputs(bag: &Path, preset: &tactile_layout::Preset) -> Result<(Bag, usize, Vec<usize>)> {
     let b = Bag::open(bag).with_context(|| format!("bag {}", bag.display()))?;
     let tactile = b
         .topic_index(&preset.tactile_topic)
         .with_context(|| format!("bag {} has no {}", bag.display(), preset.tactile_topic))?;
     let joints = b.topic_index(&preset.joint_topic);
-    let wanted: Vec<usize> = std::iter::once(tactile).chain(joints).collect();
+    let wanted = std::iter::once(tactile).chain(joints).collect();
+    Ok((b, tactile, wanted))
+}
+
+/// The tactile (`true`) and joint messages of `bag` in log order: (tactile?, log time, CDR).
+fn bag_messages(bag: &Path, preset: &tactile_layout::Preset) -> Result<Vec<(bool, u64, Vec<u8>)>> {
+    let (b, tactile, wanted) = open_inputs(bag, preset)?;
     let mut out = Vec::new();
     for msg in b.messages_filtered(&wanted)? {
         let msg = msg?;
@@ -690,12 +697,7 @@ fn decode_count(
     layout: &Arc<Layout>,
     preset: &tactile_layout::Preset,
 ) -> Result<(u64, f64)> {
-    let b = Bag::open(bag).with_context(|| format!("bag {}", bag.display()))?;
-    let tactile = b
-        .topic_index(&preset.tactile_topic)
-        .with_context(|| format!("bag {} has no {}", bag.display(), preset.tactile_topic))?;
-    let joints = b.topic_index(&preset.joint_topic);
-    let wanted: Vec<usize> = std::iter::once(tactile).chain(joints).collect();
+    let (b, tactile, wanted) = open_inputs(bag, preset)?;
     let mut driver = Driver::new(layout.clone(), preset, DriverConfig::default())?;
     let mut frame = HandFrame::zeros(layout);
     let t = Instant::now();
