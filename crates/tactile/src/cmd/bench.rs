@@ -582,7 +582,8 @@ fn simulate_bag(
 /// Decode plus pairing of `bag`, median of `rounds`: from the file (the loop of
 /// `tactile frames --count-only`: bag reading and decompression included) and from the
 /// messages held in memory (the driver alone, as the daemon runs it per DDS sample), with
-/// the heap allocations per frame of the in-memory loop.
+/// the heap allocations per frame of the in-memory loop (each round runs a fresh driver, so
+/// they include its first messages sizing its buffers: a few dozen per round).
 fn decode_figures(
     bag: &Path,
     layout: &Arc<Layout>,
