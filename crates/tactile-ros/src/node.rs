@@ -442,6 +442,38 @@ impl OutMessages {
             }),
         }
     }
+
+    /// One frame's outputs written into the messages, in place: the stamps, the
+    /// probabilities of the models `p` holds (an empty buffer: that model is not loaded), the
+    /// best class, the object hypotheses' order, and the frame itself when `hand_frame` is
+    /// given. Allocates nothing once the messages have their sizes.
+    fn update(&mut self, stamp_ns: u64, p: &Predictions, hand_frame: Option<&[f32]>) {
+        let stamp = dds::ros_time(stamp_ns);
+        let inference = Arc::make_mut(&mut self.inference);
+        inference.header.stamp = stamp.clone();
+        if !p.object.is_empty() {
+            let (best, conf) = argmax(&p.object);
+            copy_into(&mut inference.object_probabilities, &p.object);
+            inference.object_class = best as i32;
+            inference.object_confidence = conf;
+            let c = Arc::make_mut(&mut self.object);
+            c.header.stamp = stamp.clone();
+            update_object_classification(c, &mut self.object_order, &p.object);
+        }
+        if !p.properties.is_empty() {
+            copy_into(&mut inference.property_probabilities, &p.properties);
+            let c = Arc::make_mut(&mut self.properties);
+            c.header.stamp = stamp.clone();
+            for (h, &v) in c.results.iter_mut().zip(&p.properties) {
+                h.score = v as f64;
+            }
+        }
+        if let Some(frame) = hand_frame {
+            let h = Arc::make_mut(&mut self.hand_frame);
+            h.header.stamp = stamp;
+            copy_into(&mut h.data, frame);
+        }
+    }
 }
 
 /// `/tactile/object` for new probabilities, in place: what [`object_classification`] builds
@@ -533,41 +565,26 @@ impl Inference {
     }
 
     fn infer(&mut self, job: &Job) -> std::result::Result<u64, InferFail> {
-        let stamp = dds::ros_time(job.frame.stamp_ns);
         self.models
             .predict_into(&job.frame.data, &mut self.predictions)
             .map_err(InferFail::Model)?;
         let _s = tracing::debug_span!("publish").entered();
-        let (obj, props) = (&self.predictions.object, &self.predictions.properties);
         let m = &mut self.messages;
-        let inference = Arc::make_mut(&mut m.inference);
-        inference.header.stamp = stamp.clone();
-        if self.models.object.is_some() {
-            let (best, conf) = argmax(obj);
-            copy_into(&mut inference.object_probabilities, obj);
-            inference.object_class = best as i32;
-            inference.object_confidence = conf;
-            if let Some(publisher) = &self.outputs.object {
-                let c = Arc::make_mut(&mut m.object);
-                c.header.stamp = stamp.clone();
-                update_object_classification(c, &mut m.object_order, obj);
-                publisher
-                    .publish(Shared::new(&m.object))
-                    .map_err(|e| InferFail::Publish(format!("{OBJECT_TOPIC}: {e:?}")))?;
-            }
+        let hand_frame = self
+            .outputs
+            .hand_frame
+            .as_ref()
+            .map(|_| &job.frame.data[..]);
+        m.update(job.frame.stamp_ns, &self.predictions, hand_frame);
+        if let Some(publisher) = &self.outputs.object {
+            publisher
+                .publish(Shared::new(&m.object))
+                .map_err(|e| InferFail::Publish(format!("{OBJECT_TOPIC}: {e:?}")))?;
         }
-        if self.models.properties.is_some() {
-            copy_into(&mut inference.property_probabilities, props);
-            if let Some(publisher) = &self.outputs.properties {
-                let c = Arc::make_mut(&mut m.properties);
-                c.header.stamp = stamp.clone();
-                for (h, &v) in c.results.iter_mut().zip(props) {
-                    h.score = v as f64;
-                }
-                publisher
-                    .publish(Shared::new(&m.properties))
-                    .map_err(|e| InferFail::Publish(format!("{PROPERTIES_TOPIC}: {e:?}")))?;
-            }
+        if let Some(publisher) = &self.outputs.properties {
+            publisher
+                .publish(Shared::new(&m.properties))
+                .map_err(|e| InferFail::Publish(format!("{PROPERTIES_TOPIC}: {e:?}")))?;
         }
         let latency_ns = job.received.elapsed().as_nanos() as u64;
         Arc::make_mut(&mut m.inference).receive_to_publish_ns = latency_ns;
@@ -579,9 +596,6 @@ impl Inference {
             hand_map.offer(job.frame.stamp_ns, &m.inference.header, &job.frame.data);
         }
         if let Some(publisher) = &self.outputs.hand_frame {
-            let h = Arc::make_mut(&mut m.hand_frame);
-            h.header.stamp = stamp.clone();
-            copy_into(&mut h.data, &job.frame.data);
             publisher
                 .publish(Shared::new(&m.hand_frame))
                 .map_err(|e| InferFail::Publish(format!("{HAND_FRAME_TOPIC}: {e:?}")))?;
@@ -1194,9 +1208,117 @@ impl Diagnostics {
     }
 }
 
+/// This crate's unit-test binary counts the heap allocations of each thread, so that a test
+/// can hold the per-frame path to none.
+#[cfg(test)]
+mod thread_allocations {
+    use std::alloc::{GlobalAlloc, Layout, System};
+    use std::cell::Cell;
+
+    thread_local! {
+        static COUNT: Cell<u64> = const { Cell::new(0) };
+    }
+
+    pub struct Counting;
+
+    // SAFETY: every call goes to `System` unchanged; counting touches a const-initialised
+    // thread-local `Cell`, which never allocates.
+    unsafe impl GlobalAlloc for Counting {
+        unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+            COUNT.with(|c| c.set(c.get() + 1));
+            // SAFETY: the caller's contract is passed on unchanged.
+            unsafe { System.alloc(layout) }
+        }
+        unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+            // SAFETY: as above.
+            unsafe { System.dealloc(ptr, layout) }
+        }
+        unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+            COUNT.with(|c| c.set(c.get() + 1));
+            // SAFETY: as above.
+            unsafe { System.realloc(ptr, layout, new_size) }
+        }
+    }
+
+    #[global_allocator]
+    static GLOBAL: Counting = Counting;
+
+    /// Allocations and reallocations made by the calling thread so far.
+    pub fn count() -> u64 {
+        COUNT.with(|c| c.get())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The inference thread's work on a frame, apart from the DDS writes: the queue, both
+    /// bundled models' forward and every output message updated in place.
+    #[test]
+    fn a_frame_allocates_nothing_once_warm() {
+        let layout = Layout::default_layout().unwrap();
+        let dir = crate::config::models_dir();
+        let config = NodeConfig {
+            object_model: Some(dir.join("ms-cnn-iv-object.safetensors")),
+            properties_model: Some(dir.join("ms-cnn-iv-properties.safetensors")),
+            ..NodeConfig::default()
+        };
+        let models = Models::load(&config, &layout).unwrap();
+        let mut messages = OutMessages::new(&models, "hand", layout.name(), layout.hash());
+        let queue = FrameQueue::new(4);
+        let mut predictions = Predictions::default();
+        let frames: Vec<HandFrame> = (0..8)
+            .map(|k| HandFrame {
+                stamp_ns: k,
+                data: (0..layout.len())
+                    .map(|i| ((i * 7 + k as usize * 13) % 17) as f32 / 17.0)
+                    .collect(),
+                missing_patches: Vec::new(),
+            })
+            .collect();
+        let mut frame_once = |i: usize, messages: &mut OutMessages| {
+            queue.push(&frames[i % frames.len()], Instant::now());
+            let job = queue.pop().unwrap();
+            models
+                .predict_into(&job.frame.data, &mut predictions)
+                .unwrap();
+            messages.update(
+                job.frame.stamp_ns + i as u64,
+                &predictions,
+                Some(&job.frame.data),
+            );
+            // What a publish does with the message: a clone of the `Arc`, dropped.
+            drop(Shared::<_, 1024>::new(&messages.inference));
+            Arc::make_mut(&mut messages.inference).receive_to_publish_ns = i as u64;
+            queue.recycle(job.frame);
+        };
+        for i in 0..16 {
+            frame_once(i, &mut messages);
+        }
+        let before = thread_allocations::count();
+        for i in 0..200 {
+            frame_once(i, &mut messages);
+        }
+        assert_eq!(
+            thread_allocations::count() - before,
+            0,
+            "allocations in 200 frames"
+        );
+        // And the messages hold what the plain builders make of the last frame.
+        let last = &frames[199 % frames.len()].data;
+        let (obj, props) = models.predict(last).unwrap();
+        let labels = models.object.as_ref().unwrap().model.labels();
+        let built = object_classification(Header::default(), labels, &obj.unwrap());
+        assert!(messages
+            .object
+            .results
+            .iter()
+            .zip(&built.results)
+            .all(|(a, b)| a.class_id == b.class_id && a.score == b.score));
+        assert_eq!(messages.inference.property_probabilities, props.unwrap());
+        assert_eq!(&messages.hand_frame.data, last);
+    }
 
     #[test]
     fn diagnostics_period_refuses_nan() {
