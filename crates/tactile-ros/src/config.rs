@@ -30,6 +30,35 @@ impl Default for QosChoice {
     }
 }
 
+/// How the daemon holds its models' weights for the forward pass.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Weights {
+    /// As trained (the default).
+    #[default]
+    F32,
+    /// Rounded to bf16 and widened in the kernel, accumulating in f32: half the bytes to
+    /// stream per frame. Check the accuracy per model first (`tactile bench accuracy`); for
+    /// the bundled pair it moved +0.08 and +0.001 points (docs/performance.md).
+    Bf16,
+}
+
+impl Weights {
+    pub fn parse(s: &str) -> Option<Weights> {
+        match s {
+            "f32" => Some(Weights::F32),
+            "bf16" => Some(Weights::Bf16),
+            _ => None,
+        }
+    }
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Weights::F32 => "f32",
+            Weights::Bf16 => "bf16",
+        }
+    }
+}
+
 /// Frames that may wait for inference before the oldest is dropped. Not the inference
 /// thread's speed but the receive side's stalls set it: a receive task held off the CPU for
 /// a few milliseconds (4 ms measured on 2 shared cores) then hands over every frame that
@@ -52,6 +81,8 @@ pub struct NodeConfig {
     pub object_model: Option<PathBuf>,
     /// Properties model file; `None`: `models/*properties*.safetensors` if there is one.
     pub properties_model: Option<PathBuf>,
+    /// Weights of both models as trained (`f32`) or rounded to `bf16`.
+    pub weights: Weights,
     /// Tactile input topic; empty: the preset's.
     pub tactile_topic: String,
     /// Joint input topic; empty: the preset's.
@@ -88,6 +119,7 @@ impl Default for NodeConfig {
             preset: tactile_layout::DEFAULT_PRESET.into(),
             object_model: None,
             properties_model: None,
+            weights: Weights::default(),
             tactile_topic: String::new(),
             joint_topic: String::new(),
             max_joint_age_ms: tactile_driver::DEFAULT_MAX_JOINT_AGE_NS as f64 / 1e6,
@@ -203,6 +235,7 @@ impl NodeConfig {
             "publish_hand_frame" => self.publish_hand_frame = parse_bool(v).ok_or_else(bad)?,
             "frame_id" => self.frame_id = v.into(),
             "queue_depth" => self.queue_depth = v.parse().map_err(|_| bad())?,
+            "weights" => self.weights = Weights::parse(v).ok_or_else(bad)?,
             "diagnostics_period_s" => self.diagnostics_period_s = v.parse().map_err(|_| bad())?,
             "hand_map_rate_hz" => self.hand_map_rate_hz = v.parse().map_err(|_| bad())?,
             "hand_map_saliency" => self.hand_map_saliency = parse_bool(v).ok_or_else(bad)?,
@@ -227,6 +260,7 @@ impl NodeConfig {
             ("preset", s(&self.preset)),
             ("object_model", p(&self.object_model)),
             ("properties_model", p(&self.properties_model)),
+            ("weights", s(self.weights.as_str())),
             ("tactile_topic", s(&self.tactile_topic)),
             ("joint_topic", s(&self.joint_topic)),
             (
@@ -363,6 +397,21 @@ mod tests {
         assert_eq!(c.topic("tactile/object"), "/left/tactile/object");
         assert!(c
             .apply_ros_args(&["--ros-args".into(), "-p".into(), "x:=1".into()])
+            .is_err());
+        // Model weights: from TOML, from a parameter, shown as one; a bad value refused.
+        assert_eq!(c.weights, Weights::F32);
+        assert_eq!(
+            NodeConfig::from_toml("weights = \"bf16\"").unwrap().weights,
+            Weights::Bf16
+        );
+        c.apply_ros_args(&["--ros-args".into(), "-p".into(), "weights:=bf16".into()])
+            .unwrap();
+        assert_eq!(c.weights, Weights::Bf16);
+        assert!(c
+            .parameters()
+            .contains(&("weights", ParameterValue::String("bf16".into()))));
+        assert!(c
+            .apply_ros_args(&["--ros-args".into(), "-p".into(), "weights:=int8".into()])
             .is_err());
     }
 }

@@ -101,12 +101,17 @@ impl Models {
                 models_dir().display()
             )));
         }
-        let object = obj_path
-            .map(|p| LoadedModel::load(&p, layout, Task::Object))
-            .transpose()?;
-        let properties = prop_path
-            .map(|p| LoadedModel::load(&p, layout, Task::Properties))
-            .transpose()?;
+        let backend = match config.weights {
+            crate::config::Weights::F32 => tactile_model::Backend::Fast,
+            crate::config::Weights::Bf16 => tactile_model::Backend::FastBf16,
+        };
+        let load = |p: PathBuf, task| -> Result<LoadedModel> {
+            let mut m = LoadedModel::load(&p, layout, task)?;
+            m.model = m.model.with_backend(backend)?;
+            Ok(m)
+        };
+        let object = obj_path.map(|p| load(p, Task::Object)).transpose()?;
+        let properties = prop_path.map(|p| load(p, Task::Properties)).transpose()?;
         let mut property_index = Vec::new();
         if let Some(p) = &properties {
             for want in PROPERTY_LABELS {
@@ -1252,6 +1257,42 @@ mod thread_allocations {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn bf16_weights_are_used_and_stay_close_to_f32() {
+        let layout = Layout::default_layout().unwrap();
+        let dir = crate::config::models_dir();
+        let config = NodeConfig {
+            object_model: Some(dir.join("ms-cnn-iv-object.safetensors")),
+            properties_model: Some(dir.join("ms-cnn-iv-properties.safetensors")),
+            ..NodeConfig::default()
+        };
+        let f32_models = Models::load(&config, &layout).unwrap();
+        let bf16_models = Models::load(
+            &NodeConfig {
+                weights: crate::config::Weights::Bf16,
+                ..config
+            },
+            &layout,
+        )
+        .unwrap();
+        for m in [&bf16_models.object, &bf16_models.properties] {
+            assert_eq!(
+                m.as_ref().unwrap().model.backend(),
+                tactile_model::Backend::FastBf16
+            );
+        }
+        let frame: Vec<f32> = (0..layout.len()).map(|i| (i % 13) as f32 / 13.0).collect();
+        let (a, b) = (
+            f32_models.predict(&frame).unwrap(),
+            bf16_models.predict(&frame).unwrap(),
+        );
+        let close = |x: &[f32], y: &[f32]| x.iter().zip(y).all(|(p, q)| (p - q).abs() < 0.05);
+        assert!(close(a.0.as_deref().unwrap(), b.0.as_deref().unwrap()));
+        assert!(close(a.1.as_deref().unwrap(), b.1.as_deref().unwrap()));
+        // Rounded weights give other numbers, not the same ones.
+        assert_ne!(a.0, b.0);
+    }
 
     /// The inference thread's work on a frame, apart from the DDS writes: the queue, both
     /// bundled models' forward and every output message updated in place.

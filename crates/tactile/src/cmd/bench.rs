@@ -202,6 +202,9 @@ struct DaemonArgs {
     /// The node's frame queue depth.
     #[arg(long, default_value_t = tactile_ros::config::DEFAULT_QUEUE_DEPTH)]
     queue_depth: usize,
+    /// The node's model weights: f32 or bf16.
+    #[arg(long, default_value = "f32", value_parser = super::run::parse_weights)]
+    weights: tactile_ros::config::Weights,
     /// DDS domain (default: 150 + pid % 50).
     #[arg(long)]
     domain_id: Option<u16>,
@@ -1077,6 +1080,7 @@ async fn daemon_once(
         properties_model: args.properties_model.clone(),
         dds: dds.clone(),
         queue_depth: args.queue_depth,
+        weights: args.weights,
         layout: args.layout.layout.clone(),
         preset: args.layout.preset.clone(),
         ..NodeConfig::default()

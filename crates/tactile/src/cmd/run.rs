@@ -5,6 +5,7 @@ use std::process::ExitCode;
 use std::sync::Arc;
 
 use anyhow::{Context, Result};
+use tactile_ros::config::Weights;
 use tactile_ros::dds::{DdsOptions, Reliability};
 use tactile_ros::NodeConfig;
 
@@ -96,6 +97,10 @@ pub struct Args {
     /// Frames waiting for inference (oldest dropped when full; default 32).
     #[arg(long)]
     pub queue_depth: Option<usize>,
+    /// Model weights for the forward: f32 (as trained, default) or bf16 (half the bytes;
+    /// check the accuracy with `tactile bench accuracy` first).
+    #[arg(long, value_parser = parse_weights)]
+    pub weights: Option<Weights>,
     /// Topic remapping FROM:=TO (repeat).
     #[arg(long = "remap", value_parser = parse_remap)]
     pub remap: Vec<(String, String)>,
@@ -107,6 +112,10 @@ pub struct Args {
     /// ROS 2 arguments, as ros2 launch passes them: --ros-args -p name:=value -r from:=to.
     #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
     pub ros_args: Vec<String>,
+}
+
+pub fn parse_weights(s: &str) -> std::result::Result<Weights, String> {
+    Weights::parse(s).ok_or_else(|| format!("{s:?}: expected f32 or bf16"))
 }
 
 pub fn parse_reliability(s: &str) -> std::result::Result<Reliability, String> {
@@ -134,6 +143,7 @@ impl Args {
         set!(joint_topic);
         set!(max_joint_age_ms);
         set!(queue_depth);
+        set!(weights);
         if self.object_model.is_some() {
             c.object_model = self.object_model.clone();
         }
