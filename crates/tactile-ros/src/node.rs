@@ -1258,15 +1258,20 @@ mod thread_allocations {
 mod tests {
     use super::*;
 
-    #[test]
-    fn bf16_weights_are_used_and_stay_close_to_f32() {
-        let layout = Layout::default_layout().unwrap();
+    /// A config with both bundled models.
+    fn bundled() -> NodeConfig {
         let dir = crate::config::models_dir();
-        let config = NodeConfig {
+        NodeConfig {
             object_model: Some(dir.join("ms-cnn-iv-object.safetensors")),
             properties_model: Some(dir.join("ms-cnn-iv-properties.safetensors")),
             ..NodeConfig::default()
-        };
+        }
+    }
+
+    #[test]
+    fn bf16_weights_are_used_and_stay_close_to_f32() {
+        let layout = Layout::default_layout().unwrap();
+        let config = bundled();
         let f32_models = Models::load(&config, &layout).unwrap();
         let bf16_models = Models::load(
             &NodeConfig {
@@ -1299,13 +1304,7 @@ mod tests {
     #[test]
     fn a_frame_allocates_nothing_once_warm() {
         let layout = Layout::default_layout().unwrap();
-        let dir = crate::config::models_dir();
-        let config = NodeConfig {
-            object_model: Some(dir.join("ms-cnn-iv-object.safetensors")),
-            properties_model: Some(dir.join("ms-cnn-iv-properties.safetensors")),
-            ..NodeConfig::default()
-        };
-        let models = Models::load(&config, &layout).unwrap();
+        let models = Models::load(&bundled(), &layout).unwrap();
         let mut messages = OutMessages::new(&models, "hand", layout.name(), layout.hash());
         let queue = FrameQueue::new(4);
         let mut predictions = Predictions::default();
