@@ -294,16 +294,20 @@ def main():
     summary["onnxruntime_variants_p50_us"] = {k: statistics.median(v) for k, v in ort_variants.items()}
 
     # Training samples/s, interleaved.
-    train = {"project": [], "pytorch": []}
+    # "project" is the default training step; "project-candle" is candle's autograd, the
+    # project's other backend (`--backend candle`), for reference.
+    train = {"project": [], "project-candle": [], "pytorch": []}
     for _ in range(args.train_rounds):
-        out = tactile(args.tactile, "bench", "train", "--arch", plan["arch"], "--samples",
-                      "3000", "--epochs", "2", "--threads", "1", "--json")
-        train["project"].append(json.loads(out)["samples_per_s_median"])
+        for name, backend in (("project", "fast"), ("project-candle", "candle")):
+            out = tactile(args.tactile, "bench", "train", "--arch", plan["arch"], "--samples",
+                          "3000", "--epochs", "2", "--threads", "1", "--backend", backend,
+                          "--json")
+            train[name].append(json.loads(out)["samples_per_s_median"])
         train["pytorch"].append(torch_train_samples_per_s(plan, tensors, 3000, 2))
     print("training, batch 100, Adam, one thread (samples/s, median over rounds):")
     for name, v in train.items():
         summary[f"train_{name}"] = statistics.median(v)
-        print(f"  {name:<12} {statistics.median(v):8.0f}")
+        print(f"  {name:<15} {statistics.median(v):8.0f}")
 
     r_ort = summary["project"]["p50_us"] / summary["onnxruntime"]["p50_us"]
     r_pt = summary["project"]["p50_us"] / summary["pytorch"]["p50_us"]

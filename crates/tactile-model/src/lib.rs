@@ -11,6 +11,8 @@
 //! - [`model`]: the self-describing model file and the inference API the daemon uses.
 //! - [`fast`]: the batch-1 inference path `Model::predict` runs (packed weights, no
 //!   per-frame allocation, AVX2 kernel), checked against the candle graph.
+//! - [`fast_train`]: the training step `train` runs by default (forward, backward and Adam
+//!   without candle's per-op tensors), checked against candle's autograd.
 //! - [`eval`]: the paper's metrics (accuracy over 10 draws of 1 500, per-class error,
 //!   confusion, property accuracy, ROC AUC).
 //!
@@ -46,6 +48,7 @@
 pub mod arch;
 pub mod eval;
 pub mod fast;
+pub mod fast_train;
 pub mod model;
 pub mod net;
 pub mod train;
@@ -58,7 +61,7 @@ pub use fast::{Backend, FastNet, FastScratch, WeightFormat};
 pub use model::{Expect, Model, ModelInfo, FORMAT};
 pub use net::{MorphConv, MsCnn};
 pub use tactile_dataset::Task;
-pub use train::{train, EpochReport, Standardize, TrainOptions, TrainSpec, Trained};
+pub use train::{train, EpochReport, Standardize, TrainBackend, TrainOptions, TrainSpec, Trained};
 
 /// Errors of this crate.
 #[derive(Debug, thiserror::Error)]

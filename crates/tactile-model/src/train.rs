@@ -25,6 +25,7 @@ use tactile_dataset::Dataset;
 use tactile_layout::Layout;
 
 use crate::arch::{Arch, NetConfig, Plan};
+use crate::fast_train::{AdamSettings, FastTrainer, Targets};
 use crate::model::{normalisation_json, Model, ModelInfo};
 use crate::net::{const_builder, init_varmap, MsCnn, DEFAULT_SEED};
 use crate::{ModelError, Result, Task};
@@ -48,6 +49,43 @@ pub struct TrainOptions {
     pub seed: u64,
     /// Batch size for held-out evaluation.
     pub eval_batch: usize,
+    /// Which implementation computes the steps.
+    pub backend: TrainBackend,
+}
+
+/// Which implementation computes forward, backward and the Adam step. Both train the same
+/// network from the same initial values on the same batches in the same order; their results
+/// differ only by floating-point rounding (the tests hold them together).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum TrainBackend {
+    /// [`FastTrainer`]: buffers allocated once, the matrix products in `gemm`.
+    #[default]
+    Fast,
+    /// Candle's graph and autograd ([`MsCnn`], `Tensor::backward`), with a fused Adam.
+    Candle,
+}
+
+impl TrainBackend {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            TrainBackend::Fast => "fast",
+            TrainBackend::Candle => "candle",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<TrainBackend> {
+        match s {
+            "fast" => Some(TrainBackend::Fast),
+            "candle" => Some(TrainBackend::Candle),
+            _ => None,
+        }
+    }
+}
+
+impl std::fmt::Display for TrainBackend {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
 }
 
 impl Default for TrainOptions {
@@ -63,6 +101,7 @@ impl Default for TrainOptions {
             eps: 1e-8,
             seed: DEFAULT_SEED,
             eval_batch: 500,
+            backend: TrainBackend::Fast,
         }
     }
 }
@@ -389,6 +428,154 @@ fn evaluate_net(
     Ok((loss_sum / n, ok / n))
 }
 
+/// The implementation [`train`] runs, with what it keeps between steps.
+enum Engine {
+    Candle(Box<CandleEngine>),
+    Fast(Box<FastEngine>),
+}
+
+struct CandleEngine {
+    net: MsCnn,
+    varmap: candle_nn::VarMap,
+    opt: Adam,
+}
+
+struct FastEngine {
+    trainer: FastTrainer,
+    /// The batch's frames and targets, reused.
+    frames: Vec<f32>,
+    targets: Vec<f32>,
+}
+
+impl Engine {
+    fn candle(
+        plan: &Plan,
+        varmap: &candle_nn::VarMap,
+        frozen: &HashMap<String, Tensor>,
+        spec: &TrainSpec,
+        opts: &TrainOptions,
+        dev: &Device,
+    ) -> Result<Engine> {
+        let vb = VarBuilder::from_varmap(varmap, DType::F32, dev);
+        let net = if spec.transfer_from.is_some() {
+            MsCnn::new_parts(plan, const_builder(frozen.clone(), dev), vb)?
+        } else {
+            let mut net = MsCnn::new(plan, vb)?;
+            if let (Some(shift), Some(scale)) =
+                (frozen.get("input.shift"), frozen.get("input.scale"))
+            {
+                net.set_input(shift, scale)?;
+            }
+            net
+        };
+        // Vars in name order, so the run does not depend on hash order.
+        let mut named: Vec<(String, candle_core::Var)> = varmap
+            .data()
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .iter()
+            .filter(|(k, _)| Plan::is_trainable(k))
+            .map(|(k, v)| (k.clone(), v.clone()))
+            .collect();
+        named.sort_by(|a, b| a.0.cmp(&b.0));
+        let opt = Adam::new(named.into_iter().map(|(_, v)| v).collect(), opts)?;
+        Ok(Engine::Candle(Box::new(CandleEngine {
+            net,
+            varmap: varmap.clone(),
+            opt,
+        })))
+    }
+
+    /// One training step on the samples `idx`: their mean loss and correct count.
+    fn step(&mut self, data: &Dataset, idx: &[usize]) -> Result<(f64, f64)> {
+        match self {
+            Engine::Candle(e) => {
+                let dev = Device::Cpu;
+                let (x, y) = batch(data, idx, &dev)?;
+                let logits = e.net.forward(&x)?;
+                let l = loss(data.task, &logits, &y)?;
+                e.opt.step(&l.backward()?)?;
+                Ok((
+                    l.to_scalar::<f32>()? as f64,
+                    correct(data.task, &logits.detach(), &y)?,
+                ))
+            }
+            Engine::Fast(e) => {
+                e.load(data, idx);
+                let r = match data.task {
+                    Task::Object => e
+                        .trainer
+                        .step(&e.frames, Targets::Classes(&classes(data, idx)))?,
+                    Task::Properties => {
+                        e.trainer.step(&e.frames, Targets::Properties(&e.targets))?
+                    }
+                };
+                Ok((r.loss, r.correct))
+            }
+        }
+    }
+
+    /// Mean loss and accuracy over `idx`, in batches of `batch_size`.
+    fn evaluate(&mut self, data: &Dataset, idx: &[usize], batch_size: usize) -> Result<(f64, f64)> {
+        let dev = Device::Cpu;
+        match self {
+            Engine::Candle(e) => evaluate_net(&e.net, data, idx, batch_size, &dev),
+            Engine::Fast(e) => {
+                let (mut loss_sum, mut ok) = (0.0, 0.0);
+                for chunk in idx.chunks(batch_size.clamp(1, e.trainer.max_batch())) {
+                    e.load(data, chunk);
+                    let r = match data.task {
+                        Task::Object => e
+                            .trainer
+                            .evaluate(&e.frames, Targets::Classes(&classes(data, chunk)))?,
+                        Task::Properties => e
+                            .trainer
+                            .evaluate(&e.frames, Targets::Properties(&e.targets))?,
+                    };
+                    loss_sum += r.loss * chunk.len() as f64;
+                    ok += r.correct;
+                }
+                let n = idx.len().max(1) as f64;
+                Ok((loss_sum / n, ok / n))
+            }
+        }
+    }
+
+    /// Every parameter's current value (constants included for the fast engine; the candle
+    /// engine's constants are added by the caller).
+    fn snapshot(&self, dev: &Device) -> Result<HashMap<String, Tensor>> {
+        match self {
+            Engine::Candle(e) => {
+                let vm = e.varmap.data().lock().unwrap_or_else(|e| e.into_inner());
+                let mut m = HashMap::new();
+                for (k, v) in vm.iter() {
+                    m.insert(k.clone(), v.as_tensor().copy()?);
+                }
+                Ok(m)
+            }
+            Engine::Fast(e) => e.trainer.tensors(dev),
+        }
+    }
+}
+
+impl FastEngine {
+    /// The frames of `idx` (and for the property task their targets) into the kept buffers.
+    fn load(&mut self, data: &Dataset, idx: &[usize]) {
+        self.frames.clear();
+        self.targets.clear();
+        for &i in idx {
+            self.frames.extend_from_slice(data.frame(i));
+            if data.task == Task::Properties {
+                self.targets.extend_from_slice(&data.property_targets(i));
+            }
+        }
+    }
+}
+
+fn classes(data: &Dataset, idx: &[usize]) -> Vec<u32> {
+    idx.iter().map(|&i| data.classes[i]).collect()
+}
+
 /// Trains a network of `spec.arch` on `spec.data` (see the module docs). `progress` is
 /// called after every epoch; `log`, when given, gets one JSON line per epoch.
 pub fn train(
@@ -437,10 +624,9 @@ pub fn train(
     }
     let plan = Plan::generate(&config, layout)?;
     // Parameters: all trainable, or (transfer) conv constants from the source model.
-    let (net, varmap, frozen) = match spec.transfer_from {
+    let (varmap, frozen) = match spec.transfer_from {
         None => {
             let vm = init_varmap(&plan, opts.seed, &dev, |_| true)?;
-            let mut net = MsCnn::new(&plan, VarBuilder::from_varmap(&vm, DType::F32, &dev))?;
             let mut constants = HashMap::new();
             if config.standardize {
                 let first = match spec.standardize_values {
@@ -448,11 +634,10 @@ pub fn train(
                     Standardize::All => 0,
                 };
                 let (shift, scale) = standardisation(data, &spec.train, first, &dev)?;
-                net.set_input(&shift, &scale)?;
                 constants.insert("input.shift".to_string(), shift);
                 constants.insert("input.scale".to_string(), scale);
             }
-            (net, vm, constants)
+            (vm, constants)
         }
         Some(src) => {
             let fail = |reason: String| ModelError::Transfer {
@@ -480,32 +665,40 @@ pub fn train(
                 .map(|(k, v)| Ok((k.clone(), v.copy()?)))
                 .collect::<candle_core::Result<_>>()?;
             let vm = init_varmap(&plan, opts.seed, &dev, |n| !Plan::is_conv_param(n))?;
-            let net = MsCnn::new_parts(
-                &plan,
-                const_builder(conv.clone(), &dev),
-                VarBuilder::from_varmap(&vm, DType::F32, &dev),
-            )?;
-            (net, vm, conv)
+            (vm, conv)
         }
     };
-    // Vars in name order, so the run does not depend on hash order.
-    let mut named: Vec<(String, candle_core::Var)> = varmap
-        .data()
-        .lock()
-        .unwrap_or_else(|e| e.into_inner())
-        .iter()
-        .filter(|(k, _)| Plan::is_trainable(k))
-        .map(|(k, v)| (k.clone(), v.clone()))
-        .collect();
-    named.sort_by(|a, b| a.0.cmp(&b.0));
-    let mut opt = Adam::new(named.into_iter().map(|(_, v)| v).collect(), opts)?;
-    let snapshot = || -> Result<HashMap<String, Tensor>> {
-        let vm = varmap.data().lock().unwrap_or_else(|e| e.into_inner());
-        let mut m = HashMap::new();
-        for (k, v) in vm.iter() {
-            m.insert(k.clone(), v.as_tensor().copy()?);
+    let mut engine = match opts.backend {
+        TrainBackend::Candle => Engine::candle(&plan, &varmap, &frozen, spec, opts, &dev)?,
+        TrainBackend::Fast => {
+            let mut initial: HashMap<String, Tensor> = varmap
+                .data()
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .iter()
+                .map(|(k, v)| (k.clone(), v.as_tensor().clone()))
+                .collect();
+            initial.extend(frozen.iter().map(|(k, v)| (k.clone(), v.clone())));
+            let transfer = spec.transfer_from.is_some();
+            let trainer = FastTrainer::new(
+                &plan,
+                &initial,
+                |n| !(transfer && Plan::is_conv_param(n)),
+                opts.batch_size.max(opts.eval_batch),
+                AdamSettings {
+                    learning_rate: opts.learning_rate,
+                    beta1: opts.beta1,
+                    beta2: opts.beta2,
+                    eps: opts.eps,
+                },
+                candle_core::utils::get_num_threads(),
+            )?;
+            Engine::Fast(Box::new(FastEngine {
+                trainer,
+                frames: Vec::new(),
+                targets: Vec::new(),
+            }))
         }
-        Ok(m)
     };
     let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
     let mut order = spec.train.clone();
@@ -519,21 +712,18 @@ pub fn train(
         let t0 = Instant::now();
         let (mut loss_sum, mut ok) = (0.0, 0.0);
         for chunk in order.chunks(opts.batch_size) {
-            let (x, y) = batch(data, chunk, &dev)?;
-            let logits = net.forward(&x)?;
-            let l = loss(data.task, &logits, &y)?;
-            opt.step(&l.backward()?)?;
-            loss_sum += l.to_scalar::<f32>()? as f64 * chunk.len() as f64;
-            ok += correct(data.task, &logits.detach(), &y)?;
+            let (l, c) = engine.step(data, chunk)?;
+            loss_sum += l * chunk.len() as f64;
+            ok += c;
         }
         let secs = t0.elapsed().as_secs_f64();
         let n = order.len() as f64;
-        let (hl, ha) = evaluate_net(&net, data, &spec.heldout, opts.eval_batch, &dev)?;
+        let (hl, ha) = engine.evaluate(data, &spec.heldout, opts.eval_batch)?;
         let improved = best
             .as_ref()
             .is_none_or(|(b, _, _)| hl < *b - opts.min_delta);
         if improved {
-            best = Some((hl, epoch, snapshot()?));
+            best = Some((hl, epoch, engine.snapshot(&dev)?));
             stale = 0;
         } else {
             stale += 1;

@@ -11,7 +11,7 @@ use tactile_dataset::{Dataset, Provenance, Task, PROPERTY_LABELS};
 use tactile_layout::Layout;
 use tactile_model::arch::{Arch, NetConfig, Plan};
 use tactile_model::{
-    evaluate, train, Expect, Model, ModelError, Standardize, TrainOptions, TrainSpec,
+    evaluate, train, Expect, Model, ModelError, Standardize, TrainBackend, TrainOptions, TrainSpec,
 };
 
 fn layout() -> Layout {
@@ -543,4 +543,66 @@ fn joint_standardisation_leaves_the_taxels_alone() {
             "joint {j} variance {var}"
         );
     }
+}
+
+/// The default (fast) training step against candle's autograd over whole runs: the same
+/// initial values, batches and order, so the per-epoch losses and the final weights agree up
+/// to rounding (which compounds over the steps), from scratch and by transfer.
+#[test]
+fn fast_and_candle_training_agree_over_whole_runs() {
+    let layout = layout();
+    let objects = synthetic(&layout, Task::Object, 300, 4, 21);
+    let (tr, te) = TrainSpec::default_splits(&objects, false);
+    let mut spec = TrainSpec::new(Arch::IV, &objects, tr, te);
+    spec.net.standardize = true;
+    let run = |spec: &TrainSpec, backend, epochs| {
+        let opts = TrainOptions {
+            backend,
+            ..quick(epochs)
+        };
+        train(&layout, spec, &opts, &mut |_| {}, None).unwrap()
+    };
+    let close = |what: &str, a: f64, b: f64, tol: f64| {
+        assert!(
+            (a - b).abs() <= tol * b.abs().max(1e-3),
+            "{what}: fast {a}, candle {b}"
+        );
+    };
+    let compare = |fast: &tactile_model::Trained, candle: &tactile_model::Trained| {
+        assert_eq!(fast.history.len(), candle.history.len());
+        assert_eq!(fast.best_epoch, candle.best_epoch);
+        for (f, c) in fast.history.iter().zip(&candle.history) {
+            close("train loss", f.train_loss, c.train_loss, 1e-3);
+            close("held-out loss", f.heldout_loss, c.heldout_loss, 1e-3);
+            close("train accuracy", f.train_accuracy, c.train_accuracy, 0.02);
+        }
+        for p in fast.model.plan().params() {
+            let v = |m: &Model| {
+                m.tensors()[&p.name]
+                    .flatten_all()
+                    .unwrap()
+                    .to_vec1::<f32>()
+                    .unwrap()
+            };
+            let (a, b) = (v(&fast.model), v(&candle.model));
+            let worst = a
+                .iter()
+                .zip(&b)
+                .map(|(x, y)| (x - y).abs())
+                .fold(0f32, f32::max);
+            assert!(worst < 1e-3, "{}: weights differ by {worst}", p.name);
+        }
+    };
+    let fast = run(&spec, TrainBackend::Fast, 4);
+    let candle = run(&spec, TrainBackend::Candle, 4);
+    compare(&fast, &candle);
+
+    let props = synthetic(&layout, Task::Properties, 240, 27, 22);
+    let (tr, te) = TrainSpec::default_splits(&props, true);
+    let mut spec = TrainSpec::new(Arch::IV, &props, tr, te);
+    spec.transfer_from = Some(&fast.model);
+    compare(
+        &run(&spec, TrainBackend::Fast, 3),
+        &run(&spec, TrainBackend::Candle, 3),
+    );
 }

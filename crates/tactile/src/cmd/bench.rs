@@ -26,7 +26,9 @@ use tactile_bag::Bag;
 use tactile_dataset::{Dataset, Provenance, Task};
 use tactile_driver::{Driver, DriverConfig, HandFrame};
 use tactile_layout::Layout;
-use tactile_model::{train, Arch, Backend, Model, NetConfig, Plan, TrainOptions, TrainSpec};
+use tactile_model::{
+    train, Arch, Backend, Model, NetConfig, Plan, TrainBackend, TrainOptions, TrainSpec,
+};
 use tactile_ros::node::{self, NodeStatus};
 use tactile_ros::{DdsOptions, NodeConfig, Shutdown};
 
@@ -152,6 +154,9 @@ struct TrainArgs {
     epochs: usize,
     #[arg(long, default_value_t = 1)]
     threads: usize,
+    /// `fast` (the default training step) or `candle` (candle's autograd).
+    #[arg(long, default_value = "fast", value_parser = super::model::parse_train_backend)]
+    backend: TrainBackend,
     #[arg(long)]
     json: bool,
     #[command(flatten)]
@@ -482,12 +487,17 @@ fn suite(args: SuiteArgs) -> Result<ExitCode> {
 
     // Training.
     let (samples, epochs) = if args.quick { (1200, 2) } else { (3000, 3) };
-    let sps = train_samples_per_s(&layout, Arch::IV, samples, epochs)?;
-    report.insert(
-        "train_iv".into(),
-        json!({"samples": samples, "epochs": epochs, "batch": 100,
-               "samples_per_s": sps.clone(), "samples_per_s_median": median(&mut sps.clone())}),
-    );
+    for (key, backend) in [
+        ("train_iv", TrainBackend::Fast),
+        ("train_iv_candle", TrainBackend::Candle),
+    ] {
+        let sps = train_samples_per_s(&layout, Arch::IV, samples, epochs, backend)?;
+        report.insert(
+            key.into(),
+            json!({"samples": samples, "epochs": epochs, "batch": 100, "backend": backend.as_str(),
+                   "samples_per_s": sps.clone(), "samples_per_s_median": median(&mut sps.clone())}),
+        );
+    }
     let (hwm, rss) = rss_kb();
     report.insert("rss_kb".into(), json!({"peak": hwm, "now": rss}));
 
@@ -545,8 +555,9 @@ fn suite_table(r: &Value) -> String {
         r["decode"]["frames"]
     ));
     s.push_str(&format!(
-        "training, architecture IV, batch 100: {:.0} samples/s (median over epochs)\n",
-        f(&r["train_iv"]["samples_per_s_median"])
+        "training, architecture IV, batch 100: {:.0} samples/s, candle's autograd {:.0} (median over epochs)\n",
+        f(&r["train_iv"]["samples_per_s_median"]),
+        f(&r["train_iv_candle"]["samples_per_s_median"])
     ));
     s.push_str(&format!(
         "RSS: peak {} kB, now {} kB\n",
@@ -717,7 +728,13 @@ fn decode_count(
 }
 
 /// Samples/s of each epoch of training `arch` (object task, 20 classes) on random frames.
-fn train_samples_per_s(layout: &Layout, arch: Arch, n: usize, epochs: usize) -> Result<Vec<f64>> {
+fn train_samples_per_s(
+    layout: &Layout,
+    arch: Arch,
+    n: usize,
+    epochs: usize,
+    backend: TrainBackend,
+) -> Result<Vec<f64>> {
     let frames = random_frames(layout, n, 1);
     let mut splits = std::collections::BTreeMap::new();
     splits.insert("train".into(), (0..n).map(|i| i % 6 != 5).collect());
@@ -742,6 +759,7 @@ fn train_samples_per_s(layout: &Layout, arch: Arch, n: usize, epochs: usize) -> 
     let opts = TrainOptions {
         max_epochs: epochs,
         patience: epochs + 1,
+        backend,
         ..TrainOptions::default()
     };
     let t = train(layout, &spec, &opts, &mut |_| {}, None)?;
@@ -752,19 +770,21 @@ fn train_cmd(args: TrainArgs) -> Result<ExitCode> {
     set_threads(args.threads);
     let (layout, _) = args.layout.load()?;
     let arch = Arch::parse(&args.arch)?;
-    let mut sps = train_samples_per_s(&layout, arch, args.samples, args.epochs)?;
+    let mut sps = train_samples_per_s(&layout, arch, args.samples, args.epochs, args.backend)?;
     let med = median(&mut sps.clone());
     if args.json {
         println!(
             "{}",
             json!({"arch": arch.name(), "samples": args.samples, "batch": 100,
+                   "backend": args.backend.as_str(),
                    "threads": candle_core::utils::get_num_threads(),
                    "samples_per_s": sps, "samples_per_s_median": med})
         );
     } else {
         sps.sort_by(f64::total_cmp);
         println!(
-            "train {arch}: {med:.0} samples/s (median over {} epochs)",
+            "train {arch} ({}): {med:.0} samples/s (median over {} epochs)",
+            args.backend,
             sps.len()
         );
     }

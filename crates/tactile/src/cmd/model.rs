@@ -9,7 +9,8 @@ use tactile_dataset::{Dataset, Task, PROPERTY_LABELS};
 use tactile_driver::{Driver, DriverConfig};
 use tactile_model::model::log_path_for;
 use tactile_model::{
-    arch_table, evaluate, train, Arch, Expect, Model, Standardize, TrainOptions, TrainSpec,
+    arch_table, evaluate, train, Arch, Expect, Model, Standardize, TrainBackend, TrainOptions,
+    TrainSpec,
 };
 use tactile_ros::node::{argmax, Models};
 use tactile_ros::NodeConfig;
@@ -95,8 +96,16 @@ pub struct TrainArgs {
     /// output start fresh; trains on the transfer split.
     #[arg(long)]
     transfer_from: Option<PathBuf>,
+    /// Which implementation computes the training steps: `fast` (hand-written forward and
+    /// backward) or `candle` (candle's autograd); they differ by rounding only.
+    #[arg(long, default_value = "fast", value_parser = parse_train_backend)]
+    backend: TrainBackend,
     #[command(flatten)]
     layout: LayoutArgs,
+}
+
+pub fn parse_train_backend(s: &str) -> std::result::Result<TrainBackend, String> {
+    TrainBackend::parse(s).ok_or_else(|| format!("{s:?}: expected fast or candle"))
 }
 
 pub fn train_cmd(args: TrainArgs) -> Result<ExitCode> {
@@ -132,6 +141,7 @@ pub fn train_cmd(args: TrainArgs) -> Result<ExitCode> {
         patience: args.patience,
         seed: args.seed,
         learning_rate: args.lr,
+        backend: args.backend,
         ..TrainOptions::default()
     };
     let mut spec = TrainSpec::new(arch, &data, tr.clone(), te.clone());
