@@ -14,10 +14,14 @@
 # transfer, which train FC1 and the output only and are several times faster per epoch.
 # FIG6_ARCHS (default all nine) picks the recognition models to train; Fig. 9(a) needs at
 # least I III IV VI VII (its transfer sources), and Fig. 6's table and plots need all nine.
+# TRAIN_BACKEND (default fast) is `tactile train --backend`: the figures in docs/results.md
+# were made with `candle` (before the fast training step existed); `fast` gives the same
+# networks up to floating-point rounding, which compounds over a run.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 cd "$root"
 data=${1:-target/bundled}
+backend=${TRAIN_BACKEND:-fast}
 work=${2:-target/figures}
 fig9_epochs=${FIG9_EPOCHS:-8}
 fig9_transfer_epochs=${FIG9_TRANSFER_EPOCHS:-40}
@@ -42,7 +46,7 @@ for a in $fig6_archs; do
     if [ ! -f "$work/object-$a.json" ]; then
         "$t" train --arch "$a" --task object --data "$data/object.safetensors" \
             --out "$work/object-$a.safetensors" --lr 1e-3 --standardize joints \
-            --epochs 20 --patience 4 --seed 1
+            --epochs 20 --patience 4 --seed 1 --backend "$backend"
         "$t" eval --model "$work/object-$a.safetensors" --data "$data/object.safetensors" \
             --json > "$work/object-$a.json"
     fi
@@ -61,7 +65,7 @@ for a in I III IV VI VII; do
     if [ ! -f "$work/properties-$a-scratch.json" ]; then
         "$t" train --arch "$a" --task properties --data "$data/properties.safetensors" \
             --out "$work/properties-$a-scratch.safetensors" --lr 1e-3 --standardize joints \
-            --epochs "$fig9_epochs" --patience 4 --seed 1
+            --epochs "$fig9_epochs" --patience 4 --seed 1 --backend "$backend"
         "$t" eval --model "$work/properties-$a-scratch.safetensors" \
             --data "$data/properties.safetensors" --json > "$work/properties-$a-scratch.json"
     fi
@@ -69,7 +73,7 @@ for a in I III IV VI VII; do
         "$t" train --arch "$a" --task properties --data "$data/properties.safetensors" \
             --out "$work/properties-$a-transfer.safetensors" --lr 1e-3 \
             --transfer-from "$work/object-$a.safetensors" \
-            --epochs "$fig9_transfer_epochs" --patience 4 --seed 1
+            --epochs "$fig9_transfer_epochs" --patience 4 --seed 1 --backend "$backend"
         "$t" eval --model "$work/properties-$a-transfer.safetensors" \
             --data "$data/properties.safetensors" --json > "$work/properties-$a-transfer.json"
     fi

@@ -7,6 +7,10 @@
 # 25 minutes; 79.2 % at 1e-3 after 43), and a 2-core CPU affords the second. The joint values
 # are standardised with the training split's mean and spread (`--standardize joints`, the
 # default of `tactile train`; docs/results.md says what it changes).
+# The bundled files were trained with `--backend candle` (candle's autograd), so that is what
+# this script runs by default, to reproduce them; TRAIN_BACKEND=fast trains 2-2.5x faster and
+# gives the same networks up to floating-point rounding, which compounds over a run (other
+# files; after 8 epochs of the object model, 92.08 % held-out against candle's 93.20 %).
 #
 # usage: models/train-bundled.sh [WORK_DIR]   (default target/bundled; needs about 700 MB)
 set -euo pipefail
@@ -14,6 +18,7 @@ root=$(cd "$(dirname "$0")/.." && pwd)
 cd "$root"
 work=${1:-target/bundled}
 seed=1
+backend=${TRAIN_BACKEND:-candle}
 cargo build --release -p tactile
 t=target/release/tactile
 mkdir -p "$work"
@@ -27,9 +32,10 @@ done
 "$t" baselines "$work/object.safetensors"
 "$t" train --arch IV --task object --data "$work/object.safetensors" \
     --out models/ms-cnn-iv-object.safetensors --seed "$seed" --lr 1e-3 \
-    --standardize joints --epochs 80 --patience 12
+    --standardize joints --epochs 80 --patience 12 --backend "$backend"
 "$t" train --arch IV --task properties --data "$work/properties.safetensors" \
     --out models/ms-cnn-iv-properties.safetensors --seed "$seed" \
-    --transfer-from models/ms-cnn-iv-object.safetensors --lr 1e-3 --epochs 80 --patience 12
+    --transfer-from models/ms-cnn-iv-object.safetensors --lr 1e-3 --epochs 80 --patience 12 \
+    --backend "$backend"
 "$t" eval --model models/ms-cnn-iv-object.safetensors --data "$work/object.safetensors"
 "$t" eval --model models/ms-cnn-iv-properties.safetensors --data "$work/properties.safetensors"

@@ -91,6 +91,11 @@ pub enum BagError {
         reason: String,
     },
 
+    /// The thread of a [`crate::ReadAhead`] ended without finishing the bag (it panicked, or
+    /// could not be started).
+    #[error("{}: reading thread failed: {reason}", path.display())]
+    ReadThread { path: PathBuf, reason: String },
+
     /// The output folder already exists and is not empty.
     #[error("{}: output folder exists and is not empty", path.display())]
     OutputExists { path: PathBuf },

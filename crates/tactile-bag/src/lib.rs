@@ -5,7 +5,9 @@
 //! not) and `sqlite3` (every schema rosbag2 has written); bags split over several files;
 //! zstd compression per message (`compression_mode: message`) and per file for MCAP
 //! (`compression_mode: file`, `*.mcap.zstd`). Messages come out in log-time order over all
-//! files of the bag, streamed with bounded memory.
+//! files of the bag, streamed with bounded memory. [`ReadAhead`] does the reading and
+//! decompression on a thread of its own, so a consumer that decodes what it gets overlaps
+//! with it.
 //!
 //! Writing ([`BagWriter`]): one MCAP file in rosbag2's layout (profile `ros2`, `ros2msg`
 //! schemas, `cdr` channels with `offered_qos_profiles`, summary and indexes) plus a version-9
@@ -30,12 +32,14 @@ mod error;
 mod mcap_file;
 mod metadata;
 mod qos;
+mod read_ahead;
 mod reader;
 mod sqlite_file;
 mod writer;
 
 pub use error::{BagError, Result};
 pub use qos::{concat_message_definitions, default_qos_profile_yaml};
+pub use read_ahead::ReadAhead;
 pub use reader::{Bag, Messages, ReadOptions};
 pub use writer::{BagWriter, Compression, TopicId, TopicSpec, WriteOptions};
 

@@ -577,3 +577,81 @@ fn zstd_message_compression_is_read() {
     let (_, msgs) = read_back(&dir);
     assert_eq!(msgs, plain);
 }
+
+/// The items of `Bag::messages_filtered` (or `messages`), as `Debug` text: messages and the
+/// error that ends the stream, if any.
+fn items_plain(bag: &Bag, topics: Option<&[usize]>) -> Vec<String> {
+    let it = match topics {
+        Some(t) => bag.messages_filtered(t).unwrap(),
+        None => bag.messages().unwrap(),
+    };
+    it.map(|m| format!("{m:?}")).collect()
+}
+
+fn items_read_ahead(bag: &std::sync::Arc<Bag>, topics: Option<&[usize]>) -> Vec<String> {
+    bag.read_ahead(topics)
+        .unwrap()
+        .map(|m| format!("{m:?}"))
+        .collect()
+}
+
+/// Read ahead on its own thread, a bag gives exactly what the plain iterator gives: the same
+/// messages in the same order over many batches, the same filter, and the same error where a
+/// damaged file ends the stream.
+#[test]
+fn read_ahead_yields_what_messages_yields() {
+    use std::sync::Arc;
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("ra");
+    // 6 000 messages: more than twenty batches of 256.
+    write_bag(
+        &dir,
+        WriteOptions {
+            chunk_size: 64 << 10,
+            compression: Compression::None,
+            ..WriteOptions::default()
+        },
+        6000,
+    );
+    let bag = Arc::new(Bag::open(&dir).unwrap());
+    let all = items_plain(&bag, None);
+    assert_eq!(all.len(), 6000);
+    assert_eq!(items_read_ahead(&bag, None), all);
+    assert_eq!(
+        items_read_ahead(&bag, Some(&[1])),
+        items_plain(&bag, Some(&[1]))
+    );
+    assert!(matches!(
+        bag.read_ahead(Some(&[7])).err(),
+        Some(BagError::UnknownTopic { index: 7, .. })
+    ));
+    // Stopping early: dropping the iterator ends the thread (this returns).
+    let first: Vec<_> = bag.read_ahead(None).unwrap().take(300).collect();
+    assert_eq!(first.len(), 300);
+
+    // The upstream bags (sqlite3 and MCAP, written by rosbag2).
+    for rel in ["sqlite3/talker", "mcap/cdr_test", "mcap/wbag"] {
+        let b = Arc::new(Bag::open(fixtures().join(rel)).unwrap());
+        assert!(!items_plain(&b, None).is_empty(), "{rel}");
+        assert_eq!(items_read_ahead(&b, None), items_plain(&b, None), "{rel}");
+    }
+
+    // Damaged past the middle (the first damage that lets the bag open and then fails the
+    // stream after 1 000 messages): the same messages, then the same error, then nothing.
+    let full = std::fs::read(dir.join("ra_0.mcap")).unwrap();
+    let mut compared = false;
+    for pos in (full.len() / 2..full.len() - 8).step_by(997) {
+        let mut bad = full.clone();
+        bad[pos..pos + 8].copy_from_slice(&u64::MAX.to_le_bytes());
+        std::fs::write(dir.join("ra_0.mcap"), &bad).unwrap();
+        let Ok(b) = Bag::open(&dir) else { continue };
+        let b = Arc::new(b);
+        let plain = items_plain(&b, None);
+        if plain.len() > 1000 && plain.last().is_some_and(|m| m.starts_with("Err")) {
+            assert_eq!(items_read_ahead(&b, None), plain, "damage at {pos}");
+            compared = true;
+            break;
+        }
+    }
+    assert!(compared, "no damage position ended the stream in an error");
+}

@@ -95,7 +95,9 @@ pub fn replay_on(
     opts: &ReplayOptions,
     shutdown: &Shutdown,
 ) -> Result<ReplayReport> {
-    let bag = Bag::open(bag)?;
+    // Read and decompressed ahead on a thread of its own, so file reads and zstd do not
+    // delay the publishing schedule.
+    let bag = std::sync::Arc::new(Bag::open(bag)?);
     let qos = dds::writer_qos(opts.depth);
     let mut writers: Vec<Option<RawWriter>> = Vec::new();
     let mut report = ReplayReport::default();
@@ -177,7 +179,7 @@ pub fn replay_on(
     'outer: loop {
         let mut last_rel = 0u64;
         let mut next_clock = Instant::now();
-        for msg in bag.messages_filtered(&selected)? {
+        for msg in bag.read_ahead(Some(&selected))? {
             let msg = msg?;
             let rel = msg.log_time_ns.saturating_sub(first);
             if rel < offset {

@@ -713,10 +713,11 @@ fn decode_count(
     preset: &tactile_layout::Preset,
 ) -> Result<(u64, f64)> {
     let (b, tactile, wanted) = open_inputs(bag, preset)?;
+    let b = Arc::new(b);
     let mut driver = Driver::new(layout.clone(), preset, DriverConfig::default())?;
     let mut frame = HandFrame::zeros(layout);
     let t = Instant::now();
-    for msg in b.messages_filtered(&wanted)? {
+    for msg in b.read_ahead(Some(&wanted))? {
         let msg = msg?;
         if msg.topic == tactile {
             let _ = driver.on_tactile_into(msg.log_time_ns, &msg.data, &mut frame);

@@ -1,6 +1,7 @@
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
@@ -60,6 +61,8 @@ pub fn run(args: Args) -> Result<ExitCode> {
         .clone()
         .unwrap_or_else(|| preset.joint_topic.clone());
     let bag = Bag::open(&args.bag).with_context(|| format!("bag {}", args.bag.display()))?;
+    // Read and decompressed on a second thread while this one decodes.
+    let bag = Arc::new(bag);
     let topic_names = || {
         bag.topics()
             .iter()
@@ -104,7 +107,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
     let mut frame = HandFrame::zeros(&layout);
     let mut line = Vec::with_capacity(16 * 1024);
     let mut read_error = None;
-    for msg in bag.messages_filtered(&wanted)? {
+    for msg in bag.read_ahead(Some(&wanted))? {
         let msg = match msg {
             Ok(m) => m,
             Err(e) => {

@@ -306,6 +306,7 @@ pub fn infer(args: InferArgs) -> Result<ExitCode> {
     let models = Models::load(&config, &layout)?;
     let bag =
         tactile_bag::Bag::open(&args.bag).with_context(|| format!("bag {}", args.bag.display()))?;
+    let bag = std::sync::Arc::new(bag);
     let tactile = bag.topic_index(&preset.tactile_topic).with_context(|| {
         format!(
             "bag {} has no topic {}",
@@ -323,7 +324,7 @@ pub fn infer(args: InferArgs) -> Result<ExitCode> {
         .map(|m| m.model.labels().to_vec())
         .unwrap_or_default();
     let mut frames = 0u64;
-    for m in bag.messages_filtered(&wanted)? {
+    for m in bag.read_ahead(Some(&wanted))? {
         let m = m?;
         if m.topic != tactile {
             let _ = driver.on_joint_state(m.log_time_ns, &m.data);
