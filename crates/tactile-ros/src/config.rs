@@ -99,6 +99,11 @@ pub struct NodeConfig {
     pub frame_id: String,
     /// Frames waiting for inference; when full the oldest is dropped (counted).
     pub queue_depth: usize,
+    /// Real-time priority of the inference thread: 1 to 99 runs it under `SCHED_FIFO` at that
+    /// priority (needs `CAP_SYS_NICE` or an `ulimit -r` allowance; refused, it stays on the
+    /// normal scheduler and `/diagnostics` says why); 0 (default) leaves it on the normal
+    /// scheduler.
+    pub inference_priority: u8,
     /// Period of `/diagnostics`, seconds.
     pub diagnostics_period_s: f64,
     /// Pictures per second (of frame time) on `tactile/hand_map` (sensor_msgs/Image, rgb8):
@@ -130,6 +135,7 @@ impl Default for NodeConfig {
             publish_hand_frame: false,
             frame_id: String::new(),
             queue_depth: DEFAULT_QUEUE_DEPTH,
+            inference_priority: 0,
             diagnostics_period_s: 1.0,
             hand_map_rate_hz: 0.0,
             hand_map_saliency: false,
@@ -235,6 +241,13 @@ impl NodeConfig {
             "publish_hand_frame" => self.publish_hand_frame = parse_bool(v).ok_or_else(bad)?,
             "frame_id" => self.frame_id = v.into(),
             "queue_depth" => self.queue_depth = v.parse().map_err(|_| bad())?,
+            "inference_priority" => {
+                self.inference_priority = v
+                    .parse()
+                    .ok()
+                    .filter(|&p| p <= crate::sched::MAX_PRIORITY)
+                    .ok_or_else(bad)?
+            }
             "weights" => self.weights = Weights::parse(v).ok_or_else(bad)?,
             "diagnostics_period_s" => self.diagnostics_period_s = v.parse().map_err(|_| bad())?,
             "hand_map_rate_hz" => self.hand_map_rate_hz = v.parse().map_err(|_| bad())?,
@@ -295,6 +308,10 @@ impl NodeConfig {
             (
                 "queue_depth",
                 ParameterValue::Integer(self.queue_depth as i64),
+            ),
+            (
+                "inference_priority",
+                ParameterValue::Integer(self.inference_priority as i64),
             ),
             (
                 "diagnostics_period_s",
@@ -413,5 +430,29 @@ mod tests {
         assert!(c
             .apply_ros_args(&["--ros-args".into(), "-p".into(), "weights:=int8".into()])
             .is_err());
+        // The inference thread's priority: 0 by default, 1-99 accepted, above refused.
+        assert_eq!(c.inference_priority, 0);
+        assert_eq!(
+            NodeConfig::from_toml("inference_priority = 20")
+                .unwrap()
+                .inference_priority,
+            20
+        );
+        let p = |v: &str| {
+            vec![
+                "--ros-args".into(),
+                "-p".into(),
+                format!("inference_priority:={v}"),
+            ]
+        };
+        c.apply_ros_args(&p("99")).unwrap();
+        assert_eq!(c.inference_priority, 99);
+        assert!(c
+            .parameters()
+            .contains(&("inference_priority", ParameterValue::Integer(99))));
+        for bad in ["100", "-1", "high"] {
+            assert!(c.apply_ros_args(&p(bad)).is_err(), "{bad}");
+        }
+        assert_eq!(c.inference_priority, 99);
     }
 }

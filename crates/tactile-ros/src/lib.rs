@@ -26,6 +26,7 @@ pub mod node;
 pub mod record;
 pub mod reload;
 pub mod replay;
+pub mod sched;
 mod stats;
 pub mod view;
 

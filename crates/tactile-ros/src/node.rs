@@ -518,6 +518,8 @@ struct InferShared {
     latencies: Latencies,
     inference_errors: u64,
     publish_errors: u64,
+    /// How the inference thread is scheduled ([`crate::sched::Scheduling`] as text).
+    scheduling: String,
 }
 
 struct Inference {
@@ -860,9 +862,27 @@ pub async fn run(
         status: status.clone(),
     };
     let q = queue.clone();
+    if config.inference_priority > crate::sched::MAX_PRIORITY {
+        return Err(RosError::Config(format!(
+            "inference_priority {}: SCHED_FIFO priorities go from 1 to {} (0: the normal scheduler)",
+            config.inference_priority,
+            crate::sched::MAX_PRIORITY
+        )));
+    }
+    let priority = config.inference_priority;
     let worker = std::thread::Builder::new()
         .name("tactile-inference".into())
-        .spawn(move || inference.run(q))
+        .spawn(move || {
+            let scheduling = crate::sched::set_current_thread(priority);
+            match &scheduling {
+                crate::sched::Scheduling::Refused { .. } => {
+                    tracing::warn!("inference thread: {scheduling}")
+                }
+                _ => tracing::info!("inference thread: {scheduling} scheduling"),
+            }
+            lock(&inference.shared).scheduling = scheduling.to_string();
+            inference.run(q)
+        })
         .map_err(|e| RosError::io("inference thread", e))?;
     tracing::info!(
         node = %node.fully_qualified_name(),
@@ -1098,12 +1118,13 @@ impl Diagnostics {
     ) -> DiagnosticArray {
         let now = Instant::now();
         let dt = now.duration_since(self.last).as_secs_f64().max(1e-9);
-        let (lat, inference_errors, publish_errors) = {
+        let (lat, inference_errors, publish_errors, scheduling) = {
             let mut s = lock(shared);
             (
                 s.latencies.take_period(),
                 s.inference_errors,
                 s.publish_errors,
+                s.scheduling.clone(),
             )
         };
         let rate = |now: u64, before: u64| format!("{:.1}", now.saturating_sub(before) as f64 / dt);
@@ -1151,6 +1172,7 @@ impl Diagnostics {
         kv("latency_p50_ms", ms(lat.p50_ns));
         kv("latency_p99_ms", ms(lat.p99_ns));
         kv("latency_max_ms", ms(lat.max_ns));
+        kv("inference_scheduling", scheduling);
         kv("object_model", self.object_model.clone());
         kv("properties_model", self.properties_model.clone());
         let missing: Vec<&str> = stats

@@ -189,7 +189,7 @@ fn replay_daemon_echo_end_to_end() {
     let bag = repo_root().join("models/demo/bowl_00");
     let script = format!(
         r#"
-timeout 120 "$TACTILE" run $TACTILE_IF --object-model {obj} --properties-model {props} --ros-args -r __ns:=/left -p publish_hand_frame:=true 2> run.err &
+timeout 120 "$TACTILE" run $TACTILE_IF --object-model {obj} --properties-model {props} --inference-priority 10 --ros-args -r __ns:=/left -p publish_hand_frame:=true 2> run.err &
 rp=$!
 timeout 90 "$TACTILE" echo $TACTILE_IF /left/tactile/object --json --count 20 --timeout 80 > object.jsonl &
 op=$!
@@ -244,9 +244,22 @@ cat run.err >&2
         "latency_max_ms",
         "object_model",
         "properties_model",
+        "inference_scheduling",
     ] {
         assert!(keys.contains(&k), "diagnostics has {k}: {keys:?}");
     }
+    // `--inference-priority 10`: granted, or refused with the reason (an unprivileged run).
+    let scheduling = status["values"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|kv| kv["key"] == "inference_scheduling")
+        .and_then(|kv| kv["value"].as_str())
+        .unwrap();
+    assert!(
+        scheduling == "SCHED_FIFO 10" || scheduling.starts_with("normal (SCHED_FIFO 10 refused: "),
+        "inference_scheduling {scheduling:?}"
+    );
     let hf: Value = serde_json::from_str(
         std::fs::read_to_string(dir.path().join("hand_frame.jsonl"))
             .unwrap()

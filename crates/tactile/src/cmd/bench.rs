@@ -210,6 +210,9 @@ struct DaemonArgs {
     /// The node's model weights: f32 or bf16.
     #[arg(long, default_value = "f32", value_parser = super::run::parse_weights)]
     weights: tactile_ros::config::Weights,
+    /// The node's `inference_priority` (SCHED_FIFO 1-99; 0: the normal scheduler).
+    #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u8).range(0..=99))]
+    inference_priority: u8,
     /// DDS domain (default: 150 + pid % 50).
     #[arg(long)]
     domain_id: Option<u16>,
@@ -1102,6 +1105,7 @@ async fn daemon_once(
         dds: dds.clone(),
         queue_depth: args.queue_depth,
         weights: args.weights,
+        inference_priority: args.inference_priority,
         layout: args.layout.layout.clone(),
         preset: args.layout.preset.clone(),
         ..NodeConfig::default()

@@ -101,6 +101,11 @@ pub struct Args {
     /// check the accuracy with `tactile bench accuracy` first).
     #[arg(long, value_parser = parse_weights)]
     pub weights: Option<Weights>,
+    /// Run the inference thread under SCHED_FIFO at this priority (1-99; needs CAP_SYS_NICE
+    /// or `ulimit -r`; refused, it stays on the normal scheduler and /diagnostics says so).
+    /// 0 (default): the normal scheduler.
+    #[arg(long, value_parser = clap::value_parser!(u8).range(0..=99))]
+    pub inference_priority: Option<u8>,
     /// Topic remapping FROM:=TO (repeat).
     #[arg(long = "remap", value_parser = parse_remap)]
     pub remap: Vec<(String, String)>,
@@ -144,6 +149,7 @@ impl Args {
         set!(max_joint_age_ms);
         set!(queue_depth);
         set!(weights);
+        set!(inference_priority);
         if self.object_model.is_some() {
             c.object_model = self.object_model.clone();
         }
