@@ -1083,6 +1083,8 @@ fn daemon(args: DaemonArgs) -> Result<ExitCode> {
         println!(
             "{}",
             serde_json::to_string_pretty(&json!({"bag": bag.display().to_string(),
+                "queue_depth": args.queue_depth, "weights": args.weights.as_str(),
+                "inference_priority": args.inference_priority,
                 "runs": results, "rss_kb": {"peak": hwm, "now": rss}}))?
         );
     } else {
