@@ -925,12 +925,45 @@ pub async fn run(
     let mut hangup = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::hangup())
         .map_err(|e| RosError::io("SIGHUP handler", e))?;
     loop {
+        // In this order, not at random (tokio's default): the rare ticks first, then every
+        // joint state that is waiting before the next tactile message, so that after a stall
+        // (a burst of both) each frame pairs with the newest joint state that had arrived,
+        // instead of with one from before the stall that may have gone stale meanwhile.
         tokio::select! {
+            biased;
             _ = hangup.recv() => {
                 // Load and check off the receive task; the inference thread swaps.
                 let reload = reload.clone();
                 tokio::task::spawn_blocking(move || reload.reload_files());
             }
+            _ = diag_tick.tick() => {
+                let published = status.published.load(Ordering::SeqCst);
+                let mut msg = diag.make(driver.stats(), queue.dropped(), published, read_errors, &shared);
+                health.annotate(&mut msg, &driver, dds::wall_ns());
+                reload.annotate(&mut msg);
+                if let Err(e) = diagnostics.publish(msg) {
+                    tracing::warn!("diagnostics publish failed: {e:?}");
+                }
+            }
+            _ = match_tick.tick() => {
+                status.inference_subscribers.store(node.subscription_count(&inference_topic), Ordering::SeqCst);
+                status.object_subscribers.store(node.subscription_count(&object_topic), Ordering::SeqCst);
+                if shutdown.is_set() {
+                    break;
+                }
+            }
+            r = js.next() => match r {
+                Some(Ok(sample)) => {
+                    let stamp = dds::wall_ns();
+                    let raw = sample.into_value();
+                    let _ = driver.on_joint_state(stamp, &raw.0);
+                }
+                Some(Err(e)) => {
+                    read_errors += 1;
+                    tracing::debug!("joint read error: {e:?}");
+                }
+                None => break,
+            },
             r = ts.next() => match r {
                 Some(Ok(sample)) => {
                     let received = Instant::now();
@@ -948,34 +981,6 @@ pub async fn run(
                 }
                 None => break,
             },
-            r = js.next() => match r {
-                Some(Ok(sample)) => {
-                    let stamp = dds::wall_ns();
-                    let raw = sample.into_value();
-                    let _ = driver.on_joint_state(stamp, &raw.0);
-                }
-                Some(Err(e)) => {
-                    read_errors += 1;
-                    tracing::debug!("joint read error: {e:?}");
-                }
-                None => break,
-            },
-            _ = diag_tick.tick() => {
-                let published = status.published.load(Ordering::SeqCst);
-                let mut msg = diag.make(driver.stats(), queue.dropped(), published, read_errors, &shared);
-                health.annotate(&mut msg, &driver, dds::wall_ns());
-                reload.annotate(&mut msg);
-                if let Err(e) = diagnostics.publish(msg) {
-                    tracing::warn!("diagnostics publish failed: {e:?}");
-                }
-            }
-            _ = match_tick.tick() => {
-                status.inference_subscribers.store(node.subscription_count(&inference_topic), Ordering::SeqCst);
-                status.object_subscribers.store(node.subscription_count(&object_topic), Ordering::SeqCst);
-                if shutdown.is_set() {
-                    break;
-                }
-            }
         }
     }
     drop(ts);
