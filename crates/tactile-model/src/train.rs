@@ -691,7 +691,10 @@ pub fn train(
                     beta2: opts.beta2,
                     eps: opts.eps,
                 },
-                candle_core::utils::get_num_threads(),
+                // One thread: splitting these products (batch 100, at most 1 360 wide) over
+                // two cores was slower here, 7 038-7 758 against 9 223-9 326 samples/s
+                // (`tactile bench train --threads 2` and `1`, alternating).
+                1,
             )?;
             Engine::Fast(Box::new(FastEngine {
                 trainer,
