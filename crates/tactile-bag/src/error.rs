@@ -104,6 +104,15 @@ pub enum BagError {
 /// Result alias of this crate.
 pub type Result<T> = std::result::Result<T, BagError>;
 
+/// The message of a caught panic (`catch_unwind`, `JoinHandle::join`), or `fallback`.
+pub(crate) fn panic_text(panic: &(dyn std::any::Any + Send), fallback: &str) -> String {
+    panic
+        .downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| panic.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| fallback.into())
+}
+
 impl BagError {
     pub(crate) fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
         let path = path.into();

@@ -62,11 +62,7 @@ fn mcap_err(path: &Path, source: mcap::McapError) -> BagError {
 /// on past the chunk and fails on the records it finds there.
 fn guarded<T>(path: &Path, step: impl FnOnce() -> T) -> Result<T> {
     std::panic::catch_unwind(std::panic::AssertUnwindSafe(step)).map_err(|panic| {
-        let what = panic
-            .downcast_ref::<&str>()
-            .map(|s| s.to_string())
-            .or_else(|| panic.downcast_ref::<String>().cloned())
-            .unwrap_or_else(|| "a panic".into());
+        let what = crate::error::panic_text(panic.as_ref(), "a panic");
         BagError::corrupt(
             path,
             format!("malformed MCAP: the mcap reader failed ({what})"),

@@ -111,14 +111,9 @@ impl Iterator for ReadAhead {
                     self.rx = None;
                     let joined = self.thread.take().map(JoinHandle::join);
                     if let Some(Err(panic)) = joined {
-                        let reason = panic
-                            .downcast_ref::<&str>()
-                            .map(|s| s.to_string())
-                            .or_else(|| panic.downcast_ref::<String>().cloned())
-                            .unwrap_or_else(|| "it panicked".into());
                         return Some(Err(BagError::ReadThread {
                             path: self.path.clone(),
-                            reason,
+                            reason: crate::error::panic_text(panic.as_ref(), "it panicked"),
                         }));
                     }
                     return None;

@@ -1132,11 +1132,12 @@ fn conv_layer(conv: &FastConv, src: &[f32], dst: &mut [f32], kernel: Kernel) {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
-    fn values(n: usize, seed: u32) -> Vec<f32> {
-        // A small LCG: deterministic values in [-1, 1).
+    /// Deterministic values in [-1, 1) from a small LCG (the training step's tests use them
+    /// too).
+    pub(crate) fn values(n: usize, seed: u32) -> Vec<f32> {
         let mut s = seed.wrapping_mul(2654435761).wrapping_add(1);
         (0..n)
             .map(|_| {

@@ -604,22 +604,18 @@ impl FastTrainer {
         let hidden = &self.hidden[..batch * fc1];
         // Output layer: dWo = dZᵀ · H, dbo = Σ dZ, dH = dZ · Wo masked by ReLU.
         {
-            let [w, b] = self
-                .params
-                .get_disjoint_mut([self.out_w, self.out_b])
-                .expect("distinct parameters");
-            if w.trainable {
-                matmul(
-                    &mut w.grad,
-                    (k, fc1, batch),
-                    (dl, 1, k),
-                    (hidden, fc1, 1),
-                    par,
-                );
-                column_sums(dl, k, &mut b.grad);
-            }
+            let (w, b) = (self.out_w, self.out_b);
+            weight_grads(
+                &mut self.params,
+                (w, b),
+                Rows::Out,
+                (dl, k),
+                (hidden, fc1),
+                par,
+            );
             let dh = &mut self.dhidden[..batch * fc1];
-            matmul(dh, (batch, fc1, k), (dl, k, 1), (&w.value, fc1, 1), par);
+            let wo = &self.params[w].value;
+            matmul(dh, (batch, fc1, k), (dl, k, 1), (wo, fc1, 1), par);
             for (d, &h) in dh.iter_mut().zip(hidden) {
                 if h <= 0.0 {
                     *d = 0.0;
@@ -628,22 +624,15 @@ impl FastTrainer {
         }
         let dh = &self.dhidden[..batch * fc1];
         let feats = &self.features[..batch * fin];
-        {
-            let [w, b] = self
-                .params
-                .get_disjoint_mut([self.fc1_w, self.fc1_b])
-                .expect("distinct parameters");
-            if w.trainable {
-                matmul(
-                    &mut w.grad,
-                    (fc1, fin, batch),
-                    (dh, 1, fc1),
-                    (feats, fin, 1),
-                    par,
-                );
-                column_sums(dh, fc1, &mut b.grad);
-            }
-        }
+        let (w, b) = (self.fc1_w, self.fc1_b);
+        weight_grads(
+            &mut self.params,
+            (w, b),
+            Rows::Out,
+            (dh, fc1),
+            (feats, fin),
+            par,
+        );
         if !self.train_convs {
             return;
         }
@@ -687,20 +676,16 @@ impl FastTrainer {
             for (r, region) in conv.regions.iter().enumerate() {
                 let dy = &self.dacts[l][r * rows * out..(r + 1) * rows * out];
                 let cols = &self.cols[l][batch * region.col_offset..][..rows * region.k];
-                let [w, b] = self
-                    .params
-                    .get_disjoint_mut([region.weight, region.bias])
-                    .expect("distinct parameters");
-                if w.trainable {
-                    matmul(
-                        &mut w.grad,
-                        (region.k, out, rows),
-                        (cols, 1, region.k),
-                        (dy, out, 1),
-                        par,
-                    );
-                    column_sums(dy, out, &mut b.grad);
-                }
+                let (w, b) = (region.weight, region.bias);
+                weight_grads(
+                    &mut self.params,
+                    (w, b),
+                    Rows::In,
+                    (dy, out),
+                    (cols, region.k),
+                    par,
+                );
+                let w = &self.params[w];
                 if l > 0 {
                     let dc = &mut self.dcols[batch * region.col_offset..][..rows * region.k];
                     matmul(
@@ -762,6 +747,49 @@ impl FastTrainer {
             }
         }
     }
+}
+
+/// How a weight matrix is stored: rows by output (`(out, in)`, the linear layers) or by input
+/// (`(in, out)`, the packed convolution weights).
+#[derive(Clone, Copy)]
+enum Rows {
+    Out,
+    In,
+}
+
+/// The gradients of a trainable affine map `y = W x + b` from a batch of output gradients
+/// `dy` (`(batch, out)`) and inputs `x` (`(batch, in)`), each given with its width: `dW = dyᵀ x`
+/// (or `xᵀ dy` for [`Rows::In`]) and `db = Σ dy`. Nothing for a constant one.
+fn weight_grads(
+    params: &mut [Param],
+    (w, b): (usize, usize),
+    rows: Rows,
+    (dy, out): (&[f32], usize),
+    (x, inputs): (&[f32], usize),
+    par: Parallelism,
+) {
+    if !params[w].trainable {
+        return;
+    }
+    let batch = dy.len() / out.max(1);
+    let grad = &mut params[w].grad;
+    match rows {
+        Rows::Out => matmul(
+            grad,
+            (out, inputs, batch),
+            (dy, 1, out),
+            (x, inputs, 1),
+            par,
+        ),
+        Rows::In => matmul(
+            grad,
+            (inputs, out, batch),
+            (x, 1, inputs),
+            (dy, out, 1),
+            par,
+        ),
+    }
+    column_sums(dy, out, &mut params[b].grad);
 }
 
 /// `y += bias` per row (`bias.len()` columns), then ReLU when `relu`.
@@ -843,6 +871,7 @@ fn matmul(
 mod tests {
     use super::*;
     use crate::arch::{Arch, NetConfig};
+    use crate::fast::tests::values;
     use crate::net::{const_builder, init_varmap, MsCnn};
     use crate::train::loss;
     use crate::Task;
@@ -856,17 +885,6 @@ mod tests {
         beta2: 0.999,
         eps: 1e-8,
     };
-
-    /// Deterministic values in [-1, 1) from a small LCG.
-    fn values(n: usize, seed: u32) -> Vec<f32> {
-        let mut s = seed.wrapping_mul(2654435761).wrapping_add(1);
-        (0..n)
-            .map(|_| {
-                s = s.wrapping_mul(1664525).wrapping_add(1013904223);
-                (s >> 8) as f32 / (1u32 << 23) as f32 - 1.0
-            })
-            .collect()
-    }
 
     struct Case {
         plan: Plan,

@@ -442,8 +442,14 @@ struct CandleEngine {
 
 struct FastEngine {
     trainer: FastTrainer,
-    /// The batch's frames and targets, reused.
+    batch: Batch,
+}
+
+/// A batch's frames and targets (class indices or property targets), reused.
+#[derive(Default)]
+struct Batch {
     frames: Vec<f32>,
+    classes: Vec<u32>,
     targets: Vec<f32>,
 }
 
@@ -501,15 +507,10 @@ impl Engine {
                 ))
             }
             Engine::Fast(e) => {
-                e.load(data, idx);
-                let r = match data.task {
-                    Task::Object => e
-                        .trainer
-                        .step(&e.frames, Targets::Classes(&classes(data, idx)))?,
-                    Task::Properties => {
-                        e.trainer.step(&e.frames, Targets::Properties(&e.targets))?
-                    }
-                };
+                e.batch.load(data, idx);
+                let r = e
+                    .trainer
+                    .step(&e.batch.frames, e.batch.targets(data.task))?;
                 Ok((r.loss, r.correct))
             }
         }
@@ -523,15 +524,10 @@ impl Engine {
             Engine::Fast(e) => {
                 let (mut loss_sum, mut ok) = (0.0, 0.0);
                 for chunk in idx.chunks(batch_size.clamp(1, e.trainer.max_batch())) {
-                    e.load(data, chunk);
-                    let r = match data.task {
-                        Task::Object => e
-                            .trainer
-                            .evaluate(&e.frames, Targets::Classes(&classes(data, chunk)))?,
-                        Task::Properties => e
-                            .trainer
-                            .evaluate(&e.frames, Targets::Properties(&e.targets))?,
-                    };
+                    e.batch.load(data, chunk);
+                    let r = e
+                        .trainer
+                        .evaluate(&e.batch.frames, e.batch.targets(data.task))?;
                     loss_sum += r.loss * chunk.len() as f64;
                     ok += r.correct;
                 }
@@ -558,22 +554,28 @@ impl Engine {
     }
 }
 
-impl FastEngine {
-    /// The frames of `idx` (and for the property task their targets) into the kept buffers.
+impl Batch {
+    /// The frames of `idx` and their targets into the kept buffers.
     fn load(&mut self, data: &Dataset, idx: &[usize]) {
         self.frames.clear();
+        self.classes.clear();
         self.targets.clear();
         for &i in idx {
             self.frames.extend_from_slice(data.frame(i));
-            if data.task == Task::Properties {
-                self.targets.extend_from_slice(&data.property_targets(i));
+            match data.task {
+                Task::Object => self.classes.push(data.classes[i]),
+                Task::Properties => self.targets.extend_from_slice(&data.property_targets(i)),
             }
         }
     }
-}
 
-fn classes(data: &Dataset, idx: &[usize]) -> Vec<u32> {
-    idx.iter().map(|&i| data.classes[i]).collect()
+    /// The targets [`Batch::load`] filled.
+    fn targets(&self, task: Task) -> Targets<'_> {
+        match task {
+            Task::Object => Targets::Classes(&self.classes),
+            Task::Properties => Targets::Properties(&self.targets),
+        }
+    }
 }
 
 /// Trains a network of `spec.arch` on `spec.data` (see the module docs). `progress` is
@@ -698,8 +700,7 @@ pub fn train(
             )?;
             Engine::Fast(Box::new(FastEngine {
                 trainer,
-                frames: Vec::new(),
-                targets: Vec::new(),
+                batch: Batch::default(),
             }))
         }
     };
