@@ -28,6 +28,7 @@
 //! smaller than the window, and for larger ones as long as no message arrives more than a
 //! window late. Such files are also read once when opened, to learn their topics and counts.
 
+mod chunks;
 mod error;
 mod mcap_file;
 mod metadata;
@@ -102,4 +103,30 @@ pub struct Message {
     pub publish_time_ns: u64,
     /// Serialized message: raw CDR including the 4-byte encapsulation header.
     pub data: Vec<u8>,
+}
+
+/// One message borrowed from the buffer it was read into: what [`ReadAhead::next_message`]
+/// hands out, so that reading a bag copies no message data.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MessageRef<'a> {
+    /// Index into [`Bag::topics`].
+    pub topic: usize,
+    /// Receive time in nanoseconds since the epoch (the bag's time axis).
+    pub log_time_ns: u64,
+    /// Send time where the storage keeps it (MCAP), else equal to `log_time_ns` (sqlite3).
+    pub publish_time_ns: u64,
+    /// Serialized message: raw CDR including the 4-byte encapsulation header.
+    pub data: &'a [u8],
+}
+
+impl MessageRef<'_> {
+    /// The message with its own copy of the data.
+    pub fn to_message(&self) -> Message {
+        Message {
+            topic: self.topic,
+            log_time_ns: self.log_time_ns,
+            publish_time_ns: self.publish_time_ns,
+            data: self.data.to_vec(),
+        }
+    }
 }

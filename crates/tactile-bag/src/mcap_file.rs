@@ -43,11 +43,18 @@ pub(crate) struct McapScan {
     summary: Option<mcap::Summary>,
 }
 
-fn limit_usize(opts: &ReadOptions) -> usize {
+impl McapScan {
+    /// The summary, when the file can be read through its chunk indexes.
+    pub(crate) fn summary(&self) -> Option<&mcap::Summary> {
+        self.summary.as_ref()
+    }
+}
+
+pub(crate) fn limit_usize(opts: &ReadOptions) -> usize {
     usize::try_from(opts.max_record_len).unwrap_or(usize::MAX)
 }
 
-fn mcap_err(path: &Path, source: mcap::McapError) -> BagError {
+pub(crate) fn mcap_err(path: &Path, source: mcap::McapError) -> BagError {
     BagError::Mcap {
         file: path.to_path_buf(),
         source,
@@ -70,7 +77,7 @@ fn guarded<T>(path: &Path, step: impl FnOnce() -> T) -> Result<T> {
     })
 }
 
-fn open_file(path: &Path) -> Result<File> {
+pub(crate) fn open_file(path: &Path) -> Result<File> {
     File::open(path).map_err(|e| BagError::io(path, e))
 }
 
@@ -276,26 +283,16 @@ impl IndexedStream {
     }
 
     fn load_chunk(&mut self, offset: u64, length: usize) -> Result<()> {
-        let end = offset.checked_add(length as u64);
-        if end.is_none_or(|end| end > self.file_size) {
-            return Err(BagError::corrupt(
-                &self.path,
-                format!(
-                    "chunk at offset {offset} of {length} bytes runs past the end of the file ({} bytes)",
-                    self.file_size
-                ),
-            ));
-        }
-        self.file
-            .seek(SeekFrom::Start(offset))
-            .map_err(|e| BagError::io(&self.path, e))?;
-        self.buf.clear();
-        self.buf.resize(length, 0);
-        self.file
-            .read_exact(&mut self.buf)
-            .map_err(|e| BagError::io(&self.path, e))?;
+        let data = read_at(
+            &self.path,
+            &mut self.file,
+            self.file_size,
+            offset,
+            length,
+            &mut self.buf,
+        )?;
         self.reader
-            .insert_chunk_record_data(offset, &self.buf)
+            .insert_chunk_record_data(offset, data)
             .map_err(|e| mcap_err(&self.path, e))
     }
 
@@ -338,6 +335,35 @@ impl IndexedStream {
             self.load_chunk(request.0, request.1)?;
         }
     }
+}
+
+/// Reads `length` bytes at `offset` of a file of `file_size` bytes into `buf` (grown, never
+/// shrunk, so that a buffer kept from chunk to chunk is not zeroed again) and returns them.
+pub(crate) fn read_at<'b>(
+    path: &Path,
+    file: &mut File,
+    file_size: u64,
+    offset: u64,
+    length: usize,
+    buf: &'b mut Vec<u8>,
+) -> Result<&'b [u8]> {
+    let end = offset.checked_add(length as u64);
+    if end.is_none_or(|end| end > file_size) {
+        return Err(BagError::corrupt(
+            path,
+            format!(
+                "chunk at offset {offset} of {length} bytes runs past the end of the file ({file_size} bytes)"
+            ),
+        ));
+    }
+    file.seek(SeekFrom::Start(offset))
+        .map_err(|e| BagError::io(path, e))?;
+    if buf.len() < length {
+        buf.resize(length, 0);
+    }
+    let data = &mut buf[..length];
+    file.read_exact(data).map_err(|e| BagError::io(path, e))?;
+    Ok(data)
 }
 
 /// The records the linear reader hands on.

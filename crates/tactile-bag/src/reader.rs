@@ -547,6 +547,31 @@ impl Bag {
         &self.custom_data
     }
 
+    /// The file of a bag that [`crate::chunks::ChunkSource`] can read chunk by chunk: the
+    /// bag's only file, an uncompressed `.mcap` with rosbag2 compression off. Whether its
+    /// summary suits is for `ChunkSource` to say.
+    pub(crate) fn single_mcap(&self) -> Option<(&Path, &McapScan, &HashMap<u16, usize>)> {
+        if self.compression != Compression::None {
+            return None;
+        }
+        let [file] = self.files.as_slice() else {
+            return None;
+        };
+        match &file.kind {
+            FileKind::Mcap {
+                scan,
+                compressed: false,
+                channel_topics,
+            } => Some((&file.path, scan, channel_topics)),
+            _ => None,
+        }
+    }
+
+    /// The limits the bag was opened with.
+    pub(crate) fn read_options(&self) -> &ReadOptions {
+        &self.opts
+    }
+
     /// All messages in log-time order (ties: file order, then order within the file).
     pub fn messages(&self) -> Result<Messages<'_>> {
         Ok(Messages::new(self, None))
@@ -593,6 +618,8 @@ pub struct Messages<'a> {
     heads: Vec<Option<Message>>,
     /// (log time, file index, slot).
     heap: BinaryHeap<Reverse<(u64, usize, usize)>>,
+    /// The error met while pulling the next head, returned after the message before it.
+    pending: Option<BagError>,
     failed: bool,
 }
 
@@ -608,6 +635,7 @@ impl<'a> Messages<'a> {
             streams: Vec::new(),
             heads: Vec::new(),
             heap: BinaryHeap::new(),
+            pending: None,
             failed: false,
         }
     }
@@ -666,6 +694,9 @@ impl<'a> Messages<'a> {
     }
 
     fn step(&mut self) -> Result<Option<Message>> {
+        if let Some(e) = self.pending.take() {
+            return Err(e);
+        }
         // Open every file that may hold a message at or before the current head.
         while let Some(&file) = self.order.get(self.next_file) {
             let due = match self.heap.peek() {
@@ -695,7 +726,11 @@ impl<'a> Messages<'a> {
         let Some(mut msg) = self.heads[slot].take() else {
             return Ok(None);
         };
-        self.push_head(slot, file)?;
+        // A failure reading the message after this one comes after this one: it is handed
+        // out first, and the error on the next call.
+        if let Err(e) = self.push_head(slot, file) {
+            self.pending = Some(e);
+        }
         if self.bag.compression == Compression::MessageZstd {
             msg.data = decompress_limited(
                 &msg.data,

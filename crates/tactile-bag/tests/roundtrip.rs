@@ -655,3 +655,141 @@ fn read_ahead_yields_what_messages_yields() {
     }
     assert!(compared, "no damage position ended the stream in an error");
 }
+
+/// Writes a two-topic bag whose messages are logged at `times` (in write order).
+fn write_bag_at(dir: &Path, opts: WriteOptions, times: &[u64]) {
+    let mut w = BagWriter::create(dir, opts).unwrap();
+    let a = w
+        .add_topic(TopicSpec::new(
+            "/xServTopic",
+            "xela_server_ros2/msg/SensStream",
+            stream_def(),
+            default_qos_profile_yaml(false),
+        ))
+        .unwrap();
+    let b = w
+        .add_topic(TopicSpec::new(
+            "/chatter",
+            "std_msgs/msg/String",
+            STRING_DEF,
+            default_qos_profile_yaml(true),
+        ))
+        .unwrap();
+    for (i, &t) in times.iter().enumerate() {
+        let topic = if i % 3 == 0 { b } else { a };
+        w.write(topic, t, &cdr_string(&format!("message {i} at {t}")))
+            .unwrap();
+    }
+    w.finish().unwrap();
+}
+
+/// Chunks whose log times overlap, and equal log times across chunks: read ahead (chunk by
+/// chunk, the merge done by the consumer) gives the plain reader's order, which is log-time
+/// order with ties in file order. Zstd and stored chunks are read chunk by chunk; lz4 ones
+/// take the plain path.
+#[test]
+fn read_ahead_merges_overlapping_chunks_as_the_plain_reader_does() {
+    use std::sync::Arc;
+    let n = 3000u64;
+    // Shuffled (a multiplicative permutation): every chunk spans most of the bag's time.
+    let shuffled: Vec<u64> = (0..n).map(|i| 1_000 + (i * 1_777) % n * 1_000).collect();
+    // Many equal times, each repeated in several chunks.
+    let ties: Vec<u64> = (0..n).map(|i| 1_000 + i % 50 * 1_000).collect();
+    // Blocks of 100 in reverse time order: chunks come latest first, and a block split
+    // between two chunks makes them overlap.
+    let blocks: Vec<u64> = (0..n)
+        .map(|i| 1_000 + (n - 1 - i) / 100 * 1_000 + i % 100)
+        .collect();
+    let tmp = tempfile::tempdir().unwrap();
+    for (name, times) in [
+        ("shuffled", &shuffled),
+        ("ties", &ties),
+        ("blocks", &blocks),
+    ] {
+        for compression in [Compression::None, Compression::Zstd, Compression::Lz4] {
+            let dir = tmp.path().join(format!("{name}-{compression:?}"));
+            let opts = WriteOptions {
+                chunk_size: 8 << 10,
+                compression,
+                ..WriteOptions::default()
+            };
+            write_bag_at(&dir, opts, times);
+            let bag = Arc::new(Bag::open(&dir).unwrap());
+            let plain = items_plain(&bag, None);
+            assert_eq!(plain.len(), n as usize, "{name} {compression:?}");
+            assert_eq!(
+                items_read_ahead(&bag, None),
+                plain,
+                "{name} {compression:?}"
+            );
+            assert_eq!(
+                items_read_ahead(&bag, Some(&[0])),
+                items_plain(&bag, Some(&[0])),
+                "{name} {compression:?} filtered"
+            );
+            let read: Vec<u64> = bag
+                .read_ahead(None)
+                .unwrap()
+                .map(|m| m.unwrap().log_time_ns)
+                .collect();
+            assert!(
+                read.windows(2).all(|w| w[0] <= w[1]),
+                "{name} {compression:?}"
+            );
+        }
+    }
+}
+
+/// Damage anywhere in a file that still opens: read ahead gives the plain reader's messages
+/// and then its error, wherever the damage lands (chunk data, record lengths, message
+/// headers, channel ids, chunk indexes), for stored and for zstd chunks.
+#[test]
+fn read_ahead_fails_where_the_plain_reader_fails() {
+    use std::sync::Arc;
+    let tmp = tempfile::tempdir().unwrap();
+    for compression in [Compression::None, Compression::Zstd] {
+        let dir = tmp.path().join(format!("damaged-{compression:?}"));
+        write_bag(
+            &dir,
+            WriteOptions {
+                chunk_size: 16 << 10,
+                compression,
+                ..WriteOptions::default()
+            },
+            1500,
+        );
+        let file = dir.join(format!("damaged-{compression:?}_0.mcap"));
+        let full = std::fs::read(&file).unwrap();
+        let (mut compared, mut failed) = (0, 0);
+        for pos in (0..full.len() - 8).step_by(409) {
+            for value in [u64::MAX, 3] {
+                let mut bad = full.clone();
+                bad[pos..pos + 8].copy_from_slice(&value.to_le_bytes());
+                std::fs::write(&file, &bad).unwrap();
+                let Ok(b) = Bag::open(&dir) else { continue };
+                let b = Arc::new(b);
+                // Messages compared as they are, errors by their text (cheaper than `Debug`).
+                let text = |m: tactile_bag::Result<Message>| m.map_err(|e| e.to_string());
+                let plain: Vec<_> = b.messages().unwrap().map(text).collect();
+                failed += usize::from(plain.last().is_some_and(Result::is_err));
+                let ahead: Vec<_> = b.read_ahead(None).unwrap().map(text).collect();
+                let first_difference = ahead.iter().zip(&plain).position(|(a, p)| a != p);
+                assert!(
+                    ahead == plain,
+                    "{compression:?}, {value} at {pos}: {} against {} items, first differing \
+                     item {first_difference:?}, last {:?} against {:?}",
+                    ahead.len(),
+                    plain.len(),
+                    ahead.last().map(|m| m.as_ref().map(|m| m.log_time_ns)),
+                    plain.last().map(|m| m.as_ref().map(|m| m.log_time_ns)),
+                );
+                compared += 1;
+            }
+        }
+        std::fs::write(&file, &full).unwrap();
+        assert!(
+            compared > 100 && failed > 20,
+            "{compression:?}: {compared} compared, {failed} failed"
+        );
+    }
+}

@@ -291,7 +291,12 @@ fn let_caught_upstream_panics_unwind() {
     });
 }
 
-/// Opens a bag and reads every message; errors are fine, panics are not.
+/// Most messages read from one input.
+const MAX_MESSAGES: usize = 100_000;
+
+/// Opens a bag and reads every message; errors are fine, panics are not. The messages are
+/// read twice, by the plain iterator and read ahead on threads (chunk by chunk for one MCAP
+/// file), and the two must agree: the same messages, then the same error or none.
 fn read_bag(path: &Path) {
     let_caught_upstream_panics_unwind();
     let Ok(bag) = Bag::open_with(path, &bag_options()) else {
@@ -301,11 +306,25 @@ fn read_bag(path: &Path) {
     let Ok(messages) = bag.messages() else {
         return;
     };
-    for m in messages.take(100_000) {
-        match m {
-            Ok(m) => assert!(m.topic < topics, "message topic {} of {topics}", m.topic),
-            Err(_) => break,
-        }
+    let text = |m: tactile_bag::Result<tactile_bag::Message>| m.map_err(|e| e.to_string());
+    let plain: Vec<_> = messages.take(MAX_MESSAGES).map(text).collect();
+    for m in plain.iter().flatten() {
+        assert!(m.topic < topics, "message topic {} of {topics}", m.topic);
+    }
+    let bag = std::sync::Arc::new(bag);
+    let Ok(ahead) = bag.read_ahead(None) else {
+        panic!("read_ahead refused a bag that messages() read");
+    };
+    let ahead: Vec<_> = ahead.take(MAX_MESSAGES).map(text).collect();
+    if ahead != plain {
+        let first = ahead.iter().zip(&plain).position(|(a, p)| a != p);
+        panic!(
+            "read ahead and the plain reader differ: {} against {} items, first at {first:?}: {:?} against {:?}",
+            ahead.len(),
+            plain.len(),
+            first.and_then(|i| ahead.get(i)).map(|m| m.as_ref().map(|m| m.log_time_ns)),
+            first.and_then(|i| plain.get(i)).map(|m| m.as_ref().map(|m| m.log_time_ns)),
+        );
     }
 }
 

@@ -179,7 +179,8 @@ pub fn replay_on(
     'outer: loop {
         let mut last_rel = 0u64;
         let mut next_clock = Instant::now();
-        for msg in bag.read_ahead(Some(&selected))? {
+        let mut messages = bag.read_ahead(Some(&selected))?;
+        while let Some(msg) = messages.next_message() {
             let msg = msg?;
             let rel = msg.log_time_ns.saturating_sub(first);
             if rel < offset {
@@ -213,7 +214,7 @@ pub fn replay_on(
             let Some(Some(w)) = writers.get_mut(msg.topic) else {
                 continue;
             };
-            w.write(RawCdr(msg.data))?;
+            w.write(RawCdr(msg.data.to_vec()))?;
             report.messages += 1;
             *report.per_topic.entry(w.ros_topic.clone()).or_default() += 1;
             last_rel = rel;

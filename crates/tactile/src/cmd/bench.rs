@@ -720,12 +720,13 @@ fn decode_count(
     let mut driver = Driver::new(layout.clone(), preset, DriverConfig::default())?;
     let mut frame = HandFrame::zeros(layout);
     let t = Instant::now();
-    for msg in b.read_ahead(Some(&wanted))? {
+    let mut messages = b.read_ahead(Some(&wanted))?;
+    while let Some(msg) = messages.next_message() {
         let msg = msg?;
         if msg.topic == tactile {
-            let _ = driver.on_tactile_into(msg.log_time_ns, &msg.data, &mut frame);
+            let _ = driver.on_tactile_into(msg.log_time_ns, msg.data, &mut frame);
         } else {
-            let _ = driver.on_joint_state(msg.log_time_ns, &msg.data);
+            let _ = driver.on_joint_state(msg.log_time_ns, msg.data);
         }
     }
     Ok((driver.stats().frames, t.elapsed().as_secs_f64()))

@@ -107,7 +107,8 @@ pub fn run(args: Args) -> Result<ExitCode> {
     let mut frame = HandFrame::zeros(&layout);
     let mut line = Vec::with_capacity(16 * 1024);
     let mut read_error = None;
-    for msg in bag.read_ahead(Some(&wanted))? {
+    let mut messages = bag.read_ahead(Some(&wanted))?;
+    while let Some(msg) = messages.next_message() {
         let msg = match msg {
             Ok(m) => m,
             Err(e) => {
@@ -116,7 +117,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
             }
         };
         if msg.topic == tactile {
-            match driver.on_tactile_into(msg.log_time_ns, &msg.data, &mut frame) {
+            match driver.on_tactile_into(msg.log_time_ns, msg.data, &mut frame) {
                 Ok(()) if !args.count_only => {
                     write_frame_json(&mut line, &frame);
                     if let Err(e) = out.write_all(&line) {
@@ -126,7 +127,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
                 Ok(()) => {}
                 Err(e) => tracing::debug!(stamp_ns = msg.log_time_ns, "{e}"),
             }
-        } else if let Err(e) = driver.on_joint_state(msg.log_time_ns, &msg.data) {
+        } else if let Err(e) = driver.on_joint_state(msg.log_time_ns, msg.data) {
             tracing::debug!(stamp_ns = msg.log_time_ns, "{e}");
         }
     }

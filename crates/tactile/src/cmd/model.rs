@@ -324,13 +324,14 @@ pub fn infer(args: InferArgs) -> Result<ExitCode> {
         .map(|m| m.model.labels().to_vec())
         .unwrap_or_default();
     let mut frames = 0u64;
-    for m in bag.read_ahead(Some(&wanted))? {
+    let mut messages = bag.read_ahead(Some(&wanted))?;
+    while let Some(m) = messages.next_message() {
         let m = m?;
         if m.topic != tactile {
-            let _ = driver.on_joint_state(m.log_time_ns, &m.data);
+            let _ = driver.on_joint_state(m.log_time_ns, m.data);
             continue;
         }
-        let Ok(frame) = driver.on_tactile(m.log_time_ns, &m.data) else {
+        let Ok(frame) = driver.on_tactile(m.log_time_ns, m.data) else {
             continue;
         };
         let (obj, props) = models.predict(&frame.data).map_err(anyhow::Error::msg)?;
