@@ -258,6 +258,7 @@ impl<'a> CdrReader<'a> {
     /// Reads a string of at most `bound` bytes without copying it: the same checks as
     /// [`Self::read_string_bounded`] (limits, bound, NUL terminator, UTF-8), borrowing the
     /// text from the input.
+    #[inline]
     pub fn read_str_bounded(&mut self, bound: u32) -> Result<&'a str> {
         let len = self.read::<u32>()?;
         if len == 0 {
