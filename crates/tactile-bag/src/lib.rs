@@ -6,8 +6,10 @@
 //! zstd compression per message (`compression_mode: message`) and per file for MCAP
 //! (`compression_mode: file`, `*.mcap.zstd`). Messages come out in log-time order over all
 //! files of the bag, streamed with bounded memory. [`ReadAhead`] does the reading and
-//! decompression on a thread of its own, so a consumer that decodes what it gets overlaps
-//! with it.
+//! decompression on threads of their own, so a consumer that decodes what it gets overlaps
+//! with it; for a bag of one chunked MCAP file it reads chunk by chunk on two threads and
+//! lends each message from its decompressed chunk ([`ReadAhead::next_message`]), with the
+//! plain iterator's order and errors.
 //!
 //! Writing ([`BagWriter`]): one MCAP file in rosbag2's layout (profile `ros2`, `ros2msg`
 //! schemas, `cdr` channels with `offered_qos_profiles`, summary and indexes) plus a version-9

@@ -787,6 +787,7 @@ fn read_ahead_fails_where_the_plain_reader_fails() {
             }
         }
         std::fs::write(&file, &full).unwrap();
+        eprintln!("{compression:?}: {compared} damaged files compared, {failed} of them failing");
         assert!(
             compared > 100 && failed > 20,
             "{compression:?}: {compared} compared, {failed} failed"
