@@ -29,6 +29,13 @@ use crate::reader::ReadOptions;
 /// Length of a record's opcode and length fields.
 const RECORD_HEAD: usize = 1 + 8;
 
+/// Largest chunk (compressed or not) read this way. About eight chunk buffers are in flight
+/// (per reading thread two in the channel and one being filled, and the consumer's), so
+/// this bounds them to about 128 MiB; a file whose chunks declare more goes to the plain
+/// reader, which holds fewer. (Where chunks overlap in time, the consumer holds every chunk
+/// of the overlap, as the plain reader does.) The mcap writers' default chunk is 768 KiB.
+const MAX_CHUNK_LEN: u64 = 16 << 20;
+
 /// mcap's `check_len`: a length as `usize`, if it is within `limit`.
 fn check_len(len: u64, limit: usize) -> Option<usize> {
     usize::try_from(len).ok().filter(|&l| l <= limit)
@@ -51,13 +58,15 @@ pub(crate) struct ChunkSource {
 }
 
 impl ChunkSource {
-    /// Whether the file's chunks can be read here: each is zstd-compressed or stored as is.
-    /// (An lz4 chunk, or an unknown compression, is left to the plain reader.)
+    /// Whether the file's chunks can be read here: each is zstd-compressed or stored as is,
+    /// and at most [`MAX_CHUNK_LEN`] long either way. (An lz4 chunk, an unknown compression
+    /// or a larger chunk is left to the plain reader.)
     pub(crate) fn suits(summary: &mcap::Summary) -> bool {
-        summary
-            .chunk_indexes
-            .iter()
-            .all(|c| c.compression.is_empty() || c.compression == "zstd")
+        summary.chunk_indexes.iter().all(|c| {
+            (c.compression.is_empty() || c.compression == "zstd")
+                && c.compressed_size <= MAX_CHUNK_LEN
+                && c.uncompressed_size <= MAX_CHUNK_LEN
+        })
     }
 
     /// Opens the file and checks its chunk indexes as `IndexedReader::new_with_options` does.
@@ -265,4 +274,57 @@ fn index_messages(
         items.sort_unstable_by_key(|i| (i.log_time_ns, i.offset));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn chunk(compression: &str, compressed: u64, uncompressed: u64) -> ChunkIndex {
+        ChunkIndex {
+            message_start_time: 0,
+            message_end_time: 0,
+            chunk_start_offset: 0,
+            chunk_length: 0,
+            message_index_offsets: Default::default(),
+            message_index_length: 0,
+            compression: compression.into(),
+            compressed_size: compressed,
+            uncompressed_size: uncompressed,
+        }
+    }
+
+    fn summary(chunks: Vec<ChunkIndex>) -> mcap::Summary {
+        mcap::Summary {
+            chunk_indexes: chunks,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn only_zstd_and_stored_chunks_of_bounded_size_are_read_here() {
+        let ok = chunk("zstd", 1 << 20, 4 << 20);
+        assert!(ChunkSource::suits(&summary(vec![])));
+        assert!(ChunkSource::suits(&summary(vec![
+            ok.clone(),
+            chunk("", 5, 5)
+        ])));
+        assert!(ChunkSource::suits(&summary(vec![chunk(
+            "zstd",
+            MAX_CHUNK_LEN,
+            MAX_CHUNK_LEN
+        )])));
+        for bad in [
+            chunk("lz4", 10, 10),
+            chunk("brotli", 10, 10),
+            chunk("zstd", 10, MAX_CHUNK_LEN + 1),
+            chunk("", MAX_CHUNK_LEN + 1, MAX_CHUNK_LEN + 1),
+            chunk("zstd", u64::MAX, 10),
+        ] {
+            assert!(
+                !ChunkSource::suits(&summary(vec![ok.clone(), bad.clone()])),
+                "{bad:?}"
+            );
+        }
+    }
 }
