@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use tactile_bag::{
     concat_message_definitions, default_qos_profile_yaml, Bag, BagError, BagWriter, Compression,
-    Message, ReadOptions, Storage, TopicSpec, WriteOptions,
+    Message, ReadOptions, Storage, TopicId, TopicSpec, WriteOptions,
 };
 
 fn fixtures() -> PathBuf {
@@ -38,9 +38,9 @@ fn cdr_string(s: &str) -> Vec<u8> {
     v
 }
 
-/// Writes a two-topic bag; returns the messages written, (topic index, time, data), in
-/// write order. Times are distinct and deliberately not monotonic.
-fn write_bag(dir: &Path, opts: WriteOptions, n: u64) -> Vec<(usize, u64, Vec<u8>)> {
+/// A writer of a new bag with the two topics of these tests: `/xServTopic` (`SensStream`,
+/// sensor-data QoS) and `/chatter` (`String`, reliable).
+fn two_topic_writer(dir: &Path, opts: WriteOptions) -> (BagWriter, TopicId, TopicId) {
     let mut w = BagWriter::create(dir, opts).unwrap();
     let a = w
         .add_topic(TopicSpec::new(
@@ -58,6 +58,13 @@ fn write_bag(dir: &Path, opts: WriteOptions, n: u64) -> Vec<(usize, u64, Vec<u8>
             default_qos_profile_yaml(true),
         ))
         .unwrap();
+    (w, a, b)
+}
+
+/// Writes a two-topic bag; returns the messages written, (topic index, time, data), in
+/// write order. Times are distinct and deliberately not monotonic.
+fn write_bag(dir: &Path, opts: WriteOptions, n: u64) -> Vec<(usize, u64, Vec<u8>)> {
+    let (mut w, a, b) = two_topic_writer(dir, opts);
     let mut written = Vec::new();
     for i in 0..n {
         // Local disorder: every block of 10 is written backwards.
@@ -658,23 +665,7 @@ fn read_ahead_yields_what_messages_yields() {
 
 /// Writes a two-topic bag whose messages are logged at `times` (in write order).
 fn write_bag_at(dir: &Path, opts: WriteOptions, times: &[u64]) {
-    let mut w = BagWriter::create(dir, opts).unwrap();
-    let a = w
-        .add_topic(TopicSpec::new(
-            "/xServTopic",
-            "xela_server_ros2/msg/SensStream",
-            stream_def(),
-            default_qos_profile_yaml(false),
-        ))
-        .unwrap();
-    let b = w
-        .add_topic(TopicSpec::new(
-            "/chatter",
-            "std_msgs/msg/String",
-            STRING_DEF,
-            default_qos_profile_yaml(true),
-        ))
-        .unwrap();
+    let (mut w, a, b) = two_topic_writer(dir, opts);
     for (i, &t) in times.iter().enumerate() {
         let topic = if i % 3 == 0 { b } else { a };
         w.write(topic, t, &cdr_string(&format!("message {i} at {t}")))
