@@ -126,7 +126,7 @@ impl Bag {
         let topics: Option<Arc<[usize]>> = topics.map(Arc::from);
         if let Some(t) = &topics {
             // Checks the indexes before the threads start.
-            self.messages_filtered(t)?;
+            self.topic_mask(t)?;
         }
         let chunked = self.single_mcap().and_then(|(path, scan, _)| {
             scan.summary()
@@ -195,15 +195,13 @@ fn read_chunks(
     let Some(summary) = scan.summary() else {
         return;
     };
-    let keep = topics.map(|t| {
-        let mut keep = vec![false; bag.topics().len()];
-        for &i in t {
-            if let Some(k) = keep.get_mut(i) {
-                *k = true;
-            }
+    let keep = match topics.map(|t| bag.topic_mask(t)).transpose() {
+        Ok(keep) => keep,
+        Err(e) => {
+            let _ = tx.send(Piece::Error(e));
+            return;
         }
-        keep
-    });
+    };
     let mut source =
         match ChunkSource::open(path, summary, channels.clone(), keep, bag.read_options()) {
             Ok(s) => s,

@@ -579,6 +579,11 @@ impl Bag {
 
     /// Messages of the given topics (indexes into [`Bag::topics`]) in log-time order.
     pub fn messages_filtered(&self, topics: &[usize]) -> Result<Messages<'_>> {
+        Ok(Messages::new(self, Some(self.topic_mask(topics)?)))
+    }
+
+    /// Per topic index, whether it is one of `topics`; an unknown index is an error.
+    pub(crate) fn topic_mask(&self, topics: &[usize]) -> Result<Vec<bool>> {
         let mut keep = vec![false; self.topics.len()];
         for &t in topics {
             let slot = keep.get_mut(t).ok_or(BagError::UnknownTopic {
@@ -587,7 +592,7 @@ impl Bag {
             })?;
             *slot = true;
         }
-        Ok(Messages::new(self, Some(keep)))
+        Ok(keep)
     }
 }
 
