@@ -14,6 +14,10 @@
 # transfer, which train FC1 and the output only and are several times faster per epoch.
 # FIG6_ARCHS (default all nine) picks the recognition models to train; Fig. 9(a) needs at
 # least I III IV VI VII (its transfer sources), and Fig. 6's table and plots need all nine.
+# Every training and evaluation asks for the paper's splits (`--protocol paper`: train / test,
+# transfer_train / transfer_test for the transferred models), as the figures of
+# docs/results.md were made; the default of `tactile train` and `eval` is now whole held-out
+# trials (trial_train / trial_test).
 # TRAIN_BACKEND (default fast) is `tactile train --backend`: the figures in docs/results.md
 # were made with `candle` (before the fast training step existed); `fast` gives the same
 # networks up to floating-point rounding, which compounds over a run.
@@ -44,10 +48,10 @@ mkdir -p "$work"
 echo "== Fig. 6: recognition, nine architectures" >&2
 for a in $fig6_archs; do
     if [ ! -f "$work/object-$a.json" ]; then
-        "$t" train --arch "$a" --task object --data "$data/object.safetensors" \
+        "$t" train --protocol paper --arch "$a" --task object --data "$data/object.safetensors" \
             --out "$work/object-$a.safetensors" --lr 1e-3 --standardize joints \
             --epochs 20 --patience 4 --seed 1 --backend "$backend"
-        "$t" eval --model "$work/object-$a.safetensors" --data "$data/object.safetensors" \
+        "$t" eval --protocol paper --model "$work/object-$a.safetensors" --data "$data/object.safetensors" \
             --json > "$work/object-$a.json"
     fi
 done
@@ -63,18 +67,18 @@ fi
 echo "== Fig. 9(a), Fig. 11: properties without and with transfer" >&2
 for a in I III IV VI VII; do
     if [ ! -f "$work/properties-$a-scratch.json" ]; then
-        "$t" train --arch "$a" --task properties --data "$data/properties.safetensors" \
+        "$t" train --protocol paper --arch "$a" --task properties --data "$data/properties.safetensors" \
             --out "$work/properties-$a-scratch.safetensors" --lr 1e-3 --standardize joints \
             --epochs "$fig9_epochs" --patience 4 --seed 1 --backend "$backend"
-        "$t" eval --model "$work/properties-$a-scratch.safetensors" \
+        "$t" eval --protocol paper --model "$work/properties-$a-scratch.safetensors" \
             --data "$data/properties.safetensors" --json > "$work/properties-$a-scratch.json"
     fi
     if [ ! -f "$work/properties-$a-transfer.json" ]; then
-        "$t" train --arch "$a" --task properties --data "$data/properties.safetensors" \
+        "$t" train --protocol paper --arch "$a" --task properties --data "$data/properties.safetensors" \
             --out "$work/properties-$a-transfer.safetensors" --lr 1e-3 \
             --transfer-from "$work/object-$a.safetensors" \
             --epochs "$fig9_transfer_epochs" --patience 4 --seed 1 --backend "$backend"
-        "$t" eval --model "$work/properties-$a-transfer.safetensors" \
+        "$t" eval --protocol paper --model "$work/properties-$a-transfer.safetensors" \
             --data "$data/properties.safetensors" --json > "$work/properties-$a-transfer.json"
     fi
 done

@@ -68,6 +68,9 @@ class TactileInference(IdlStruct, typename="tactile_msgs::msg::dds_::TactileInfe
     object_confidence: float32
     property_labels: sequence[str]
     property_probabilities: sequence[float32]
+    property_names: sequence[str]
+    property_levels: sequence[str]
+    property_confidences: sequence[float32]
     receive_to_publish_ns: uint64
 
 

@@ -508,12 +508,15 @@ mod tests {
             trial: vec![0; n],
             step: (0..n as u32).collect(),
             trials: vec!["t".into()],
+            trial_objects: Vec::new(),
+            trial_hands: Vec::new(),
             splits,
             provenance: Provenance {
                 source: "test".into(),
                 seed: 3,
                 sampling: "test".into(),
                 synthetic: true,
+                calibration: Default::default(),
             },
         }
     }

@@ -270,6 +270,8 @@ mod tests {
             trial: vec![0; n],
             step: vec![0; n],
             trials: vec!["t".into()],
+            trial_objects: Vec::new(),
+            trial_hands: Vec::new(),
             splits: BTreeMap::from([
                 ("train".to_string(), test.iter().map(|t| !t).collect()),
                 ("test".to_string(), test),

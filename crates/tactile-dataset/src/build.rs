@@ -6,15 +6,42 @@
 //!   last [`BuildOptions::object_window`] (250) frames of each trial; trials are split per
 //!   object into train and test, [`BuildOptions::object_test_trials`] (5 of 30) for test;
 //! - **property** trials: the frames where the hand touches the object plus a few static ones,
-//!   [`BuildOptions::property_samples`] (291) per trial. A frame touches when any taxel's z
-//!   value rises above its baseline (the median of the trial's first
-//!   [`BASELINE_FRAMES`] frames) by more than [`BuildOptions::contact_threshold`] of full scale;
+//!   [`BuildOptions::property_samples`] (291) per trial. A frame touches by the driver's rule
+//!   ([`HandFrame::touching`]: a taxel's z above the tare, taken from the trial's first quiet
+//!   window, by more than the calibration's contact threshold, 655 counts by default);
 //!   a touching frame is static when no joint moved by more than [`STATIC_JOINT_EPS`]
 //!   (normalised) over the last [`STATIC_WINDOW`] frames. Up to [`BuildOptions::property_static`] of the
 //!   samples are static frames. Samples are split at random 90/10 into `train`/`test`, and
 //!   half/half into `transfer_train`/`transfer_test`, as the paper did; and, more strictly,
 //!   by whole trials into `trial_train`/`trial_test` (one trial of each label combination
 //!   held out), since samples of one trial share its pose and sensor offsets.
+//!
+//! ## Splits
+//! Each `*_train` / `*_test` pair is disjoint and covers the dataset ([`Split`] names them and
+//! says what each holds):
+//! - `train` / `test`: the paper's (above). Kept for reproducing its tables; for properties
+//!   they split samples, so frames of one trial fall on both sides;
+//! - `trial_train` / `trial_test`, both tasks: whole trials held out. Object task: the same
+//!   masks as `train` / `test`. Properties: one trial of each label combination that has two
+//!   or more;
+//! - `object_train` / `object_test`, properties: whole objects held out. About one sixth of
+//!   the objects (round(n / 6), at least one when there are two or more), chosen one at a time
+//!   in a seeded random order: each time the object that holds out the most property levels
+//!   (heaviness / softness / slipperiness x low / medium / high) not yet held out, among the
+//!   objects whose removal leaves every level with at least one training object. So every
+//!   level keeps a training object, and, where the count allows, has a held-out one;
+//! - `hand_train` / `hand_test`, when the trials come from two or more hands: the trials of
+//!   the last hand (in order of first appearance) held out. Absent for one hand.
+//!
+//! A trial's object is, for the object task, its label; for properties, the manifest's
+//! `object` column, else the bag's `custom_data` `object`, else the trial's bag. Its hand is
+//! the manifest's `hand` column, else `seed-<hand_seed>` from the bag's `custom_data`, else
+//! [`DEFAULT_HAND`]. Both are kept in the dataset ([`Dataset::trial_objects`],
+//! [`Dataset::trial_hands`]).
+//!
+//! [`build_many`] builds one dataset from several corpus folders of one task: their trials in
+//! argument order, each named `<folder name>/<bag>` (the folder's path when two folders share
+//! a name). One folder gives exactly what [`build`] gives.
 //!
 //! Sampling draws from a ChaCha RNG seeded with the seed and the trial's index, so a seed gives
 //! the same dataset whatever the number of threads.
@@ -31,10 +58,11 @@ use tactile_driver::{Driver, DriverConfig, DriverStats, HandFrame};
 use tactile_layout::{Layout, Preset};
 
 use crate::manifest::{Manifest, TrialLabel};
-use crate::{Dataset, DatasetError, Provenance, Result, Task, PROPERTY_LABELS};
+use crate::{Dataset, DatasetError, Provenance, Result, Split, Task, PROPERTY_LABELS};
 
-/// Frames at the start of a property trial whose median is the no-contact baseline.
-pub const BASELINE_FRAMES: usize = 20;
+/// The hand of a trial whose manifest and bag name none.
+pub const DEFAULT_HAND: &str = "default";
+
 /// A touching frame is static when no joint moved by more than [`STATIC_JOINT_EPS`]
 /// (normalised) since the frame [`STATIC_WINDOW`] frames earlier (encoder noise is well
 /// below it, motion well above).
@@ -56,8 +84,6 @@ pub struct BuildOptions {
     pub object_test_trials: Option<usize>,
     pub property_samples: usize,
     pub property_static: usize,
-    /// Fraction of full scale a taxel's z must rise above its baseline to count as touching.
-    pub contact_threshold: f32,
     pub property_test_fraction: f64,
     /// Worker threads decoding bags (results do not depend on it).
     pub threads: usize,
@@ -77,7 +103,6 @@ impl BuildOptions {
             object_test_trials: None,
             property_samples: 291,
             property_static: 20,
-            contact_threshold: 0.01,
             property_test_fraction: 0.1,
             threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
         }
@@ -93,10 +118,9 @@ impl BuildOptions {
                     .map_or("one sixth of the".to_string(), |n| n.to_string())
             ),
             Task::Properties => format!(
-                "{} random frames per trial among those touching the object (a taxel z above its baseline, the median of the first {} frames, by more than {} of full scale), up to {} of them static (no joint moved more than {} over {} frames); random {}/{} train/test split and a half/half transfer split",
+                "{} random frames per trial among those touching the object (a taxel z above the trial's first quiet-window tare by more than {} counts), up to {} of them static (no joint moved more than {} over {} frames); random {}/{} train/test split and a half/half transfer split",
                 self.property_samples,
-                BASELINE_FRAMES,
-                self.contact_threshold,
+                self.driver.calibration.contact_counts,
                 self.property_static,
                 STATIC_JOINT_EPS,
                 STATIC_WINDOW,
@@ -200,7 +224,7 @@ fn sample_trial(
             steps
         }
         Task::Properties => {
-            let (touching, statics) = contact_frames(frames, &opts.layout, opts.contact_threshold);
+            let (touching, statics) = contact_frames(frames, &opts.layout);
             let n_static = opts
                 .property_static
                 .min(statics.len())
@@ -221,37 +245,13 @@ fn sample_trial(
     }
 }
 
-/// Indices of the frames touching the object, and of the touching frames that are static.
-pub fn contact_frames(
-    frames: &[HandFrame],
-    layout: &Layout,
-    threshold: f32,
-) -> (Vec<usize>, Vec<usize>) {
-    let plane = layout.plane_len();
-    let z = 2 * plane;
-    let mut cells: Vec<usize> = layout
-        .patches()
-        .iter()
-        .flat_map(|p| p.taxel_cells.iter().map(|&c| c as usize))
-        .collect();
-    cells.sort_unstable();
-    let k = BASELINE_FRAMES.min(frames.len());
-    let baseline: Vec<f32> = cells
-        .iter()
-        .map(|&c| {
-            let mut v: Vec<f32> = frames[..k].iter().map(|f| f.data[z + c]).collect();
-            v.sort_by(f32::total_cmp);
-            v.get(v.len() / 2).copied().unwrap_or(0.0)
-        })
-        .collect();
+/// Indices of the frames touching the object ([`HandFrame::touching`], the driver's rule), and
+/// of the touching frames that are static.
+pub fn contact_frames(frames: &[HandFrame], layout: &Layout) -> (Vec<usize>, Vec<usize>) {
     let mut touching = Vec::new();
     let mut statics = Vec::new();
     for (i, f) in frames.iter().enumerate() {
-        let touches = cells
-            .iter()
-            .zip(&baseline)
-            .any(|(&c, &b)| f.data[z + c] - b > threshold);
-        if !touches {
+        if !f.touching {
             continue;
         }
         touching.push(i);
@@ -276,8 +276,52 @@ pub fn build(
     opts: &BuildOptions,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<(Dataset, BuildReport)> {
-    let manifest = Manifest::load(folder)?;
-    let task = manifest.task;
+    build_many(&[folder], opts, progress)
+}
+
+/// Builds one dataset from several corpus folders of one task, their trials in the order
+/// given (see the module docs for the trial names). `progress(done, total)` counts trials over
+/// all folders.
+pub fn build_many(
+    folders: &[&Path],
+    opts: &BuildOptions,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<(Dataset, BuildReport)> {
+    let Some(&folder) = folders.first() else {
+        return Err(DatasetError::Corpora("no corpus folder given".into()));
+    };
+    let corpora = folders
+        .iter()
+        .map(|f| Manifest::load(f))
+        .collect::<Result<Vec<_>>>()?;
+    let task = corpora[0].task;
+    if let Some((f, m)) = folders.iter().zip(&corpora).find(|(_, m)| m.task != task) {
+        return Err(DatasetError::Corpora(format!(
+            "{} holds {task} trials but {} holds {} trials: a dataset holds one task",
+            folder.display(),
+            f.display(),
+            m.task
+        )));
+    }
+    let prefixes = trial_prefixes(folders)?;
+    let mut trial_folders: Vec<&Path> = Vec::new();
+    let mut names: Vec<String> = Vec::new();
+    let mut all_trials = Vec::new();
+    for ((&f, m), prefix) in folders.iter().zip(corpora).zip(&prefixes) {
+        for t in m.trials {
+            trial_folders.push(f);
+            names.push(match prefix {
+                Some(p) => format!("{p}/{}", t.bag),
+                None => t.bag.clone(),
+            });
+            all_trials.push(t);
+        }
+    }
+    let manifest = Manifest {
+        folder: folder.to_path_buf(),
+        task,
+        trials: all_trials,
+    };
     let total = manifest.trials.len();
 
     // Decode and sample the trials on `threads` workers; results land by trial index.
@@ -294,7 +338,7 @@ pub fn build(
                     break;
                 }
                 let trial = &manifest.trials[i];
-                let r = decode_trial(folder, &trial.bag, opts).map(|t| {
+                let r = decode_trial(trial_folders[i], &trial.bag, opts).map(|t| {
                     let steps = sample_trial(task, i, &t.frames, opts);
                     let picked = steps
                         .into_iter()
@@ -334,13 +378,20 @@ pub fn build(
         },
         trial: Vec::new(),
         step: Vec::new(),
-        trials: manifest.trials.iter().map(|t| t.bag.clone()).collect(),
+        trials: names.clone(),
+        trial_objects: Vec::with_capacity(total),
+        trial_hands: Vec::with_capacity(total),
         splits: BTreeMap::new(),
         provenance: Provenance {
-            source: folder.display().to_string(),
+            source: folders
+                .iter()
+                .map(|f| f.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", "),
             seed: opts.seed,
             sampling: opts.sampling_rule(task),
             synthetic: false,
+            calibration: opts.driver.calibration.recorded(),
         },
     };
     let want = match task {
@@ -354,7 +405,7 @@ pub fn build(
             Some(r) => r?,
             None => {
                 return Err(DatasetError::Trial {
-                    bag: folder.join(&trial.bag),
+                    bag: trial_folders[i].join(&trial.bag),
                     reason: "decoding worker failed".into(),
                 })
             }
@@ -367,7 +418,7 @@ pub fn build(
             *report.dropped.entry(k).or_default() += v;
         }
         if picked.len() < want {
-            report.short_trials.push((trial.bag.clone(), picked.len()));
+            report.short_trials.push((names[i].clone(), picked.len()));
         }
         for (step, frame) in picked {
             ds.frames.extend_from_slice(&frame.data);
@@ -380,19 +431,152 @@ pub fn build(
                 TrialLabel::Properties(l) => ds.property_levels.push(*l),
             }
         }
-        synthetic &= is_synthetic(&folder.join(&trial.bag));
+        let meta = bag_meta(&trial_folders[i].join(&trial.bag));
+        synthetic &= meta.synthetic;
+        ds.trial_objects.push(match &trial.label {
+            TrialLabel::Object(o) => o.clone(),
+            TrialLabel::Properties(_) => trial
+                .object
+                .clone()
+                .or(meta.object)
+                .unwrap_or_else(|| names[i].clone()),
+        });
+        ds.trial_hands.push(
+            trial
+                .hand
+                .clone()
+                .or(meta.hand)
+                .unwrap_or_else(|| DEFAULT_HAND.to_string()),
+        );
     }
     ds.provenance.synthetic = synthetic && total > 0;
 
     let n = ds.len();
+    let labels: Vec<&TrialLabel> = manifest.trials.iter().map(|t| &t.label).collect();
+    ds.splits = make_splits(
+        &SplitInput {
+            task,
+            labels: &labels,
+            object_labels: &object_labels,
+            objects: &ds.trial_objects,
+            hands: &ds.trial_hands,
+            sample_trial: &ds.trial,
+        },
+        opts,
+    );
+    report.samples = n;
+    for (k, m) in &ds.splits {
+        report
+            .split_sizes
+            .insert(k.clone(), m.iter().filter(|b| **b).count());
+    }
+    Ok((ds, report))
+}
+
+/// How the trials of each folder are prefixed in [`Dataset::trials`]: not at all for one
+/// folder, else by the folder's name, or its path when two folders share a name.
+fn trial_prefixes(folders: &[&Path]) -> Result<Vec<Option<String>>> {
+    if folders.len() == 1 {
+        return Ok(vec![None]);
+    }
+    let unique = |v: &[String]| {
+        let mut s = v.to_vec();
+        s.sort();
+        s.dedup();
+        s.len() == v.len()
+    };
+    let mut names: Vec<String> = folders
+        .iter()
+        .map(|f| {
+            f.file_name().map_or_else(
+                || f.display().to_string(),
+                |n| n.to_string_lossy().into_owned(),
+            )
+        })
+        .collect();
+    if !unique(&names) {
+        names = folders.iter().map(|f| f.display().to_string()).collect();
+    }
+    if !unique(&names) {
+        let twice = names
+            .iter()
+            .enumerate()
+            .find(|(i, n)| names[..*i].contains(n))
+            .map_or_else(String::new, |(_, n)| n.clone());
+        return Err(DatasetError::Corpora(format!(
+            "corpus folder {twice} is given twice"
+        )));
+    }
+    Ok(names.into_iter().map(Some).collect())
+}
+
+/// What a bag's `metadata.yaml` `custom_data` says about its trial.
+#[derive(Debug, Default)]
+struct BagMeta {
+    /// Simulator output (`synthetic: "true"`).
+    synthetic: bool,
+    /// `object`.
+    object: Option<String>,
+    /// `seed-<hand_seed>`.
+    hand: Option<String>,
+}
+
+fn bag_meta(bag: &Path) -> BagMeta {
+    let Ok(b) = Bag::open(bag) else {
+        return BagMeta::default();
+    };
+    let c = b.custom_data();
+    let value = |k: &str| c.get(k).map(|v| v.trim()).filter(|v| !v.is_empty());
+    BagMeta {
+        synthetic: value("synthetic") == Some("true"),
+        object: value("object").map(str::to_string),
+        hand: value("hand_seed").map(|s| format!("seed-{s}")),
+    }
+}
+
+/// What the split rules look at.
+struct SplitInput<'a> {
+    task: Task,
+    /// Per trial: its label, object and hand.
+    labels: &'a [&'a TrialLabel],
+    objects: &'a [String],
+    hands: &'a [String],
+    /// Object task: the class labels, in order of first appearance.
+    object_labels: &'a [String],
+    /// Per sample: its trial.
+    sample_trial: &'a [u32],
+}
+
+/// The split masks, by the rules of the module docs. The paper's splits and `trial_*` draw
+/// from one RNG seeded with the seed, in the order they always have (so they do not change
+/// when splits are added); `object_*` from a stream of its own.
+fn make_splits(input: &SplitInput, opts: &BuildOptions) -> BTreeMap<String, Vec<bool>> {
+    let total = input.labels.len();
+    let n = input.sample_trial.len();
+    let mut splits = BTreeMap::new();
+    // A held-out mask and the complement, its training split.
+    let mut insert = |held: Split, test: Vec<bool>| {
+        splits.insert(
+            held.partner().name().to_string(),
+            test.iter().map(|t| !t).collect(),
+        );
+        splits.insert(held.name().to_string(), test);
+    };
+    let per_sample = |held_trial: &[bool]| -> Vec<bool> {
+        input
+            .sample_trial
+            .iter()
+            .map(|&t| held_trial[t as usize])
+            .collect()
+    };
     let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
-    match task {
+    match input.task {
         Task::Object => {
             // Per object, choose its test trials.
             let mut test_trial = vec![false; total];
-            for (c, _) in object_labels.iter().enumerate() {
+            for label in input.object_labels {
                 let mut trials: Vec<usize> = (0..total)
-                    .filter(|&t| matches!(&manifest.trials[t].label, TrialLabel::Object(o) if *o == object_labels[c]))
+                    .filter(|&t| matches!(input.labels[t], TrialLabel::Object(o) if o == label))
                     .collect();
                 let k = opts
                     .object_test_trials
@@ -403,10 +587,9 @@ pub fn build(
                     test_trial[t] = true;
                 }
             }
-            let test: Vec<bool> = ds.trial.iter().map(|&t| test_trial[t as usize]).collect();
-            ds.splits
-                .insert("train".into(), test.iter().map(|t| !t).collect());
-            ds.splits.insert("test".into(), test);
+            let test = per_sample(&test_trial);
+            insert(Split::TrialTest, test.clone());
+            insert(Split::Test, test);
         }
         Task::Properties => {
             let mut order: Vec<usize> = (0..n).collect();
@@ -416,23 +599,19 @@ pub fn build(
             for &i in &order[..n_test] {
                 test[i] = true;
             }
-            ds.splits
-                .insert("train".into(), test.iter().map(|t| !t).collect());
-            ds.splits.insert("test".into(), test);
+            insert(Split::Test, test);
             order.shuffle(&mut rng);
             let mut ttest = vec![false; n];
             for &i in &order[..n / 2] {
                 ttest[i] = true;
             }
-            ds.splits
-                .insert("transfer_train".into(), ttest.iter().map(|t| !t).collect());
-            ds.splits.insert("transfer_test".into(), ttest);
-            // A stricter split the paper did not use: whole trials held out, one per label
-            // combination that has two or more, so a test sample never shares a trial (and
-            // its sensor offsets and pose) with a training sample.
+            insert(Split::TransferTest, ttest);
+            // Whole trials held out, one per label combination that has two or more, so a
+            // test sample never shares a trial (and its sensor offsets and pose) with a
+            // training sample.
             let mut by_labels: BTreeMap<[u8; 3], Vec<usize>> = BTreeMap::new();
-            for (t, trial) in manifest.trials.iter().enumerate() {
-                if let TrialLabel::Properties(l) = &trial.label {
+            for (t, label) in input.labels.iter().enumerate() {
+                if let TrialLabel::Properties(l) = label {
                     by_labels.entry(*l).or_default().push(t);
                 }
             }
@@ -443,24 +622,362 @@ pub fn build(
                     held_out[trials[0]] = true;
                 }
             }
-            let ttest: Vec<bool> = ds.trial.iter().map(|&t| held_out[t as usize]).collect();
-            ds.splits
-                .insert("trial_train".into(), ttest.iter().map(|t| !t).collect());
-            ds.splits.insert("trial_test".into(), ttest);
+            insert(Split::TrialTest, per_sample(&held_out));
+            let mut object_rng = ChaCha8Rng::seed_from_u64(opts.seed ^ OBJECT_SPLIT_STREAM);
+            let held = held_out_objects(input.objects, input.labels, &mut object_rng);
+            insert(Split::ObjectTest, per_sample(&held));
         }
     }
-    report.samples = n;
-    for (k, m) in &ds.splits {
-        report
-            .split_sizes
-            .insert(k.clone(), m.iter().filter(|b| **b).count());
+    if let Some(held) = held_out_hand(input.hands) {
+        insert(Split::HandTest, per_sample(&held));
     }
-    Ok((ds, report))
+    splits
 }
 
-/// Whether a bag says in its metadata that it is simulator output.
-fn is_synthetic(bag: &Path) -> bool {
-    Bag::open(bag)
-        .map(|b| b.custom_data().get("synthetic").map(String::as_str) == Some("true"))
-        .unwrap_or(false)
+/// XORed into the seed for the RNG that picks the held-out objects.
+const OBJECT_SPLIT_STREAM: u64 = 0x6f62_6a65_6374_5f73;
+
+/// Per trial, whether its object is held out (`object_test`; the rule is in the module docs).
+fn held_out_objects(objects: &[String], labels: &[&TrialLabel], rng: &mut ChaCha8Rng) -> Vec<bool> {
+    // Each object and the property levels (bit `group * 3 + level`) of its trials.
+    let mut names: Vec<&str> = Vec::new();
+    let mut levels: Vec<u16> = Vec::new();
+    let mut of_trial = Vec::with_capacity(objects.len());
+    for (o, label) in objects.iter().zip(labels) {
+        let k = names.iter().position(|n| n == o).unwrap_or_else(|| {
+            names.push(o);
+            levels.push(0);
+            names.len() - 1
+        });
+        if let TrialLabel::Properties(l) = label {
+            for (g, &level) in l.iter().enumerate() {
+                levels[k] |= 1 << (g * 3 + level as usize);
+            }
+        }
+        of_trial.push(k);
+    }
+    let n = names.len();
+    let want = if n < 2 {
+        0
+    } else {
+        ((n as f64 / 6.0).round() as usize).max(1)
+    };
+    let has = |m: u16, b: usize| m >> b & 1 == 1;
+    let mut in_training = [0usize; 9];
+    for &m in &levels {
+        for (b, c) in in_training.iter_mut().enumerate() {
+            *c += has(m, b) as usize;
+        }
+    }
+    let mut order: Vec<usize> = (0..n).collect();
+    order.shuffle(rng);
+    let mut held = vec![false; n];
+    let mut held_levels = 0u16;
+    for _ in 0..want {
+        let mut best: Option<(u32, usize)> = None;
+        for &o in &order {
+            let keeps_training = (0..9).all(|b| !has(levels[o], b) || in_training[b] >= 2);
+            if held[o] || !keeps_training {
+                continue;
+            }
+            let gain = (levels[o] & !held_levels).count_ones();
+            if best.is_none_or(|(g, _)| gain > g) {
+                best = Some((gain, o));
+            }
+        }
+        let Some((_, o)) = best else {
+            break;
+        };
+        held[o] = true;
+        held_levels |= levels[o];
+        for (b, c) in in_training.iter_mut().enumerate() {
+            *c -= has(levels[o], b) as usize;
+        }
+    }
+    of_trial.iter().map(|&k| held[k]).collect()
+}
+
+/// Per trial, whether it is of the held-out hand (the last in order of first appearance);
+/// `None` for fewer than two hands.
+fn held_out_hand(hands: &[String]) -> Option<Vec<bool>> {
+    let mut seen: Vec<&str> = Vec::new();
+    for h in hands {
+        if !seen.contains(&h.as_str()) {
+            seen.push(h);
+        }
+    }
+    let last = *seen.last()?;
+    (seen.len() >= 2).then(|| hands.iter().map(|h| h == last).collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Per trial: label, object, hand; `per_trial` samples each.
+    struct Corpus {
+        labels: Vec<TrialLabel>,
+        objects: Vec<String>,
+        hands: Vec<String>,
+        sample_trial: Vec<u32>,
+    }
+
+    impl Corpus {
+        fn new(trials: Vec<(TrialLabel, String, String)>, per_trial: usize) -> Corpus {
+            let sample_trial = (0..trials.len() as u32)
+                .flat_map(|t| std::iter::repeat_n(t, per_trial))
+                .collect();
+            let (mut labels, mut objects, mut hands) = (Vec::new(), Vec::new(), Vec::new());
+            for (l, o, h) in trials {
+                labels.push(l);
+                objects.push(o);
+                hands.push(h);
+            }
+            Corpus {
+                labels,
+                objects,
+                hands,
+                sample_trial,
+            }
+        }
+
+        fn splits(&self, task: Task, seed: u64) -> BTreeMap<String, Vec<bool>> {
+            let labels: Vec<&TrialLabel> = self.labels.iter().collect();
+            let mut object_labels: Vec<String> = Vec::new();
+            for l in &self.labels {
+                if let TrialLabel::Object(o) = l {
+                    if !object_labels.contains(o) {
+                        object_labels.push(o.clone());
+                    }
+                }
+            }
+            let mut opts = BuildOptions::new(
+                Arc::new(Layout::default_layout().unwrap()),
+                Layout::default_layout()
+                    .unwrap()
+                    .preset(tactile_layout::DEFAULT_PRESET)
+                    .unwrap()
+                    .clone(),
+            );
+            opts.seed = seed;
+            make_splits(
+                &SplitInput {
+                    task,
+                    labels: &labels,
+                    objects: &self.objects,
+                    hands: &self.hands,
+                    object_labels: &object_labels,
+                    sample_trial: &self.sample_trial,
+                },
+                &opts,
+            )
+        }
+
+        /// Per trial: whether its samples are in `split` (all or none, else a panic).
+        fn trials_in(&self, splits: &BTreeMap<String, Vec<bool>>, split: Split) -> Vec<bool> {
+            let mask = &splits[split.name()];
+            (0..self.labels.len() as u32)
+                .map(|t| {
+                    let of: Vec<bool> = (0..mask.len())
+                        .filter(|&i| self.sample_trial[i] == t)
+                        .map(|i| mask[i])
+                        .collect();
+                    assert!(
+                        of.iter().all(|&b| b == of[0]),
+                        "trial {t} is on both sides of {split}"
+                    );
+                    of[0]
+                })
+                .collect()
+        }
+    }
+
+    /// Both halves of every pair are complements.
+    fn check_pairs(splits: &BTreeMap<String, Vec<bool>>) {
+        for (name, mask) in splits {
+            let s = Split::parse(name).unwrap_or_else(|| panic!("unknown split {name}"));
+            let other = &splits[s.partner().name()];
+            assert!(mask.iter().zip(other).all(|(a, b)| a != b), "{name}");
+        }
+    }
+
+    /// 30 property objects with levels spread over the 27 combinations, 2 trials each, the
+    /// first 40 trials on one hand and the rest on another.
+    fn property_corpus() -> Corpus {
+        let mut trials = Vec::new();
+        for o in 0..30u8 {
+            let levels = [o % 3, (o / 3) % 3, (o / 9) % 3];
+            for _ in 0..2 {
+                let hand = if trials.len() < 40 {
+                    "seed-1"
+                } else {
+                    "seed-2"
+                };
+                trials.push((
+                    TrialLabel::Properties(levels),
+                    format!("object{o}"),
+                    hand.to_string(),
+                ));
+            }
+        }
+        Corpus::new(trials, 4)
+    }
+
+    #[test]
+    fn whole_trials_objects_and_hands_are_held_out() {
+        let c = property_corpus();
+        for seed in 1..20 {
+            let splits = c.splits(Task::Properties, seed);
+            check_pairs(&splits);
+            let names: Vec<&str> = splits.keys().map(String::as_str).collect();
+            assert_eq!(
+                names,
+                [
+                    "hand_test",
+                    "hand_train",
+                    "object_test",
+                    "object_train",
+                    "test",
+                    "train",
+                    "transfer_test",
+                    "transfer_train",
+                    "trial_test",
+                    "trial_train"
+                ]
+            );
+            // No trial on both sides of the trial, object and hand splits.
+            let trial_test = c.trials_in(&splits, Split::TrialTest);
+            assert!(trial_test.iter().any(|&b| b) && !trial_test.iter().all(|&b| b));
+            let object_test = c.trials_in(&splits, Split::ObjectTest);
+            // Held-out objects are never in training: about one sixth of them (30 / 6).
+            let mut held: Vec<&str> = Vec::new();
+            for (t, &h) in object_test.iter().enumerate() {
+                let o = c.objects[t].as_str();
+                if h && !held.contains(&o) {
+                    held.push(o);
+                }
+            }
+            assert_eq!(held.len(), 5, "seed {seed}");
+            for (t, &h) in object_test.iter().enumerate() {
+                assert_eq!(h, held.contains(&c.objects[t].as_str()), "seed {seed}");
+            }
+            // Every level of every property has training and held-out objects.
+            for g in 0..3 {
+                for level in 0..3 {
+                    let has = |side: bool| {
+                        (0..c.labels.len()).any(|t| {
+                            object_test[t] == side
+                                && matches!(c.labels[t], TrialLabel::Properties(l) if l[g] == level)
+                        })
+                    };
+                    assert!(
+                        has(false),
+                        "seed {seed}: group {g} level {level} not trained"
+                    );
+                    assert!(
+                        has(true),
+                        "seed {seed}: group {g} level {level} not held out"
+                    );
+                }
+            }
+            // The hand split holds out the last hand, all of it.
+            let hand_test = c.trials_in(&splits, Split::HandTest);
+            for (t, &h) in hand_test.iter().enumerate() {
+                assert_eq!(h, c.hands[t] == "seed-2");
+            }
+        }
+        // Seeded: the same seed, the same splits; another seed, other held-out objects.
+        assert_eq!(c.splits(Task::Properties, 3), c.splits(Task::Properties, 3));
+        assert_ne!(
+            c.splits(Task::Properties, 3)["object_test"],
+            c.splits(Task::Properties, 4)["object_test"]
+        );
+    }
+
+    #[test]
+    fn an_objects_only_level_stays_in_training() {
+        // Object 0 alone is heavy: it is never held out, whatever the seed; 12 objects, 2
+        // held out.
+        let mut trials = Vec::new();
+        for o in 0..12u8 {
+            let levels = [if o == 0 { 2 } else { o % 2 }, o % 3, (o / 3) % 3];
+            trials.push((
+                TrialLabel::Properties(levels),
+                format!("o{o}"),
+                "default".to_string(),
+            ));
+        }
+        let c = Corpus::new(trials, 3);
+        for seed in 0..40 {
+            let splits = c.splits(Task::Properties, seed);
+            assert!(!splits.contains_key("hand_test"), "one hand: no hand split");
+            let held = c.trials_in(&splits, Split::ObjectTest);
+            assert!(!held[0], "seed {seed}: the only heavy object was held out");
+            assert_eq!(held.iter().filter(|&&h| h).count(), 2, "seed {seed}");
+        }
+        // One object: nothing to hold out.
+        let c = Corpus::new(
+            vec![(TrialLabel::Properties([0, 0, 0]), "o".into(), "h".into())],
+            2,
+        );
+        let splits = c.splits(Task::Properties, 1);
+        assert!(splits["object_test"].iter().all(|&b| !b));
+    }
+
+    #[test]
+    fn object_task_trial_split_is_the_papers_and_hands_split_too() {
+        let mut trials = Vec::new();
+        for o in ["cup", "bowl", "ball"] {
+            for k in 0..6 {
+                let hand = if k < 3 { "a" } else { "b" };
+                trials.push((
+                    TrialLabel::Object(o.into()),
+                    o.to_string(),
+                    hand.to_string(),
+                ));
+            }
+        }
+        let c = Corpus::new(trials, 5);
+        let splits = c.splits(Task::Object, 7);
+        check_pairs(&splits);
+        assert_eq!(splits["trial_test"], splits["test"]);
+        assert_eq!(splits["trial_train"], splits["train"]);
+        assert!(!splits.contains_key("object_test"));
+        // One test trial per object (6 / 6).
+        let test = c.trials_in(&splits, Split::Test);
+        for o in ["cup", "bowl", "ball"] {
+            let n = (0..test.len())
+                .filter(|&t| test[t] && c.objects[t] == o)
+                .count();
+            assert_eq!(n, 1, "{o}");
+        }
+        let hand = c.trials_in(&splits, Split::HandTest);
+        assert_eq!(hand, c.hands.iter().map(|h| h == "b").collect::<Vec<_>>());
+    }
+
+    #[test]
+    fn several_folders_get_prefixed_unique_names() {
+        let p = |s: &str| Path::new(s).to_path_buf();
+        let one = [p("corpus/a")];
+        let refs: Vec<&Path> = one.iter().map(|p| p.as_path()).collect();
+        assert_eq!(trial_prefixes(&refs).unwrap(), vec![None]);
+        let two = [p("x/a"), p("y/b")];
+        let refs: Vec<&Path> = two.iter().map(|p| p.as_path()).collect();
+        assert_eq!(
+            trial_prefixes(&refs).unwrap(),
+            vec![Some("a".into()), Some("b".into())]
+        );
+        let same_name = [p("x/a"), p("y/a")];
+        let refs: Vec<&Path> = same_name.iter().map(|p| p.as_path()).collect();
+        assert_eq!(
+            trial_prefixes(&refs).unwrap(),
+            vec![Some("x/a".into()), Some("y/a".into())]
+        );
+        let twice = [p("x/a"), p("x/a")];
+        let refs: Vec<&Path> = twice.iter().map(|p| p.as_path()).collect();
+        assert_eq!(
+            trial_prefixes(&refs).unwrap_err().to_string(),
+            "corpus folder x/a is given twice"
+        );
+    }
 }

@@ -8,14 +8,16 @@
 pub mod baseline;
 pub mod build;
 pub mod manifest;
+pub mod split;
 pub mod st;
 
 use std::collections::BTreeMap;
 use std::fmt;
 use std::path::{Path, PathBuf};
 
-pub use build::{build, BuildOptions, BuildReport};
+pub use build::{build, build_many, BuildOptions, BuildReport};
 pub use manifest::{Manifest, Trial, TrialLabel};
+pub use split::{Protocol, Split, SplitChoice};
 
 /// Version of the dataset file format, in its metadata as `format`.
 pub const FORMAT: &str = "tactile-dataset/1";
@@ -97,22 +99,26 @@ pub enum DatasetError {
     Driver(#[from] tactile_driver::DriverError),
     #[error("{0}")]
     Layout(#[from] tactile_layout::LayoutError),
+    #[error("no split {name:?} in this dataset (its splits: {known})")]
+    UnknownSplit { name: String, known: String },
+    /// Corpus folders that cannot go into one dataset.
+    #[error("{0}")]
+    Corpora(String),
 }
 
 pub type Result<T> = std::result::Result<T, DatasetError>;
 
-/// Named sample subsets. Object datasets have `train` and `test` (by trial, 25/5 per object
-/// in the paper); property datasets have `train` and `test` (random 90/10 by sample),
-/// `transfer_train` and `transfer_test` (random half/half), and `trial_train` and
-/// `trial_test` (whole trials held out).
-pub const SPLITS: [&str; 6] = [
-    "train",
-    "test",
-    "transfer_train",
-    "transfer_test",
-    "trial_train",
-    "trial_test",
-];
+/// The names of the splits the builder can write ([`Split`] says what each holds; see
+/// [`build`] for the rules).
+pub const SPLITS: [&str; Split::ALL.len()] = {
+    let mut names = [""; Split::ALL.len()];
+    let mut i = 0;
+    while i < names.len() {
+        names[i] = Split::ALL[i].name();
+        i += 1;
+    }
+    names
+};
 
 /// Where the samples came from and how they were drawn.
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -124,6 +130,10 @@ pub struct Provenance {
     pub sampling: String,
     /// Whether the corpus is synthetic (simulator output) rather than recorded on a hand.
     pub synthetic: bool,
+    /// How the driver calibrated the taxels (metadata `calibration`, JSON; absent in files
+    /// from before calibration was recorded, which were all raw).
+    #[serde(default)]
+    pub calibration: tactile_driver::CalibrationConfig,
 }
 
 /// A dataset: frames, labels, trial ids, split masks and metadata.
@@ -147,8 +157,13 @@ pub struct Dataset {
     /// Trial (index into `trials`) and time step within the trial of each sample.
     pub trial: Vec<u32>,
     pub step: Vec<u32>,
-    /// Bag of each trial, relative to the corpus folder.
+    /// Bag of each trial, relative to the corpus folder (prefixed by the folder's name when
+    /// the dataset was built from several folders).
     pub trials: Vec<String>,
+    /// The object of each trial (as `trials`), or empty (a file from before they were kept).
+    pub trial_objects: Vec<String>,
+    /// The hand of each trial (as `trials`), or empty (a file from before they were kept).
+    pub trial_hands: Vec<String>,
     /// Split name -> membership of each sample.
     pub splits: BTreeMap<String, Vec<bool>>,
     pub provenance: Provenance,
@@ -168,7 +183,18 @@ impl Dataset {
         &self.frames[i * self.frame_len..(i + 1) * self.frame_len]
     }
 
-    /// Indices of the samples in split `name` (empty when there is no such split).
+    /// The object of trial `t` (None for a file without trial objects).
+    pub fn trial_object(&self, t: usize) -> Option<&str> {
+        self.trial_objects.get(t).map(String::as_str)
+    }
+
+    /// The hand of trial `t` (None for a file without trial hands).
+    pub fn trial_hand(&self, t: usize) -> Option<&str> {
+        self.trial_hands.get(t).map(String::as_str)
+    }
+
+    /// Indices of the samples in split `name` (empty when there is no such split; see
+    /// [`Dataset::split_checked`] for names a user gave).
     pub fn split(&self, name: &str) -> Vec<usize> {
         self.splits
             .get(name)
@@ -199,7 +225,8 @@ impl Dataset {
     /// `classes` U32 `[N]` (object) or `property_levels` U8 `[N, 3]` (properties), `trial`
     /// U32 `[N]`, `step` U32 `[N]`, and one U8 `[N]` mask per split named `split.<name>`.
     /// Metadata: `format`, `task`, `layout`, `layout_hash`, `frame_len`, `labels` (JSON
-    /// array), `trials` (JSON array of bags), `source`, `seed`, `sampling`, `synthetic`.
+    /// array), `trials` (JSON array of bags), `source`, `seed`, `sampling`, `synthetic`, and
+    /// (when known) `trial_objects` and `trial_hands` (JSON arrays, one name per trial).
     pub fn save(&self, path: &Path) -> Result<()> {
         use st::TensorOut;
         let n = self.len();
@@ -235,6 +262,16 @@ impl Dataset {
         meta.insert("seed".into(), self.provenance.seed.to_string());
         meta.insert("sampling".into(), self.provenance.sampling.clone());
         meta.insert("synthetic".into(), self.provenance.synthetic.to_string());
+        meta.insert(
+            "calibration".into(),
+            json(&self.provenance.calibration.recorded()),
+        );
+        if !self.trial_objects.is_empty() {
+            meta.insert("trial_objects".into(), json(&self.trial_objects));
+        }
+        if !self.trial_hands.is_empty() {
+            meta.insert("trial_hands".into(), json(&self.trial_hands));
+        }
         st::write_file(path, &tensors, &meta).map_err(|source| DatasetError::Io {
             path: path.to_path_buf(),
             source,
@@ -281,6 +318,24 @@ impl Dataset {
         let seed = get("seed")?
             .parse()
             .map_err(|_| bad("seed is not a number".into()))?;
+        // Optional (files from before they were kept have neither): one name per trial.
+        let per_trial = |k: &str| -> Result<Vec<String>> {
+            let Some(text) = meta.get(k) else {
+                return Ok(Vec::new());
+            };
+            let v: Vec<String> =
+                serde_json::from_str(text).map_err(|e| bad(format!("{k}: {e}")))?;
+            if v.len() != trials.len() {
+                return Err(bad(format!(
+                    "{k} has {} names for {} trials",
+                    v.len(),
+                    trials.len()
+                )));
+            }
+            Ok(v)
+        };
+        let trial_objects = per_trial("trial_objects")?;
+        let trial_hands = per_trial("trial_hands")?;
 
         let tensor = |name: &str, dtype: safetensors::Dtype, shape: &[usize]| {
             let t = st
@@ -355,12 +410,19 @@ impl Dataset {
             trial,
             step,
             trials,
+            trial_objects,
+            trial_hands,
             splits,
             provenance: Provenance {
                 source: get("source")?,
                 seed,
                 sampling: get("sampling")?,
                 synthetic: get("synthetic")? == "true",
+                calibration: match meta.get("calibration") {
+                    None => tactile_driver::CalibrationConfig::default(),
+                    Some(text) => serde_json::from_str(text)
+                        .map_err(|e| bad(format!("metadata calibration: {e}")))?,
+                },
             },
         })
     }
@@ -418,6 +480,8 @@ mod tests {
             trial: vec![0, 0, 1, 1, 2, 2],
             step: vec![3, 4, 5, 6, 7, 8],
             trials: vec!["t0".into(), "t1".into(), "t2".into()],
+            trial_objects: vec!["a".into(), "b".into(), "a".into()],
+            trial_hands: vec!["seed-1".into(), "seed-1".into(), "seed-2".into()],
             splits: BTreeMap::from([
                 (
                     "train".to_string(),
@@ -433,6 +497,9 @@ mod tests {
                 seed: 9,
                 sampling: "rule".into(),
                 synthetic: true,
+                calibration: tactile_driver::CalibrationConfig::new(
+                    tactile_driver::CalibrationMode::Tare,
+                ),
             },
         }
     }
@@ -451,6 +518,63 @@ mod tests {
         }
         let d = sample(Task::Properties);
         assert_eq!(d.property_targets(0), [1., 0., 0., 0., 1., 0., 0., 0., 1.]);
+        assert_eq!(d.trial_object(2), Some("a"));
+        assert_eq!(d.trial_hand(2), Some("seed-2"));
+    }
+
+    #[test]
+    fn files_without_trial_objects_and_hands_still_load() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("old.safetensors");
+        let mut d = sample(Task::Object);
+        d.trial_objects.clear();
+        d.trial_hands.clear();
+        d.save(&p).unwrap();
+        let back = Dataset::load(&p).unwrap();
+        assert_eq!(back, d);
+        assert_eq!(back.trial_object(0), None);
+        assert_eq!(back.trial_hand(0), None);
+        // A list of the wrong length is refused.
+        let mut d = sample(Task::Object);
+        d.trial_hands.pop();
+        d.save(&p).unwrap();
+        let e = Dataset::load(&p).unwrap_err().to_string();
+        assert!(e.contains("trial_hands has 2 names for 3 trials"), "{e}");
+    }
+
+    #[test]
+    fn unknown_split_names_list_the_datasets_splits() {
+        let d = sample(Task::Object);
+        assert_eq!(d.split_checked("test").unwrap(), vec![4, 5]);
+        let e = d.split_checked("tset").unwrap_err().to_string();
+        assert_eq!(
+            e,
+            "no split \"tset\" in this dataset (its splits: test, train)"
+        );
+        assert_eq!(SPLITS[5], "trial_test");
+        // No trial_* pair: the trial protocol falls back to the paper's, saying so.
+        let c = d.default_splits(Protocol::Trial, false);
+        assert_eq!((c.train, c.heldout), (Split::Train, Split::Test));
+        assert!(c.fallback.unwrap().contains("trial_test"));
+        let mut d = d;
+        d.splits
+            .insert("trial_train".into(), d.splits["train"].clone());
+        d.splits
+            .insert("trial_test".into(), d.splits["test"].clone());
+        let c = d.default_splits(Protocol::Trial, true);
+        assert_eq!(
+            (c.train, c.heldout, c.fallback),
+            (Split::TrialTrain, Split::TrialTest, None)
+        );
+        let c = d.default_splits(Protocol::Paper, true);
+        assert_eq!(
+            (c.train, c.heldout),
+            (Split::TransferTrain, Split::TransferTest)
+        );
+        // An empty held-out trial split (too few trials) also falls back.
+        d.splits.insert("trial_test".into(), vec![false; 6]);
+        let c = d.default_splits(Protocol::Trial, false);
+        assert!(c.fallback.unwrap().contains("is empty"));
     }
 
     #[test]

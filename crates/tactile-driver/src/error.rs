@@ -64,6 +64,10 @@ pub enum DriverError {
     JointNotFinite { name: String, value: f64 },
     #[error("JointState: {names} names but {positions} positions")]
     JointLengths { names: usize, positions: usize },
+    #[error("not calibrated yet: the tare waits for {need} quiet complete tactile messages with no contact; frame dropped")]
+    Uncalibrated { need: usize },
+    #[error("{reason}")]
+    Calibration { reason: String },
     #[error("tare has {got} values, the hand map has {expected}")]
     TareLength { expected: usize, got: usize },
     #[error("layout {layout} has {channels} channels; uSkin taxels give 3 (x, y, z)")]
@@ -88,11 +92,12 @@ pub enum Reason {
     JointDuplicate,
     JointNotFinite,
     JointLengths,
+    Uncalibrated,
     Config,
 }
 
 impl Reason {
-    pub const ALL: [Reason; 14] = [
+    pub const ALL: [Reason; 15] = [
         Reason::TactileCdr,
         Reason::JointCdr,
         Reason::UnknownSensorPos,
@@ -106,6 +111,7 @@ impl Reason {
         Reason::JointDuplicate,
         Reason::JointNotFinite,
         Reason::JointLengths,
+        Reason::Uncalibrated,
         Reason::Config,
     ];
 
@@ -124,6 +130,7 @@ impl Reason {
             Reason::JointDuplicate => "joint_duplicate_name",
             Reason::JointNotFinite => "joint_not_finite",
             Reason::JointLengths => "joint_length_mismatch",
+            Reason::Uncalibrated => "uncalibrated",
             Reason::Config => "config",
         }
     }
@@ -133,7 +140,10 @@ impl Reason {
     pub fn is_rejection(self) -> bool {
         !matches!(
             self,
-            Reason::MissingPatches | Reason::NoJointState | Reason::StaleJointState
+            Reason::MissingPatches
+                | Reason::NoJointState
+                | Reason::StaleJointState
+                | Reason::Uncalibrated
         )
     }
 
@@ -164,9 +174,10 @@ impl DriverError {
             DriverError::JointDuplicate { .. } => Reason::JointDuplicate,
             DriverError::JointNotFinite { .. } => Reason::JointNotFinite,
             DriverError::JointLengths { .. } => Reason::JointLengths,
-            DriverError::TareLength { .. } | DriverError::UnsupportedLayout { .. } => {
-                Reason::Config
-            }
+            DriverError::Uncalibrated { .. } => Reason::Uncalibrated,
+            DriverError::TareLength { .. }
+            | DriverError::UnsupportedLayout { .. }
+            | DriverError::Calibration { .. } => Reason::Config,
         }
     }
 }

@@ -15,6 +15,7 @@
 //! like a patch pressed with a force far below its baseline; `ZeroFill` makes the frame anyway
 //! and lists the missing patches in [`HandFrame::missing_patches`].
 
+pub mod calibration;
 mod error;
 mod health;
 mod stats;
@@ -28,6 +29,9 @@ use tactile_msgs::cdr::Limits;
 
 use wire::{JointStateView, SensStreamView};
 
+pub use calibration::{
+    Calibration, CalibrationConfig, CalibrationMode, CalibrationStatus, TareRefusal,
+};
 pub use error::{DriverError, Input, Reason, Result};
 pub use health::{DeadPatch, Health, HealthConfig, Stamp, DEFAULT_DEAD_AFTER_FRAMES};
 pub use stats::DriverStats;
@@ -66,6 +70,8 @@ pub struct DriverConfig {
     pub limits: Limits,
     /// When a frozen or all-zero patch counts as dead.
     pub health: HealthConfig,
+    /// What is subtracted from the raw counts (default: nothing, the layout's contract).
+    pub calibration: CalibrationConfig,
 }
 
 impl Default for DriverConfig {
@@ -76,6 +82,7 @@ impl Default for DriverConfig {
             unknown_joints: UnknownJointPolicy::default(),
             limits: Limits::default(),
             health: HealthConfig::default(),
+            calibration: CalibrationConfig::default(),
         }
     }
 }
@@ -89,6 +96,9 @@ pub struct HandFrame {
     /// Patches (indices into [`Layout::patches`]) that were absent and are zero; empty unless
     /// [`MissingPatchPolicy::ZeroFill`].
     pub missing_patches: Vec<usize>,
+    /// Whether the hand touches something: a taxel's z above its tare by more than the
+    /// calibration's contact threshold (false before the first tare; see [`Calibration`]).
+    pub touching: bool,
 }
 
 impl HandFrame {
@@ -98,6 +108,7 @@ impl HandFrame {
             stamp_ns: 0,
             data: vec![0.0; layout.len()],
             missing_patches: Vec::new(),
+            touching: false,
         }
     }
 }
@@ -118,8 +129,8 @@ pub struct Driver {
     joint_slots: HashMap<String, usize>,
     joint_names: Vec<String>,
     joint: Option<JointSample>,
-    /// Per-taxel-axis baseline in raw counts, when the layout asks for a tare.
-    tare: Option<Vec<f32>>,
+    /// The per-taxel-axis offset, contact detection and drift tracking.
+    calibration: Calibration,
     stats: DriverStats,
     health: Health,
     /// Scratch: which patches the current message filled.
@@ -153,12 +164,17 @@ impl Driver {
         let patches = layout.patches().len();
         let joints = layout.joints().len();
         let health = Health::new(patches, config.health);
+        config
+            .calibration
+            .validate()
+            .map_err(|reason| DriverError::Calibration { reason })?;
+        let calibration = Calibration::new(&layout, config.calibration);
         Ok(Driver {
             config,
             joint_slots,
             joint_names: preset.joint_names.clone(),
             joint: None,
-            tare: None,
+            calibration,
             stats: DriverStats::new(&layout),
             health,
             seen: vec![false; patches],
@@ -193,16 +209,32 @@ impl Driver {
         self.joint.as_ref().map(|j| j.stamp_ns)
     }
 
-    /// Sets the per-taxel baseline (raw counts, one per hand-map value) used when the layout
-    /// asks for a tare. Without one, the first complete tactile message becomes the baseline.
-    pub fn set_tare(&mut self, baseline: Vec<f32>) -> Result<()> {
+    /// The calibration: its settings, the tare's stamp and counters, contact.
+    pub fn calibration(&self) -> &Calibration {
+        &self.calibration
+    }
+
+    /// Turns the calibration's drift tracker on (`Some(tau_s)`) or off.
+    pub fn set_drift_time_constant(&mut self, tau_s: Option<f64>) {
+        self.calibration.set_drift_time_constant(tau_s);
+    }
+
+    /// Tares now from the newest quiet window of complete messages; refused, with the reason,
+    /// while the hand touches something or moves. Returns the stamp of the tare.
+    pub fn request_tare(&mut self) -> std::result::Result<u64, TareRefusal> {
+        self.calibration.request_tare(&self.layout)
+    }
+
+    /// Sets the per-taxel offset (raw counts, one per hand-map value; padding ignored) as the
+    /// tare, as if taken at `stamp_ns`, instead of waiting for a quiet window.
+    pub fn set_tare(&mut self, baseline: &[f32], stamp_ns: u64) -> Result<()> {
         if baseline.len() != self.layout.map_len() {
             return Err(DriverError::TareLength {
                 expected: self.layout.map_len(),
                 got: baseline.len(),
             });
         }
-        self.tare = Some(baseline);
+        self.calibration.set_offset_map(baseline, stamp_ns);
         Ok(())
     }
 
@@ -395,6 +427,9 @@ impl Driver {
         }
 
         let missing = self.seen.iter().filter(|s| !**s).count();
+        self.calibration
+            .observe(stamp_ns, &out.data[..layout.map_len()], missing == 0);
+        out.touching = missing == 0 && self.calibration.status().touching;
         if missing > 0 {
             let first = self.seen.iter().position(|s| !s).unwrap_or(0);
             if self.config.missing_patch == MissingPatchPolicy::Drop {
@@ -426,25 +461,14 @@ impl Driver {
                 limit_ns: self.config.max_joint_age_ns,
             });
         }
-
-        if layout.normalisation().tare {
-            if self.tare.is_none() && missing == 0 {
-                self.tare = Some(out.data[..layout.map_len()].to_vec());
-            }
-            if let Some(tare) = &self.tare {
-                for (p, patch) in layout.patches().iter().enumerate() {
-                    if !self.seen[p] {
-                        continue;
-                    }
-                    for c in 0..layout.channels().len() {
-                        for &cell in &patch.taxel_cells {
-                            let i = c * plane + cell as usize;
-                            out.data[i] -= tare[i];
-                        }
-                    }
-                }
-            }
+        if !self.calibration.ready() {
+            return Err(DriverError::Uncalibrated {
+                need: self.calibration.config().window_frames,
+            });
         }
+
+        self.calibration
+            .apply(layout, &mut out.data[..layout.map_len()], &self.seen);
         for v in &mut out.data[..layout.map_len()] {
             *v /= full_scale;
         }

@@ -418,25 +418,170 @@ fn legacy_preset_names_work() {
     );
 }
 
+fn tare_driver(config: CalibrationConfig) -> Driver {
+    driver_with(DriverConfig {
+        calibration: config,
+        ..DriverConfig::default()
+    })
+}
+
+/// `stream(1..=15)` with taxel 0 of sensor_pos 1 (index_tip) pressed by `dz` counts.
+fn pressed(dz: u16) -> Vec<u8> {
+    let mut s = stream(1..=15);
+    s.sensors[0].taxels[0].z += dz;
+    s.encode_cdr(Endian::Little)
+}
+
 #[test]
-fn tare_subtracts_the_first_complete_frame_when_the_layout_asks() {
+fn the_layout_refuses_its_old_tare_setting() {
     let text = tactile_layout::builtin_text("allegro-uskin")
         .unwrap()
         .replace("tare = false", "tare = true");
-    let l = Arc::new(Layout::from_toml_str(&text, "tared").unwrap());
-    let preset = l.preset("allegro-ros2").unwrap().clone();
-    let mut d = Driver::new(l.clone(), &preset, DriverConfig::default()).unwrap();
+    let e = Layout::from_toml_str(&text, "tared").unwrap_err().to_string();
+    assert!(e.contains("--calibration tare"), "{e}");
+}
+
+#[test]
+fn tare_waits_for_a_quiet_window_then_subtracts_its_mean() {
+    let mut d = tare_driver(CalibrationConfig::new(CalibrationMode::Tare));
     d.on_joint_state(0, &good_joints()).unwrap();
-    let first = d.on_tactile(0, &full_stream()).unwrap();
-    assert!(first.data[..864].iter().all(|v| *v == 0.0));
-    let mut pressed = stream(1..=15);
-    pressed.sensors[0].taxels[0].z += 655;
-    let f = d
-        .on_tactile(MS, &pressed.encode_cdr(Endian::Little))
-        .unwrap();
+    // A contact ramping up: never quiet, so no tare and no frame.
+    for k in 0..6u16 {
+        let e = d.on_tactile(k as u64 * MS, &pressed(k * 400)).unwrap_err();
+        assert_eq!(e.reason(), Reason::Uncalibrated);
+        assert!(!e.reason().is_rejection());
+    }
+    assert!(!d.calibration().is_tared());
+    assert_eq!(d.stats().count_of(Reason::Uncalibrated), 6);
+    // Released and still: five quiet messages, the fifth makes the first frame.
+    for k in 0..4u64 {
+        assert!(d.on_tactile((10 + k) * MS, &full_stream()).is_err());
+    }
+    let f = d.on_tactile(14 * MS, &full_stream()).unwrap();
+    assert!(f.data[..864].iter().all(|v| *v == 0.0));
+    assert!(!f.touching);
+    assert_eq!(d.calibration().status().tare_stamp_ns, Some(14 * MS));
+    // 655 counts is the edge; 656 touches.
+    let l = d.layout().clone();
     let i = l.taxel_index(l.patch_for_sensor_pos(1).unwrap(), 0, 2);
+    let f = d.on_tactile(15 * MS, &pressed(655)).unwrap();
+    assert!(!f.touching);
     assert!((f.data[i] - 655.0 / 65535.0).abs() < 1e-7);
     assert_eq!(f.data.iter().take(864).filter(|v| **v != 0.0).count(), 1);
+    let f = d.on_tactile(16 * MS, &pressed(900)).unwrap();
+    assert!(f.touching);
+    assert_eq!(d.calibration().status().frames_touching, 1);
+}
+
+#[test]
+fn a_tare_is_refused_while_touching_or_moving_and_names_the_taxel() {
+    let mut d = tare_driver(CalibrationConfig::new(CalibrationMode::Tare));
+    d.on_joint_state(0, &good_joints()).unwrap();
+    assert!(matches!(
+        d.request_tare(),
+        Err(TareRefusal::NotEnoughFrames { have: 0, need: 5 })
+    ));
+    for k in 0..5u64 {
+        let _ = d.on_tactile(k * MS, &full_stream());
+    }
+    assert!(d.calibration().is_tared());
+    // Held still while pressing: quiet, but touching by the tare.
+    for k in 5..10u64 {
+        let f = d.on_tactile(k * MS, &pressed(3000)).unwrap();
+        assert!(f.touching);
+    }
+    let e = d.request_tare().unwrap_err();
+    assert!(matches!(e, TareRefusal::Touching { taxel: 0, .. }), "{e}");
+    let text = e.to_string();
+    assert!(text.contains("touching") && text.contains("index.tip"), "{text}");
+    // Released: the window now mixes pressed and released frames, so it is not quiet.
+    let _ = d.on_tactile(10 * MS, &full_stream());
+    let e = d.request_tare().unwrap_err();
+    assert!(matches!(e, TareRefusal::Moving { axis: 'z', .. }), "{e}");
+    assert!(!e.to_string().contains('\n'));
+    for k in 11..15u64 {
+        let _ = d.on_tactile(k * MS, &full_stream());
+    }
+    assert_eq!(d.request_tare(), Ok(14 * MS));
+    let s = d.calibration().status();
+    assert_eq!((s.tares_taken, s.tares_refused), (2, 3));
+    assert!(s.last_refusal.as_deref().unwrap_or("").contains("moving"));
+}
+
+#[test]
+fn a_tare_taken_under_load_is_seen_when_the_load_goes() {
+    let mut d = tare_driver(CalibrationConfig::new(CalibrationMode::Tare));
+    d.on_joint_state(0, &good_joints()).unwrap();
+    for k in 0..5u64 {
+        let _ = d.on_tactile(k * MS, &pressed(3000));
+    }
+    assert!(d.calibration().is_tared());
+    assert_eq!(d.calibration().status().below_tare, 0);
+    let f = d.on_tactile(5 * MS, &full_stream()).unwrap();
+    assert!(!f.touching);
+    assert_eq!(d.calibration().status().below_tare, 1);
+}
+
+#[test]
+fn raw_calibration_keeps_the_counts_and_still_detects_contact() {
+    let mut d = driver();
+    d.on_joint_state(0, &good_joints()).unwrap();
+    let l = d.layout().clone();
+    let i = l.taxel_index(l.patch_for_sensor_pos(1).unwrap(), 0, 2);
+    // Frames from the first message on, before any tare.
+    let f = d.on_tactile(0, &full_stream()).unwrap();
+    assert_eq!(f.data[i], raw(1, 0, 2) as f32 / 65535.0);
+    for k in 1..5u64 {
+        d.on_tactile(k * MS, &full_stream()).unwrap();
+    }
+    let f = d.on_tactile(5 * MS, &pressed(1000)).unwrap();
+    assert!(f.touching);
+    assert_eq!(f.data[i], (raw(1, 0, 2) + 1000) as f32 / 65535.0);
+}
+
+#[test]
+fn the_drift_tracker_follows_the_offset_only_without_contact() {
+    let mut c = CalibrationConfig::new(CalibrationMode::Tare);
+    c.drift_time_constant_s = Some(1.0);
+    let mut d = tare_driver(c);
+    let l = d.layout().clone();
+    let i = l.taxel_index(l.patch_for_sensor_pos(1).unwrap(), 0, 2);
+    d.on_joint_state(0, &good_joints()).unwrap();
+    for k in 0..5u64 {
+        let _ = d.on_tactile(k * MS, &full_stream());
+    }
+    // A 300-count drift (below contact) held for 3 s in 10 ms steps: the offset follows to
+    // within exp(-3) of it.
+    let mut last = 0.0;
+    for k in 0..300u64 {
+        d.on_joint_state(5 * MS + k * 10 * MS, &good_joints()).unwrap();
+        let f = d.on_tactile(5 * MS + k * 10 * MS, &pressed(300)).unwrap();
+        last = f.data[i] * 65535.0;
+    }
+    assert!(last < 300.0 * 0.06, "{last}");
+    // A contact does not move the offset.
+    let before = last;
+    for k in 300..400u64 {
+        d.on_joint_state(5 * MS + k * 10 * MS, &good_joints()).unwrap();
+        let f = d.on_tactile(5 * MS + k * 10 * MS, &pressed(3000)).unwrap();
+        assert!(f.touching);
+        last = f.data[i] * 65535.0 - 2700.0;
+    }
+    assert!((last - before).abs() < 1.0, "{last} {before}");
+}
+
+#[test]
+fn bad_calibration_settings_are_refused_by_name() {
+    let l = layout();
+    let preset = l.preset(tactile_layout::DEFAULT_PRESET).unwrap().clone();
+    let mut c = CalibrationConfig::new(CalibrationMode::Tare);
+    c.window_frames = 1;
+    let config = DriverConfig {
+        calibration: c,
+        ..DriverConfig::default()
+    };
+    let e = Driver::new(l, &preset, config).unwrap_err().to_string();
+    assert!(e.contains("window_frames"), "{e}");
 }
 
 #[test]
@@ -461,6 +606,7 @@ fn every_error_message_is_one_line() {
             names: 1,
             positions: 2,
         },
+        DriverError::Uncalibrated { need: 5 },
     ];
     for e in errors {
         assert!(!e.to_string().contains('\n'));

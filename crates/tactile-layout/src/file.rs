@@ -106,6 +106,9 @@ impl LayoutFile {
         if self.map.channels.is_empty() || self.map.channels.len() > 8 {
             return Err(bad("map.channels must name 1 to 8 channels".into()));
         }
+        if self.normalisation.tare {
+            return Err(bad("normalisation.tare = true is no longer a layout setting: the tare is the driver's calibration (`--calibration tare`, recorded in datasets and models; docs/layout.md)".into()));
+        }
         let nf = self.normalisation.taxel_full_scale;
         if !(nf.is_finite() && nf > 0.0) {
             return Err(bad(format!(

@@ -152,9 +152,11 @@ pub struct Preset {
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Normalisation {
-    /// A taxel value is `(raw - tare) / taxel_full_scale`.
+    /// A taxel value is `(raw - offset) / taxel_full_scale`, the offset being the driver's
+    /// calibration (zero unless it tares).
     pub taxel_full_scale: f64,
-    /// Whether a per-taxel tare (baseline) is subtracted.
+    /// Always false: kept so that the layout hash of files written before the tare moved to
+    /// the driver's calibration does not change (`tare = true` is refused at load).
     pub tare: bool,
 }
 

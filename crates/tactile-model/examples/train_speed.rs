@@ -48,6 +48,8 @@ fn main() -> anyhow::Result<()> {
         trial: (0..n as u32).collect(),
         step: vec![0; n],
         trials: vec![],
+        trial_objects: Vec::new(),
+        trial_hands: Vec::new(),
         splits,
         provenance: Provenance::default(),
     };

@@ -246,6 +246,9 @@ pub fn evaluate(model: &Model, data: &Dataset, idx: &[usize], seed: u64) -> Resu
             found: data.layout_hash.clone(),
         });
     }
+    model
+        .info
+        .check_calibration(&data.provenance.calibration, "the dataset")?;
     if data.task != model.task() {
         return Err(ModelError::Dataset {
             what: "task",

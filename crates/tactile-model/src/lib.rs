@@ -87,6 +87,12 @@ pub enum ModelError {
         expected: String,
         found: String,
     },
+    #[error("calibration mismatch: the model was trained on frames calibrated {model}, {what} gives {given}")]
+    Calibration {
+        what: String,
+        model: String,
+        given: String,
+    },
     #[error("a frame has {got} values, the model takes {expected}")]
     FrameLen { expected: usize, got: usize },
     #[error("dataset does not fit: {what}: the dataset has {found}, expected {expected}")]

@@ -12,6 +12,7 @@
 //! | `labels` | JSON array of the output labels, in output order |
 //! | `layout`, `layout_hash` | the layout the model was trained on |
 //! | `normalisation` | JSON: taxel full scale, tare, joint rule |
+//! | `calibration` | JSON `CalibrationConfig` of the driver the training frames came through (mode `tare` or `raw`, window, thresholds); absent in files from before it was recorded, which were raw |
 //! | `config` | JSON [`NetConfig`]: channels, FC1 width, outputs |
 //! | `dataset`, `seed`, `epochs`, `metrics` | provenance; `metrics` is JSON (test results) |
 //! | `transfer_from` | the recognition model whose conv layers were copied, if any |
@@ -25,6 +26,7 @@ use std::sync::Mutex;
 use candle_core::{Device, Module, Tensor};
 use serde::{Deserialize, Serialize};
 use tactile_dataset::st::{self, TensorOut};
+use tactile_driver::CalibrationConfig;
 use tactile_layout::Layout;
 
 use crate::arch::{Arch, NetConfig, Plan};
@@ -45,6 +47,9 @@ pub struct ModelInfo {
     pub layout_hash: String,
     /// JSON object: `taxel_full_scale`, `tare`, `joints`.
     pub normalisation: serde_json::Value,
+    /// How the taxels were calibrated in the frames it was trained on; frames given to it must
+    /// be calibrated the same way ([`ModelInfo::check_calibration`]).
+    pub calibration: CalibrationConfig,
     pub config: NetConfig,
     /// The dataset file it was trained on.
     pub dataset: String,
@@ -66,6 +71,7 @@ impl ModelInfo {
         m.insert("layout".into(), self.layout_name.clone());
         m.insert("layout_hash".into(), self.layout_hash.clone());
         m.insert("normalisation".into(), j(&self.normalisation));
+        m.insert("calibration".into(), j(&self.calibration.recorded()));
         m.insert("config".into(), j(&self.config));
         m.insert("dataset".into(), self.dataset.clone());
         m.insert("seed".into(), self.seed.to_string());
@@ -132,12 +138,36 @@ impl ModelInfo {
             layout_name: get("layout")?,
             layout_hash: get("layout_hash")?,
             normalisation: json("normalisation")?,
+            calibration: match meta.get("calibration") {
+                None => CalibrationConfig::default(),
+                Some(text) => {
+                    let c: CalibrationConfig = serde_json::from_str(text)
+                        .map_err(|e| bad(format!("calibration: {e}")))?;
+                    c.validate().map_err(bad)?;
+                    c
+                }
+            },
             config,
             dataset: get("dataset")?,
             seed: num("seed")?,
             epochs: num("epochs")? as usize,
             metrics: json("metrics")?,
             transfer_from: meta.get("transfer_from").cloned(),
+        })
+    }
+}
+
+impl ModelInfo {
+    /// Refuses frames calibrated otherwise than the model's training frames (`what` names
+    /// them, e.g. the dataset file or `--calibration`).
+    pub fn check_calibration(&self, given: &CalibrationConfig, what: &str) -> Result<()> {
+        if given.recorded() == self.calibration.recorded() {
+            return Ok(());
+        }
+        Err(ModelError::Calibration {
+            what: what.to_string(),
+            model: self.calibration.describe(),
+            given: given.recorded().describe(),
         })
     }
 }
@@ -302,6 +332,7 @@ impl Model {
             layout_name: layout.name().to_string(),
             layout_hash: layout.hash().to_string(),
             normalisation: normalisation_json(layout),
+            calibration: CalibrationConfig::default(),
             config,
             dataset: String::new(),
             seed,

@@ -110,7 +110,8 @@ impl Default for TrainOptions {
 pub struct TrainSpec<'a> {
     pub arch: Arch,
     pub data: &'a Dataset,
-    /// Sample indices to train on and to stop on (e.g. `data.split("train")`, `"test"`).
+    /// Sample indices to train on and to stop on (e.g. `data.split("trial_train")`,
+    /// `"trial_test"`; see [`TrainSpec::default_splits`]).
     pub train: Vec<usize>,
     pub heldout: Vec<usize>,
     /// A trained recognition model whose conv layers are copied and frozen.
@@ -141,14 +142,14 @@ impl<'a> TrainSpec<'a> {
         }
     }
 
-    /// The splits the paper used: `train`/`test`, or `transfer_train`/`transfer_test` when
-    /// fine-tuning a transferred model.
+    /// The default splits: whole trials held out, `trial_train` / `trial_test`, for both tasks,
+    /// with or without transfer. A dataset without them (a file from before they were built
+    /// for its task) gives the paper's `train` / `test`, or `transfer_train` /
+    /// `transfer_test` when fine-tuning a transferred model;
+    /// [`Dataset::default_splits`] says which pair it is and why.
     pub fn default_splits(data: &Dataset, transfer: bool) -> (Vec<usize>, Vec<usize>) {
-        if transfer {
-            (data.split("transfer_train"), data.split("transfer_test"))
-        } else {
-            (data.split("train"), data.split("test"))
-        }
+        let c = data.default_splits(tactile_dataset::Protocol::Trial, transfer);
+        (data.split(c.train.name()), data.split(c.heldout.name()))
     }
 }
 
@@ -373,6 +374,12 @@ pub enum Standardize {
     /// Every value, taxels included (a taxel that barely varies gets a large scale, which
     /// lets the network fit sensor noise).
     All,
+    /// The joints as [`Standardize::Joints`], and every taxel value by one common scale, 1 /
+    /// the root mean square of the training split's taxel values, with no shift: tared taxels
+    /// keep their relative sizes (zero stays "no force", a force's spread over a patch its
+    /// shape) but reach the joints' unit scale, where Adam's steps, which do not scale with the
+    /// input, move the convolutions as much as FC1's joint weights.
+    JointsAndTaxelScale,
 }
 
 /// Per-value mean and 1/std over the samples `idx` (values that never vary get scale 1), for
@@ -407,6 +414,35 @@ pub fn standardisation(
         Tensor::from_vec(shift, n, dev)?,
         Tensor::from_vec(scale, n, dev)?,
     ))
+}
+
+/// `scale` with its first `map_len` values (the taxels) set to 1 / the root mean square of
+/// those values over the samples `idx` (1 when they are all zero).
+pub fn common_taxel_scale(
+    data: &Dataset,
+    idx: &[usize],
+    map_len: usize,
+    scale: &Tensor,
+) -> Result<Tensor> {
+    let mut sq = 0f64;
+    let mut count = 0u64;
+    for &i in idx {
+        let frame = data.frame(i);
+        for &v in &frame[..map_len.min(frame.len())] {
+            if v != 0.0 {
+                sq += v as f64 * v as f64;
+                count += 1;
+            }
+        }
+    }
+    let rms = (sq / count.max(1) as f64).sqrt();
+    let common = if rms > 1e-9 { (1.0 / rms) as f32 } else { 1.0 };
+    let mut values: Vec<f32> = scale.to_vec1()?;
+    for v in values.iter_mut().take(map_len) {
+        *v = common;
+    }
+    let n = values.len();
+    Ok(Tensor::from_vec(values, n, scale.device())?)
 }
 
 /// Mean loss and accuracy of `net` over `idx`.
@@ -620,6 +656,10 @@ pub fn train(
         ..spec.net
     };
     if let Some(src) = spec.transfer_from {
+        src.info.check_calibration(
+            &data.provenance.calibration,
+            "the dataset being transferred to",
+        )?;
         // The copied feature extractor fixes the conv sizes and the input standardisation.
         config.channels = src.info.config.channels;
         config.standardize = src.info.config.standardize;
@@ -632,10 +672,13 @@ pub fn train(
             let mut constants = HashMap::new();
             if config.standardize {
                 let first = match spec.standardize_values {
-                    Standardize::Joints => plan.map_len,
+                    Standardize::Joints | Standardize::JointsAndTaxelScale => plan.map_len,
                     Standardize::All => 0,
                 };
-                let (shift, scale) = standardisation(data, &spec.train, first, &dev)?;
+                let (shift, mut scale) = standardisation(data, &spec.train, first, &dev)?;
+                if spec.standardize_values == Standardize::JointsAndTaxelScale {
+                    scale = common_taxel_scale(data, &spec.train, plan.map_len, &scale)?;
+                }
                 constants.insert("input.shift".to_string(), shift);
                 constants.insert("input.scale".to_string(), scale);
             }
@@ -772,6 +815,7 @@ pub fn train(
         layout_name: layout.name().to_string(),
         layout_hash: layout.hash().to_string(),
         normalisation: normalisation_json(layout),
+        calibration: data.provenance.calibration.recorded(),
         config,
         dataset: spec.dataset_name.clone(),
         seed: opts.seed,

@@ -84,12 +84,15 @@ fn synthetic(layout: &Layout, task: Task, n: usize, classes: usize, seed: u64) -
         trial: (0..n as u32).collect(),
         step: vec![0; n],
         trials: (0..n).map(|i| format!("t{i}")).collect(),
+        trial_objects: Vec::new(),
+        trial_hands: Vec::new(),
         splits,
         provenance: Provenance {
             source: "synthetic test".into(),
             seed,
             sampling: "test".into(),
             synthetic: true,
+            calibration: Default::default(),
         },
     }
 }

@@ -70,6 +70,9 @@ fn tactile_inference() -> TactileInference {
         object_confidence: 0.75,
         property_labels: vec!["heaviness_low".into(); 9],
         property_probabilities: vec![0.1; 9],
+        property_names: vec!["heaviness".into(), "softness".into(), "slipperiness".into()],
+        property_levels: vec!["low".into(), "medium".into(), "high".into()],
+        property_confidences: vec![0.5, 1.0 / 3.0, 0.9],
         receive_to_publish_ns: 1_234_567_890_123,
     }
 }

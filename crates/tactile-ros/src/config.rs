@@ -111,6 +111,10 @@ pub struct NodeConfig {
     pub hand_map_rate_hz: f64,
     /// Draw the object model's Grad-CAM++ map beside the forces on `tactile/hand_map`.
     pub hand_map_saliency: bool,
+    /// Time constant (seconds of frame time) of the calibration's drift tracker: every frame
+    /// that does not touch pulls the tare towards it by dt / tau. 0 (default): off, the tare
+    /// stays as taken. Settable at run time.
+    pub calibration_drift_tau_s: f64,
     /// Topic remapping, resolved name -> resolved name.
     pub remap: BTreeMap<String, String>,
 }
@@ -139,6 +143,7 @@ impl Default for NodeConfig {
             diagnostics_period_s: 1.0,
             hand_map_rate_hz: 0.0,
             hand_map_saliency: false,
+            calibration_drift_tau_s: 0.0,
             remap: BTreeMap::new(),
         }
     }
@@ -252,6 +257,13 @@ impl NodeConfig {
             "diagnostics_period_s" => self.diagnostics_period_s = v.parse().map_err(|_| bad())?,
             "hand_map_rate_hz" => self.hand_map_rate_hz = v.parse().map_err(|_| bad())?,
             "hand_map_saliency" => self.hand_map_saliency = parse_bool(v).ok_or_else(bad)?,
+            "calibration_drift_tau_s" => {
+                self.calibration_drift_tau_s = v
+                    .parse()
+                    .ok()
+                    .filter(|t| drift_tau(*t).is_ok())
+                    .ok_or_else(bad)?
+            }
             _ => return Err(RosError::Config(format!("unknown parameter {name:?}"))),
         }
         Ok(())
@@ -325,6 +337,10 @@ impl NodeConfig {
                 "hand_map_saliency",
                 ParameterValue::Boolean(self.hand_map_saliency),
             ),
+            (
+                DRIFT_TAU_PARAMETER,
+                ParameterValue::Double(self.calibration_drift_tau_s),
+            ),
         ]
     }
 
@@ -337,6 +353,23 @@ impl NodeConfig {
             }
         }
         resolved
+    }
+}
+
+/// The parameter of the drift tracker's time constant (changeable at run time).
+pub const DRIFT_TAU_PARAMETER: &str = "calibration_drift_tau_s";
+
+/// The driver's drift time constant from `calibration_drift_tau_s`: 0 is off (`None`), a
+/// positive finite number of seconds is on; anything else is refused with the reason.
+pub fn drift_tau(seconds: f64) -> std::result::Result<Option<f64>, String> {
+    if seconds == 0.0 {
+        Ok(None)
+    } else if seconds.is_finite() && seconds > 0.0 {
+        Ok(Some(seconds))
+    } else {
+        Err(format!(
+            "{DRIFT_TAU_PARAMETER} is {seconds}: a time constant in seconds (> 0), or 0 for no drift tracking"
+        ))
     }
 }
 
@@ -454,5 +487,31 @@ mod tests {
             assert!(c.apply_ros_args(&p(bad)).is_err(), "{bad}");
         }
         assert_eq!(c.inference_priority, 99);
+        // The drift tracker: off by default, seconds from -p, a parameter; bad values refused.
+        assert_eq!(c.calibration_drift_tau_s, 0.0);
+        assert_eq!(drift_tau(0.0), Ok(None));
+        let d = |v: &str| {
+            vec![
+                "--ros-args".into(),
+                "-p".into(),
+                format!("calibration_drift_tau_s:={v}"),
+            ]
+        };
+        c.apply_ros_args(&d("30.0")).unwrap();
+        assert_eq!(c.calibration_drift_tau_s, 30.0);
+        assert_eq!(drift_tau(c.calibration_drift_tau_s), Ok(Some(30.0)));
+        assert!(c
+            .parameters()
+            .contains(&("calibration_drift_tau_s", ParameterValue::Double(30.0))));
+        for bad in ["-1", "nan", "inf", "slow"] {
+            assert!(c.apply_ros_args(&d(bad)).is_err(), "{bad}");
+        }
+        assert_eq!(c.calibration_drift_tau_s, 30.0);
+        assert_eq!(
+            NodeConfig::from_toml("calibration_drift_tau_s = 5.0")
+                .unwrap()
+                .calibration_drift_tau_s,
+            5.0
+        );
     }
 }

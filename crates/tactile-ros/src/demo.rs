@@ -15,6 +15,7 @@ use tactile_msgs::RosMessage;
 use crate::config::NodeConfig;
 use crate::dds::{self, DdsOptions, Reliability, Shutdown};
 use crate::node::{self, argmax, NodeStatus};
+use crate::properties::property_answer;
 use crate::replay::{self, ReplayOptions};
 use crate::stats::Summary;
 use crate::{Result, RosError};
@@ -43,6 +44,30 @@ pub fn default_recording() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/demo")
 }
 
+/// One property's answer over a trial.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct PropertyResult {
+    /// `heaviness`, `softness` or `slipperiness`.
+    pub property: String,
+    /// `low`, `medium` or `high`.
+    pub level: String,
+    /// The level's score normalised within the property, averaged over the trial's frames.
+    pub confidence: f32,
+}
+
+impl std::fmt::Display for PropertyResult {
+    /// `heaviness medium 81 %`.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} {} {:.0} %",
+            self.property,
+            self.level,
+            100.0 * self.confidence
+        )
+    }
+}
+
 /// One trial's result.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct TrialResult {
@@ -50,7 +75,8 @@ pub struct TrialResult {
     pub truth: String,
     pub predicted: String,
     pub confidence: f32,
-    pub properties: Vec<String>,
+    /// One level and confidence per property (empty without a properties model).
+    pub properties: Vec<PropertyResult>,
     pub frames: usize,
     pub correct: Option<bool>,
 }
@@ -214,7 +240,8 @@ pub async fn demo(opts: &DemoOptions, out: &mut (dyn Write + Send)) -> Result<De
                 if r.properties.is_empty() {
                     String::new()
                 } else {
-                    format!("{}  ", r.properties.join(" "))
+                    let p: Vec<String> = r.properties.iter().map(|p| p.to_string()).collect();
+                    format!("{}  ", p.join(", "))
                 },
                 r.frames,
                 report.per_topic.get("/xServTopic").copied().unwrap_or(report.messages),
@@ -236,12 +263,13 @@ pub async fn demo(opts: &DemoOptions, out: &mut (dyn Write + Send)) -> Result<De
     w(
         out,
         format!(
-            "summary: {} trials, {} frames, accuracy {}, receive-to-publish latency p50 {:.2} ms p99 {:.2} ms (max {:.2} ms), {:.1} s",
+            "summary: {} trials, {} frames, accuracy {}, {}receive-to-publish latency p50 {:.2} ms p99 {:.2} ms (max {:.2} ms), {:.1} s",
             trials.len(),
             total_frames,
             accuracy
                 .map(|a| format!("{:.1} %", a * 100.0))
                 .unwrap_or_else(|| "n/a".into()),
+            property_summary(&trials),
             latency.p50_ns as f64 / 1e6,
             latency.p99_ns as f64 / 1e6,
             latency.max_ns as f64 / 1e6,
@@ -258,8 +286,28 @@ pub async fn demo(opts: &DemoOptions, out: &mut (dyn Write + Send)) -> Result<De
     })
 }
 
+/// `properties: heaviness 81 %, softness 77 %, slipperiness 90 % mean confidence, ` over the
+/// trials that have property answers; empty when none has.
+fn property_summary(trials: &[TrialResult]) -> String {
+    let with: Vec<&TrialResult> = trials.iter().filter(|t| t.properties.len() == 3).collect();
+    if with.is_empty() {
+        return String::new();
+    }
+    let means: Vec<String> = PROPERTY_GROUPS
+        .iter()
+        .enumerate()
+        .map(|(g, name)| {
+            let mean =
+                with.iter().map(|t| t.properties[g].confidence).sum::<f32>() / with.len() as f32;
+            format!("{name} {:.0} %", 100.0 * mean)
+        })
+        .collect();
+    format!("properties: {} mean confidence, ", means.join(", "))
+}
+
 /// Averages a trial's outputs: the object with the highest mean probability, and for each
-/// property group the level with the highest mean score.
+/// property the level with the highest mean normalised score ([`property_answer`] of each
+/// frame, averaged) and that mean as its confidence.
 fn summarise(bag: &str, label: &TrialLabel, outs: &[TactileInference]) -> TrialResult {
     let mean = |get: &dyn Fn(&TactileInference) -> &[f32]| -> Vec<f32> {
         let n = outs.first().map(|o| get(o).len()).unwrap_or(0);
@@ -277,26 +325,38 @@ fn summarise(bag: &str, label: &TrialLabel, outs: &[TactileInference]) -> TrialR
         acc
     };
     let obj = mean(&|o| &o.object_probabilities);
-    let props = mean(&|o| &o.property_probabilities);
+    // Per frame, the scores normalised within each property; their mean sums to 1 as well.
+    let scores: Vec<[f32; 9]> = outs
+        .iter()
+        .filter_map(|o| property_answer(&o.property_probabilities).map(|a| a.scores))
+        .collect();
+    let answer = (!scores.is_empty() && scores.len() == outs.len()).then(|| {
+        let mut m = [0f32; 9];
+        for s in &scores {
+            for (a, v) in m.iter_mut().zip(s) {
+                *a += v / scores.len() as f32;
+            }
+        }
+        property_answer(&m).unwrap_or_default()
+    });
     let labels = outs
         .first()
         .map(|o| o.object_labels.clone())
         .unwrap_or_default();
     let (best, conf) = argmax(&obj);
     let predicted = labels.get(best).cloned().unwrap_or_else(|| "-".into());
-    let mut levels = [0u8; 3];
-    let properties: Vec<String> = if props.len() == 9 {
-        PROPERTY_GROUPS
+    let levels = answer.map(|a| a.levels.map(|l| l as u8));
+    let properties: Vec<PropertyResult> = match &answer {
+        Some(a) => PROPERTY_GROUPS
             .iter()
             .enumerate()
-            .map(|(g, name)| {
-                let (lvl, _) = argmax(&props[g * 3..g * 3 + 3]);
-                levels[g] = lvl as u8;
-                format!("{name}={}", PROPERTY_LEVELS[lvl])
+            .map(|(g, name)| PropertyResult {
+                property: name.to_string(),
+                level: a.level_name(g).to_string(),
+                confidence: a.confidences[g],
             })
-            .collect()
-    } else {
-        Vec::new()
+            .collect(),
+        None => Vec::new(),
     };
     let (truth, correct) = match label {
         TrialLabel::Object(o) => (
@@ -310,7 +370,7 @@ fn summarise(bag: &str, label: &TrialLabel, outs: &[TactileInference]) -> TrialR
                 .map(|(g, v)| format!("{g}={}", PROPERTY_LEVELS[(*v as usize).min(2)]))
                 .collect::<Vec<_>>()
                 .join(","),
-            (props.len() == 9).then(|| levels == *l),
+            levels.map(|levels| levels == *l),
         ),
     };
     TrialResult {

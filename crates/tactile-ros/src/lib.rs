@@ -8,7 +8,8 @@
 //!   into hand frames on the receive task, the MS-CNN on a dedicated thread fed by a bounded
 //!   drop-oldest queue, and the outputs of the design's contract (`/tactile/object`,
 //!   `/tactile/properties`, `/tactile/inference`, `/diagnostics` at 1 Hz, optionally
-//!   `/tactile/hand_frame`).
+//!   `/tactile/hand_frame`), and the `~/tare` service ([`tare`]).
+//! - [`properties`]: one level and confidence per object property from the nine outputs.
 //! - [`replay`]: a rosbag2 bag onto its recorded topics, raw CDR untouched, at recorded timing
 //!   from a monotonic clock.
 //! - [`echo`] and [`record`]: print or record any topic, raw CDR through RustDDS readers.
@@ -23,10 +24,12 @@ pub mod echo;
 pub mod hand_map;
 pub mod health;
 pub mod node;
+pub mod properties;
 pub mod record;
 pub mod reload;
 pub mod replay;
 pub mod sched;
+pub mod tare;
 mod stats;
 pub mod view;
 

@@ -30,6 +30,7 @@ use tactile_msgs::vision_msgs::msg::{Classification, ObjectHypothesis};
 
 use crate::config::{find_model, models_dir, NodeConfig};
 use crate::dds::{self, Shutdown};
+use crate::properties::{property_answer, PROPERTY_GROUPS, PROPERTY_LEVELS};
 use crate::reload;
 use crate::stats::{Latencies, Summary};
 use crate::{Result, RosError};
@@ -82,6 +83,8 @@ pub struct Models {
     pub properties: Option<LoadedModel>,
     /// For each contract property label, the model output holding it.
     property_index: Vec<usize>,
+    /// How the models' training frames were calibrated (the same for both; checked at load).
+    calibration: tactile_driver::CalibrationConfig,
 }
 
 impl Models {
@@ -129,11 +132,31 @@ impl Models {
                 property_index.push(i);
             }
         }
+        let calibration = match (&object, &properties) {
+            (Some(o), Some(p)) => {
+                p.model
+                    .info
+                    .check_calibration(
+                        &o.model.info.calibration,
+                        &format!("the object model {}", o.path.display()),
+                    )
+                    .map_err(|e| RosError::Config(format!("{}: {e}", p.path.display())))?;
+                o.model.info.calibration
+            }
+            (Some(m), None) | (None, Some(m)) => m.model.info.calibration,
+            (None, None) => tactile_driver::CalibrationConfig::default(),
+        };
         Ok(Models {
             object,
             properties,
             property_index,
+            calibration,
         })
+    }
+
+    /// How the frames given to these models must be calibrated: as their training frames.
+    pub fn calibration(&self) -> tactile_driver::CalibrationConfig {
+        self.calibration
     }
     /// Object probabilities (in the object model's label order) and the nine property
     /// probabilities (in the contract's order) of one frame: the daemon's forward pass, also
@@ -282,10 +305,12 @@ impl FrameQueue {
             stamp_ns: 0,
             data: Vec::with_capacity(frame.data.len()),
             missing_patches: Vec::new(),
+            touching: false,
         });
         copy.stamp_ns = frame.stamp_ns;
         copy.data.clone_from(&frame.data);
         copy.missing_patches.clone_from(&frame.missing_patches);
+        copy.touching = frame.touching;
         let mut q = self.lock();
         while q.items.len() >= self.depth {
             if let Some(old) = q.items.pop_front() {
@@ -432,6 +457,29 @@ impl OutMessages {
             } else {
                 Vec::new()
             },
+            property_names: if models.properties.is_some() {
+                PROPERTY_GROUPS.iter().map(|s| s.to_string()).collect()
+            } else {
+                Vec::new()
+            },
+            // Room for the longest level name, so that a frame rewrites them in place.
+            property_levels: if models.properties.is_some() {
+                let room = PROPERTY_LEVELS.iter().map(|l| l.len()).max().unwrap_or(0);
+                (0..PROPERTY_GROUPS.len())
+                    .map(|_| {
+                        let mut s = String::with_capacity(room);
+                        s.push_str(PROPERTY_LEVELS[0]);
+                        s
+                    })
+                    .collect()
+            } else {
+                Vec::new()
+            },
+            property_confidences: if models.properties.is_some() {
+                vec![0.0; PROPERTY_GROUPS.len()]
+            } else {
+                Vec::new()
+            },
             receive_to_publish_ns: 0,
         };
         OutMessages {
@@ -465,11 +513,16 @@ impl OutMessages {
             c.header.stamp = stamp.clone();
             update_object_classification(c, &mut self.object_order, &p.object);
         }
-        if !p.properties.is_empty() {
+        if let Some(answer) = property_answer(&p.properties) {
             copy_into(&mut inference.property_probabilities, &p.properties);
+            copy_into(&mut inference.property_confidences, &answer.confidences);
+            for (s, g) in inference.property_levels.iter_mut().zip(0..) {
+                s.clear();
+                s.push_str(answer.level_name(g));
+            }
             let c = Arc::make_mut(&mut self.properties);
             c.header.stamp = stamp.clone();
-            for (h, &v) in c.results.iter_mut().zip(&p.properties) {
+            for (h, &v) in c.results.iter_mut().zip(&answer.scores) {
                 h.score = v as f64;
             }
         }
@@ -645,13 +698,16 @@ pub fn object_classification(header: Header, labels: &[String], p: &[f32]) -> Cl
     Classification { header, results }
 }
 
-/// `/tactile/properties`: the nine properties in the contract order.
+/// `/tactile/properties` from the nine property outputs `p`: the nine results in the
+/// contract order, each score the output normalised within its property (the three of a
+/// property sum to 1, so a property's top result is its level; see [`crate::properties`]).
 pub fn properties_classification(header: Header, p: &[f32]) -> Classification {
+    let scores = property_answer(p).map(|a| a.scores);
     Classification {
         header,
         results: PROPERTY_LABELS
             .iter()
-            .zip(p)
+            .zip(scores.as_ref().map_or(p, |s| &s[..]))
             .map(|(l, &s)| ObjectHypothesis {
                 class_id: l.to_string(),
                 score: s as f64,
@@ -664,6 +720,11 @@ pub fn properties_classification(header: Header, p: &[f32]) -> Classification {
 // The node
 
 fn out_qos() -> ros2_client::QosProfile {
+    dds::qos_profile(dds::Reliability::Reliable, 10)
+}
+
+/// Services: reliable, volatile, keep last 10 (ROS `ServicesQoS`).
+fn service_qos() -> ros2_client::QosProfile {
     dds::qos_profile(dds::Reliability::Reliable, 10)
 }
 
@@ -703,9 +764,18 @@ pub async fn run(
         max_joint_age_ns: (config.max_joint_age_ms.max(0.0) * 1e6) as u64,
         missing_patch: config.missing_patch,
         unknown_joints: config.unknown_joints,
+        calibration: tactile_driver::CalibrationConfig {
+            // A run-time choice, not the model's: the frames stay calibrated as trained.
+            drift_time_constant_s: crate::config::drift_tau(config.calibration_drift_tau_s)
+                .map_err(RosError::Config)?,
+            ..models.calibration()
+        },
         ..DriverConfig::default()
     };
     let mut driver = Driver::new(layout.clone(), &preset, driver_config)?;
+    // Run-time sets of `calibration_drift_tau_s`, from the parameter service to the driver.
+    let (drift_tx, mut drift_rx) =
+        tokio::sync::watch::channel(driver.config().calibration.drift_time_constant_s);
     let tactile_topic = config.topic(if config.tactile_topic.is_empty() {
         &preset.tactile_topic
     } else {
@@ -726,19 +796,36 @@ pub async fn run(
             // time is refused rather than silently ignored.
             let declared: BTreeMap<&'static str, ros2_client::parameters::ParameterValue> =
                 config.parameters().into_iter().collect();
-            // Except the model files: a new one is loaded, checked and swapped in.
+            // Except the model files: a new one is loaded, checked and swapped in; and the
+            // drift tracker's time constant, handed to the driver.
             let reload = reload.clone();
             Box::new(move |name: &str, value| match declared.get(name) {
                 _ if reload::MODEL_PARAMETERS.contains(&name) => {
                     reload.validate_parameter(name, value).unwrap_or(Ok(()))
                 }
+                _ if name == crate::config::DRIFT_TAU_PARAMETER => match value {
+                    ros2_client::parameters::ParameterValue::Double(t) => {
+                        crate::config::drift_tau(*t).map(|_| ())
+                    }
+                    _ => Err(format!("{name}: a double, seconds (0 for off), e.g. 30.0")),
+                },
                 Some(v) if v == value => Ok(()),
                 Some(_) => Err(format!(
                     "{name}: tactile reads its parameters at start; restart the node to change it"
                 )),
                 None => Ok(()),
             })
-        });
+        })
+        .parameter_set_action(Box::new(move |name: &str, value| {
+            if let (true, ros2_client::parameters::ParameterValue::Double(t)) =
+                (name == crate::config::DRIFT_TAU_PARAMETER, value)
+            {
+                let tau = crate::config::drift_tau(*t)?;
+                // The receive task applies it between two messages.
+                drift_tx.send_if_modified(|now| std::mem::replace(now, tau) != tau);
+            }
+            Ok(())
+        }));
     for (k, v) in config.parameters() {
         options = options.declare_parameter(k, v);
     }
@@ -760,6 +847,29 @@ pub async fn run(
             tracing::warn!("spinner stopped: {e:?}");
         }
     });
+
+    // `~/tare` (std_srvs/srv/Trigger), answered on the receive task, where the driver is.
+    let tare_service = config.topic(&format!(
+        "{}/{}",
+        node.fully_qualified_name(),
+        crate::tare::TARE_SERVICE
+    ));
+    let tare_server = {
+        let name = Name::parse(&tare_service).map_err(|e| RosError::Name {
+            name: tare_service.clone(),
+            reason: format!("{e:?}"),
+        })?;
+        let (pkg, ty) = crate::tare::TRIGGER_TYPE;
+        node.create_server::<crate::tare::TriggerRequest, crate::tare::TriggerResponse>(
+            ros2_client::ServiceMapping::Enhanced,
+            &name,
+            &ros2_client::ServiceTypeName::new(pkg, ty),
+            service_qos(),
+            service_qos(),
+        )
+        .map_err(|e| RosError::dds(format!("service {tare_service}"), format!("{e:?}")))?
+    };
+    let mut tare = crate::tare::Tare::new(&driver, tare_service.clone());
 
     let object_topic = config.topic(OBJECT_TOPIC);
     let properties_topic = config.topic(PROPERTIES_TOPIC);
@@ -924,6 +1034,8 @@ pub async fn run(
     );
     let mut hangup = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::hangup())
         .map_err(|e| RosError::io("SIGHUP handler", e))?;
+    let mut tare_requests = tare_server.receive_request_stream();
+    let (mut tare_open, mut drift_open) = (true, true);
     loop {
         // In this order, not at random (tokio's default): the rare ticks first, then every
         // joint state that is waiting before the next tactile message, so that after a stall
@@ -941,6 +1053,7 @@ pub async fn run(
                 let mut msg = diag.make(driver.stats(), queue.dropped(), published, read_errors, &shared);
                 health.annotate(&mut msg, &driver, dds::wall_ns());
                 reload.annotate(&mut msg);
+                tare.annotate(&mut msg, &driver);
                 if let Err(e) = diagnostics.publish(msg) {
                     tracing::warn!("diagnostics publish failed: {e:?}");
                 }
@@ -952,6 +1065,27 @@ pub async fn run(
                     break;
                 }
             }
+            r = tare_requests.next(), if tare_open => match r {
+                Some(Ok((id, _request))) => {
+                    let response = tare.request(&mut driver);
+                    if let Err(e) = tare_server.send_response(id, response) {
+                        tracing::warn!("{tare_service}: response not sent: {e:?}");
+                    }
+                }
+                Some(Err(e)) => tracing::warn!("{tare_service}: bad request: {e:?}"),
+                None => tare_open = false,
+            },
+            r = drift_rx.changed(), if drift_open => match r {
+                Ok(()) => {
+                    let tau = *drift_rx.borrow_and_update();
+                    driver.set_drift_time_constant(tau);
+                    tracing::info!(
+                        "calibration drift tracker {}",
+                        tau.map_or_else(|| "off".to_string(), |t| format!("on, time constant {t} s"))
+                    );
+                }
+                Err(_) => drift_open = false,
+            },
             r = js.next() => match r {
                 Some(Ok(sample)) => {
                     let stamp = dds::wall_ns();
@@ -970,7 +1104,9 @@ pub async fn run(
                     let stamp = dds::wall_ns();
                     let raw = sample.into_value();
                     let _s = tracing::debug_span!("decode", input = "tactile", bytes = raw.0.len()).entered();
-                    if driver.on_tactile_into(stamp, &raw.0, &mut frame).is_ok() {
+                    let made = driver.on_tactile_into(stamp, &raw.0, &mut frame).is_ok();
+                    tare.after_message(&driver);
+                    if made {
                         diag.stale.observe(&frame.data);
                         queue.push(&frame, received);
                     }
@@ -985,6 +1121,7 @@ pub async fn run(
     }
     drop(ts);
     drop(js);
+    drop(tare_requests);
     queue.close();
     let _ = tokio::task::spawn_blocking(move || worker.join()).await;
     let stats = driver.stats().clone();
@@ -1014,6 +1151,7 @@ pub async fn run(
     // Leave the graph: readers, writers, then the node and the participant.
     drop(tactile_reader);
     drop(joint_reader);
+    drop(tare_server);
     drop(diagnostics);
     // Dropping the node stops its spinner.
     drop(node);
@@ -1326,54 +1464,88 @@ mod tests {
         assert_ne!(a.0, b.0);
     }
 
-    /// The inference thread's work on a frame, apart from the DDS writes: the queue, both
-    /// bundled models' forward and every output message updated in place.
+    /// A frame's work on both threads, apart from the DDS reads and writes: the driver
+    /// (decode, pair, tare subtraction, contact, drift tracking), the tare bookkeeping and
+    /// stale-patch tracking of the receive task, the queue, both bundled models' forward
+    /// and every output message updated in place. The driver calibrates in tare mode with
+    /// drift tracking on (the most work per frame, whatever the bundled models record) and
+    /// gets enough quiet messages for its first tare before the count starts.
     #[test]
     fn a_frame_allocates_nothing_once_warm() {
-        let layout = Layout::default_layout().unwrap();
+        let layout = Arc::new(Layout::default_layout().unwrap());
         let models = Models::load(&bundled(), &layout).unwrap();
         let mut messages = OutMessages::new(&models, "hand", layout.name(), layout.hash());
         let queue = FrameQueue::new(4);
         let mut predictions = Predictions::default();
-        let frames: Vec<HandFrame> = (0..8)
-            .map(|k| HandFrame {
-                stamp_ns: k,
-                data: (0..layout.len())
-                    .map(|i| ((i * 7 + k as usize * 13) % 17) as f32 / 17.0)
-                    .collect(),
-                missing_patches: Vec::new(),
-            })
+        let calibration = tactile_driver::CalibrationConfig {
+            mode: tactile_driver::CalibrationMode::Tare,
+            drift_time_constant_s: Some(30.0),
+            ..models.calibration()
+        };
+        let preset = layout
+            .preset(tactile_layout::DEFAULT_PRESET)
+            .unwrap()
+            .clone();
+        let mut driver = Driver::new(
+            layout.clone(),
+            &preset,
+            DriverConfig {
+                calibration,
+                ..DriverConfig::default()
+            },
+        )
+        .unwrap();
+        let mut tare = crate::tare::Tare::new(&driver, "/hand/tare".into());
+        let mut stale = StaleTracker::new(&layout);
+        let mut frame = HandFrame::zeros(&layout);
+        // Eight idle messages, then eight with the index tip pressed.
+        let inputs: Vec<(Vec<u8>, Vec<u8>)> = (0..16)
+            .map(|k| crate::tare::tests::hand_messages(&layout, k, k >= 8))
             .collect();
-        let mut frame_once = |i: usize, messages: &mut OutMessages| {
-            queue.push(&frames[i % frames.len()], Instant::now());
+        // Whether message `i` made a frame.
+        let mut frame_once = |i: usize, messages: &mut OutMessages| -> bool {
+            let stamp = 1_000_000_000 + i as u64 * 10_000_000;
+            // Idle until the first tare, then idle and pressed in turn.
+            let (tactile, joints) = &inputs[if i < 8 { i } else { i % inputs.len() }];
+            driver.on_joint_state(stamp, joints).unwrap();
+            let ok = driver.on_tactile_into(stamp, tactile, &mut frame).is_ok();
+            tare.after_message(&driver);
+            if !ok {
+                return false;
+            }
+            stale.observe(&frame.data);
+            queue.push(&frame, Instant::now());
             let job = queue.pop().unwrap();
             models
                 .predict_into(&job.frame.data, &mut predictions)
                 .unwrap();
-            messages.update(
-                job.frame.stamp_ns + i as u64,
-                &predictions,
-                Some(&job.frame.data),
-            );
+            messages.update(job.frame.stamp_ns, &predictions, Some(&job.frame.data));
             // What a publish does with the message: a clone of the `Arc`, dropped.
             drop(Shared::<_, 1024>::new(&messages.inference));
             Arc::make_mut(&mut messages.inference).receive_to_publish_ns = i as u64;
             queue.recycle(job.frame);
+            true
         };
-        for i in 0..16 {
+        for i in 0..32 {
             frame_once(i, &mut messages);
         }
         let before = thread_allocations::count();
-        for i in 0..200 {
-            frame_once(i, &mut messages);
+        let mut made = 0;
+        for i in 32..232 {
+            made += u32::from(frame_once(i, &mut messages));
         }
         assert_eq!(
             thread_allocations::count() - before,
             0,
             "allocations in 200 frames"
         );
+        assert_eq!(made, 200, "every message made a frame");
+        assert!(driver.calibration().is_tared());
+        let status = driver.calibration().status();
+        assert!(status.frames_touching >= 100, "{status:?}");
+        assert_eq!(status.below_tare, 0, "{status:?}");
         // And the messages hold what the plain builders make of the last frame.
-        let last = &frames[199 % frames.len()].data;
+        let last = &frame.data;
         let (obj, props) = models.predict(last).unwrap();
         let labels = models.object.as_ref().unwrap().model.labels();
         let built = object_classification(Header::default(), labels, &obj.unwrap());
@@ -1383,7 +1555,15 @@ mod tests {
             .iter()
             .zip(&built.results)
             .all(|(a, b)| a.class_id == b.class_id && a.score == b.score));
-        assert_eq!(messages.inference.property_probabilities, props.unwrap());
+        let props = props.unwrap();
+        assert_eq!(messages.inference.property_probabilities, props);
+        let answer = property_answer(&props).unwrap();
+        assert_eq!(messages.inference.property_names, PROPERTY_GROUPS);
+        let levels: Vec<&str> = (0..3).map(|g| answer.level_name(g)).collect();
+        assert_eq!(messages.inference.property_levels, levels);
+        assert_eq!(messages.inference.property_confidences, answer.confidences);
+        let built = properties_classification(Header::default(), &props);
+        assert_eq!(messages.properties.results, built.results);
         assert_eq!(&messages.hand_frame.data, last);
     }
 
@@ -1409,6 +1589,7 @@ mod tests {
                 stamp_ns: i,
                 data: vec![i as f32; 3],
                 missing_patches: vec![i as usize],
+                touching: false,
             };
             q.push(&frame, Instant::now());
         }
@@ -1465,6 +1646,7 @@ mod tests {
             stamp_ns: 7,
             data: vec![1.0; 880],
             missing_patches: vec![],
+            touching: false,
         };
         q.push(&frame, Instant::now());
         let job = q.pop().unwrap();

@@ -45,6 +45,8 @@ pub struct ReloadStatus {
 pub struct ModelReload {
     config: NodeConfig,
     layout: Arc<Layout>,
+    /// The calibration of the models the node started with, which the driver uses.
+    calibration: tactile_driver::CalibrationConfig,
     /// Held while a file is loaded, so that two reloads never interleave.
     loading: Mutex<()>,
     /// Loaded and checked, waiting for the next frame boundary.
@@ -83,6 +85,7 @@ impl ModelReload {
         Arc::new(ModelReload {
             config: config.clone(),
             layout,
+            calibration: models.calibration(),
             loading: Mutex::new(()),
             pending: Mutex::new(None),
             status: Mutex::new(ReloadStatus {
@@ -171,6 +174,15 @@ impl ModelReload {
             ..self.config.clone()
         };
         let models = Models::load(&config, &self.layout).map_err(|e| e.to_string())?;
+        // The driver keeps calibrating as it started: a model trained on other frames is
+        // refused (a restart with the new models changes the calibration).
+        if models.calibration().recorded() != self.calibration.recorded() {
+            return Err(format!(
+                "calibration mismatch: the new models were trained on frames calibrated {}, the running driver calibrates {}",
+                models.calibration().describe(),
+                self.calibration.recorded().describe()
+            ));
+        }
         let zeros = vec![0.0f32; self.layout.len()];
         let (obj, props) = models
             .predict(&zeros)

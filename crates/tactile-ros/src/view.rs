@@ -1,7 +1,8 @@
 //! `tactile view`: the daemon's live outputs in a terminal, for people at a robot without a
-//! display. Subscribes to `tactile/inference` (classes, properties, latency) and
-//! `tactile/hand_frame` (the frame; the daemon publishes it with `publish_hand_frame:=true`)
-//! and redraws [`tactile_viz::terminal::render`] at most every `refresh`.
+//! display. Subscribes to `tactile/inference` (classes, one level and confidence per
+//! property, latency) and `tactile/hand_frame` (the frame; the daemon publishes it with
+//! `publish_hand_frame:=true`) and redraws [`tactile_viz::terminal::render`] at most every
+//! `refresh`.
 //!
 //! The forces are shown against the first hand frame received (the hand before it
 //! touches anything).
@@ -79,7 +80,15 @@ pub async fn view(
                     Ok(m) => {
                         state.inferences += 1;
                         state.objects = m.object_labels.into_iter().zip(m.object_probabilities).collect();
-                        state.properties = m.property_labels.into_iter().zip(m.property_probabilities).collect();
+                        // One line per property: its level and confidence, as the daemon
+                        // computed them (crate::properties), e.g. `heaviness medium 81.0 %`.
+                        state.properties = m
+                            .property_names
+                            .iter()
+                            .zip(&m.property_levels)
+                            .zip(&m.property_confidences)
+                            .map(|((name, level), &c)| (format!("{name} {level}"), c))
+                            .collect();
                         let ms = m.receive_to_publish_ns as f64 / 1e6;
                         state.latency_ms = Some(ms);
                         if recent.len() == RECENT {

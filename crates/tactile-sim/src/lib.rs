@@ -4,8 +4,9 @@
 //! for them in tests, the bundled models and the demo. It writes what a real hand would
 //! publish, as real messages into real rosbag2 bags: `xela_server_ros2/msg/SensStream` on
 //! the layout's tactile topic and `sensor_msgs/msg/JointState` with the preset's joint names,
-//! one MCAP bag per trial, and the label manifest `trials.csv` beside them. Every bag says
-//! `synthetic: true` in its `metadata.yaml` `custom_data`.
+//! one MCAP bag per trial, and the label manifest `trials.csv` beside them (with the
+//! optional `object` and `hand` columns: the object's name, `seed-<hand seed>`). Every bag says
+//! `synthetic: true` in its `metadata.yaml` `custom_data`, with `object` and `hand_seed`.
 //!
 //! See `objects` for the objects, `trial` for the physics and `sensor` for the raw counts.
 //! The same seed gives byte-identical output.
@@ -259,6 +260,9 @@ pub fn simulate(
             bag: bag_name(subject, k),
             label: subject.label.clone(),
             line: i + 2,
+            // Object and hand identity (an object task's label already is the object).
+            object: (opts.task == Task::Properties).then(|| subject.spec.name.to_string()),
+            hand: Some(hand_name(opts.hand_seed)),
         });
     }
     let manifest = Manifest {
@@ -269,6 +273,12 @@ pub fn simulate(
     let path = out.join(tactile_dataset::manifest::FILE_NAME);
     std::fs::write(&path, manifest.to_csv()).map_err(|source| SimError::Io { path, source })?;
     Ok(report)
+}
+
+/// The name of the simulated hand of a hand seed, in `trials.csv`'s `hand` column (the
+/// dataset builder derives the same name from a bag's `hand_seed` metadata).
+pub fn hand_name(hand_seed: u64) -> String {
+    format!("seed-{hand_seed}")
 }
 
 fn bag_name(subject: &Subject, k: usize) -> String {

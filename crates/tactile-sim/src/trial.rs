@@ -138,6 +138,13 @@ pub struct TrialPlan {
     /// Grasp force scale of this trial (how hard the operator squeezed; close to 1 for the
     /// position-controlled recognition grasps).
     pub grip: f32,
+    /// Property grasps: the grip-load coupling of a human hand (Johansson and Westling 1984).
+    /// Each contact adds to its base squeeze the normal force that holds its share of the
+    /// weight, times this safety margin over slipping: `margin * share / mu`. Heavier objects
+    /// are gripped harder, slippery ones harder still for the same weight, so the shear to
+    /// normal ratio of a load-bearing contact is about `mu / margin`. 1 (unused) for
+    /// recognition grasps.
+    pub safety_margin: f32,
 }
 
 /// State carried between steps (stick-slip, slip reflex).
@@ -416,9 +423,9 @@ pub fn plan(
                     let size = (r / 40.0).clamp(0.6, 1.8).sqrt();
                     1.85 * u(rng, 0.9, 1.1) * grip * size * (1.0 - 0.5 * soft)
                 }
-                Motion::PinchToPower => {
-                    u(rng, 1.4, 2.3) * grip * (1.0 - 0.3 * soft) + object.mass_g * GRAVITY * 0.25
-                }
+                // The operator's base squeeze; the grip that holds the weight is added as the
+                // load arrives (grip-load coupling, `TrialPlan::safety_margin`).
+                Motion::PinchToPower => u(rng, 0.45, 0.9) * grip * (1.0 - 0.3 * soft),
             };
             let onset = match motion {
                 Motion::Squish => u(rng, 0.2, 0.9),
@@ -489,6 +496,11 @@ pub fn plan(
         t_power,
         t_hold,
         grip,
+        // Drawn last, and only for property trials: recognition trials keep their streams.
+        safety_margin: match motion {
+            Motion::PinchToPower => u(rng, 1.25, 1.8),
+            Motion::Squish => 1.0,
+        },
     }
 }
 
@@ -616,7 +628,13 @@ impl TrialPlan {
                 }
                 Motion::PinchToPower => 1.0,
             };
-            let normal = c.force * e * modulation * reflex;
+            let share = weight * c.force * e / total;
+            let normal = match self.motion {
+                Motion::Squish => c.force * e * modulation * reflex,
+                Motion::PinchToPower => {
+                    (c.force * e + self.safety_margin * share / material.mu.max(0.05)) * reflex
+                }
+            };
             // Soft objects conform more the longer they are held, and sink in.
             let held = (t - c.onset).max(0.0);
             let conform = material.conform * (1.0 - (-held / material.creep_s).exp()).max(0.25);
@@ -639,7 +657,6 @@ impl TrialPlan {
                     tv = weight * c.force * e / total * 0.3;
                 }
                 Motion::PinchToPower => {
-                    let share = weight * c.force * e / total;
                     if share > limit {
                         // Slipping: the surface slides down over the patch.
                         slide.1 += (share - limit).min(2.0) * 2.0 * dt;

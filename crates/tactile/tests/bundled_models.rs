@@ -60,14 +60,23 @@ fn bundled_models_load_and_describe_themselves() {
     );
 }
 
-#[test]
-fn bundled_object_model_scores_as_recorded_on_fresh_trials() {
-    let tmp = tempfile::tempdir().unwrap();
-    let corpus = tmp.path().join("corpus");
+/// Simulates a small fresh corpus (`--trials` per object, a seed and hand no bundled model
+/// was trained on) and builds its dataset with the calibration `model` records.
+fn fresh_dataset(
+    tmp: &std::path::Path,
+    task: &str,
+    hand_seed: u64,
+    seed: u64,
+    trials: usize,
+    model: &Model,
+) -> Dataset {
+    let corpus = tmp.join(format!("{task}-hand{hand_seed}-seed{seed}"));
     let out = common::tactile()
-        .args([
-            "sim", "--task", "object", "--trials", "2", "--seed", "20261213", "--out",
-        ])
+        .args(["sim", "--task", task])
+        .args(["--trials", &trials.to_string()])
+        .args(["--seed", &seed.to_string()])
+        .args(["--hand-seed", &hand_seed.to_string()])
+        .arg("--out")
         .arg(&corpus)
         .output()
         .unwrap();
@@ -76,10 +85,11 @@ fn bundled_object_model_scores_as_recorded_on_fresh_trials() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let file = tmp.path().join("fresh.safetensors");
+    let file = corpus.with_extension("safetensors");
     let out = common::tactile()
         .arg("dataset")
         .arg(&corpus)
+        .args(["--calibration", model.info.calibration.mode.as_str()])
         .arg("--out")
         .arg(&file)
         .output()
@@ -89,16 +99,42 @@ fn bundled_object_model_scores_as_recorded_on_fresh_trials() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let data = Dataset::load(&file).unwrap();
+    Dataset::load(&file).unwrap()
+}
+
+/// Accuracy over every sample of `data` (a fresh corpus: none of it was trained on).
+fn fresh_accuracy(model: &Model, data: &Dataset) -> tactile_model::Evaluation {
+    let all: Vec<usize> = (0..data.len()).collect();
+    evaluate(model, data, &all, 1).unwrap()
+}
+
+/// The training hands of models/train-bundled.sh; the hands below are none of them.
+const TRAINING_HANDS: [u64; 5] = [1, 7, 8, 9, 10];
+
+#[test]
+fn bundled_object_model_recognises_fresh_trials_of_a_training_hand() {
+    let tmp = tempfile::tempdir().unwrap();
     let layout = Layout::default_layout().unwrap();
     let model = Model::load(&bundled("ms-cnn-iv-object.safetensors"), &layout).unwrap();
-    let all: Vec<usize> = (0..data.len()).collect();
-    let e = evaluate(&model, &data, &all, 1).unwrap();
-    let recorded = recorded_accuracy(&model);
-    let fresh = e.accuracy_percent();
-    eprintln!("bundled object model: recorded {recorded:.2} %, fresh trials {fresh:.2} %");
-    assert!(
-        (fresh - recorded).abs() <= TOLERANCE_POINTS,
-        "fresh {fresh:.2} % vs recorded {recorded:.2} %"
-    );
+    // One trial per object (20 trials): each misread trial costs 5 points.
+    let data = fresh_dataset(tmp.path(), "object", 1, 20261218, 1, &model);
+    let fresh = fresh_accuracy(&model, &data).accuracy_percent();
+    eprintln!("bundled object model, fresh trials of hand 1: {fresh:.2} %");
+    assert!(fresh >= 90.0, "fresh trials of hand 1: {fresh:.2} %");
+}
+
+#[test]
+fn bundled_object_model_recognises_hands_it_never_saw() {
+    let tmp = tempfile::tempdir().unwrap();
+    let layout = Layout::default_layout().unwrap();
+    let model = Model::load(&bundled("ms-cnn-iv-object.safetensors"), &layout).unwrap();
+    // Another physical hand: every taxel's baseline, gain and crosstalk drawn anew. The
+    // models trained on one hand with the raw normalisation scored 30-60 % here.
+    for hand in [3u64, 5] {
+        assert!(!TRAINING_HANDS.contains(&hand));
+        let data = fresh_dataset(tmp.path(), "object", hand, 20261218 + hand, 1, &model);
+        let acc = fresh_accuracy(&model, &data).accuracy_percent();
+        eprintln!("bundled object model, hand {hand}: {acc:.2} %");
+        assert!(acc >= 90.0, "hand {hand}: {acc:.2} %");
+    }
 }

@@ -115,7 +115,7 @@ wait $rp
     let (ok, out, err) = run_isolated(&script, dir.path());
     assert!(ok, "script failed:\n{err}\n{out}");
     let text = std::fs::read_to_string(dir.path().join("view.txt")).unwrap();
-    // The last screen: a hand with values, the three classes, nine properties, a latency.
+    // The last screen: a hand with values, the three classes, three properties, a latency.
     let screens: Vec<&str> = text.split("tactile view  ").collect();
     let last = screens.last().unwrap();
     assert!(
@@ -125,7 +125,16 @@ wait $rp
     for label in netns::OBJECTS {
         assert!(text.contains(label), "{label} missing:\n{text}");
     }
-    assert!(last.contains("softness_high"), "{last}");
+    // One level and confidence per property (`softness medium 41.2 %`), not nine numbers.
+    for property in tactile_dataset::PROPERTY_GROUPS {
+        assert!(
+            tactile_dataset::PROPERTY_LEVELS
+                .iter()
+                .any(|level| last.contains(&format!("{property} {level} "))),
+            "{property}: {last}"
+        );
+    }
+    assert!(!last.contains("softness_high"), "{last}");
     assert!(
         last.contains("latency ") && last.contains(" ms (median "),
         "{last}"

@@ -96,6 +96,11 @@ cat hand.json
         assert!(pres
             .iter()
             .all(|r| (0.0..=1.0).contains(&r[1].as_f64().unwrap())));
+        // Each score normalised within its property: the three of a property sum to 1.
+        for three in pres.chunks(3) {
+            let sum: f64 = three.iter().map(|r| r[1].as_f64().unwrap()).sum();
+            assert!((sum - 1.0).abs() < 1e-5, "a property sums to {sum}");
+        }
     }
     latencies.sort();
     eprintln!(
@@ -245,6 +250,16 @@ cat run.err >&2
         "object_model",
         "properties_model",
         "inference_scheduling",
+        "calibration_mode",
+        "calibration_tared",
+        "calibration_tare_age_s",
+        "calibration_tares_taken",
+        "calibration_tares_refused",
+        "calibration_last_tare",
+        "calibration_touching",
+        "calibration_frames_touching",
+        "calibration_below_tare",
+        "calibration_drift_tau_s",
     ] {
         assert!(keys.contains(&k), "diagnostics has {k}: {keys:?}");
     }
@@ -292,6 +307,13 @@ cat run.err >&2
         yaml.contains("object_labels:") && yaml.contains("receive_to_publish_ns:"),
         "{yaml}"
     );
+    for field in [
+        "property_names:",
+        "property_levels:",
+        "property_confidences:",
+    ] {
+        assert!(yaml.contains(field), "{field}: {yaml}");
+    }
     assert!(yaml.trim_end().ends_with("---"), "{yaml}");
     let n = demo_tactile_messages(Some("bowl_00"));
     assert!(err.contains(&format!("{n} tactile")), "{err}");

@@ -51,7 +51,7 @@ fn recognition_corpus_to_dataset_counts_and_splits() {
         &["--max-steps", "260"],
     );
     let csv = std::fs::read_to_string(corpus.join("trials.csv")).unwrap();
-    assert_eq!(csv.lines().next(), Some("bag,object"));
+    assert_eq!(csv.lines().next(), Some("bag,object,hand"));
     assert_eq!(csv.lines().count(), 1 + 18);
 
     let file = tmp.path().join("obj.safetensors");
@@ -79,6 +79,12 @@ fn recognition_corpus_to_dataset_counts_and_splits() {
     let test = ds.split("test");
     let train = ds.split("train");
     assert_eq!((train.len(), test.len()), (375, 75));
+    // The held-out trial split is the same; one hand: no hand split; objects are the labels.
+    assert_eq!(ds.splits["trial_test"], ds.splits["test"]);
+    assert_eq!(ds.splits["trial_train"], ds.splits["train"]);
+    assert!(!ds.splits.contains_key("hand_test") && !ds.splits.contains_key("object_test"));
+    assert_eq!(ds.trial_objects[0], "tuna_can");
+    assert!(ds.trial_hands.iter().all(|h| h == "seed-1"));
     for c in 0..3u32 {
         let mut test_trials: Vec<u32> = test
             .iter()
@@ -89,7 +95,8 @@ fn recognition_corpus_to_dataset_counts_and_splits() {
         assert_eq!(test_trials.len(), 1, "class {c}");
         assert!(train.iter().all(|&i| ds.trial[i] != test_trials[0]));
     }
-    // 25 distinct steps per trial, all from its last 250 frames.
+    // 25 distinct steps per trial, all from its last 250 frames: 256 frames of the 260
+    // messages, since the first 4 wait for the tare's 5-message quiet window.
     for t in 0..18u32 {
         let mut steps: Vec<u32> = (0..ds.len())
             .filter(|&i| ds.trial[i] == t)
@@ -97,7 +104,7 @@ fn recognition_corpus_to_dataset_counts_and_splits() {
             .collect();
         steps.dedup();
         assert_eq!(steps.len(), 25);
-        assert!(steps.iter().all(|s| (10..260).contains(s)), "{steps:?}");
+        assert!(steps.iter().all(|s| (6..256).contains(s)), "{steps:?}");
     }
     // The same seed gives the same dataset file, byte for byte.
     let again = tmp.path().join("again.safetensors");
@@ -139,7 +146,7 @@ fn property_corpus_to_dataset_counts_and_splits() {
     let csv = std::fs::read_to_string(corpus.join("trials.csv")).unwrap();
     assert_eq!(
         csv.lines().next(),
-        Some("bag,heaviness,softness,slipperiness")
+        Some("bag,heaviness,softness,slipperiness,object,hand")
     );
     assert!(csv.contains("sponge_00,low,high,low"), "{csv}");
     assert!(csv.contains("metal_box_01,high,low,high"), "{csv}");
@@ -173,18 +180,24 @@ fn property_corpus_to_dataset_counts_and_splits() {
     for (t, name) in ds.trials.iter().enumerate() {
         let bag = tactile_bag::Bag::open(corpus.join(name)).unwrap();
         let tactile = bag.topic_index("/xServTopic").unwrap();
-        let mut d =
-            tactile_driver::Driver::new(layout.clone(), &preset, Default::default()).unwrap();
+        // Decoded with the calibration the dataset records: the frames it sampled from.
+        let config = tactile_driver::DriverConfig {
+            calibration: ds.provenance.calibration,
+            ..Default::default()
+        };
+        let mut d = tactile_driver::Driver::new(layout.clone(), &preset, config).unwrap();
         let mut frames = Vec::new();
         for m in bag.messages().unwrap() {
             let m = m.unwrap();
             if m.topic == tactile {
-                frames.push(d.on_tactile(m.log_time_ns, &m.data).unwrap());
+                if let Ok(f) = d.on_tactile(m.log_time_ns, &m.data) {
+                    frames.push(f);
+                }
             } else {
                 d.on_joint_state(m.log_time_ns, &m.data).unwrap();
             }
         }
-        let (touching, statics) = tactile_dataset::build::contact_frames(&frames, &layout, 0.01);
+        let (touching, statics) = tactile_dataset::build::contact_frames(&frames, &layout);
         assert!(
             touching.len() > 291 && touching.len() < frames.len() - 100,
             "{name}: {}",
@@ -281,4 +294,169 @@ fn bad_corpora_name_the_line() {
         "{err}"
     );
     assert_eq!(err.lines().count(), 1, "{err}");
+}
+
+#[test]
+fn several_corpus_folders_make_one_dataset_with_a_held_out_hand() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (a, b) = (tmp.path().join("hand1"), tmp.path().join("hand2"));
+    // Two objects share their levels: one of them can be held out.
+    let objects = "sponge,plastic_apple,plastic_lemon";
+    sim(&a, "properties", objects, "2", &[]);
+    sim(&b, "properties", objects, "1", &["--hand-seed", "2"]);
+    // The second folder's manifest without the object and hand columns: the bags' metadata
+    // names them.
+    let csv = std::fs::read_to_string(b.join("trials.csv")).unwrap();
+    let bare: String = csv
+        .lines()
+        .map(|l| l.split(',').take(4).collect::<Vec<_>>().join(",") + "\n")
+        .collect();
+    std::fs::write(b.join("trials.csv"), bare).unwrap();
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    let one = tmp.path().join("one.safetensors");
+    let both = tmp.path().join("both.safetensors");
+    run_ok(&["dataset", &s(&a), "--out", &s(&one)]);
+    let err = run_ok(&["dataset", &s(&a), &s(&b), "--out", &s(&both)]);
+    assert!(err.contains("from 9 trials"), "{err}");
+    assert!(err.contains("hand_test "), "{err}");
+    let one = Dataset::load(&one).unwrap();
+    let ds = Dataset::load(&both).unwrap();
+    // Trials in argument order, named by their folder; one folder keeps the bag names.
+    assert_eq!(one.trials[0], "plastic_apple_00");
+    assert_eq!(ds.trials[0], "hand1/plastic_apple_00");
+    assert_eq!(ds.trials[6], "hand2/plastic_apple_00");
+    // From the first folder's object column and from the second's bag metadata.
+    assert_eq!(ds.trial_objects[4], "sponge");
+    assert_eq!(ds.trial_objects[8], "sponge");
+    assert_eq!(ds.trial_hands[0], "seed-1");
+    assert_eq!(ds.trial_hands[8], "seed-2");
+    // The first folder's trials are sampled as when it is alone.
+    let n = one.len();
+    assert_eq!(&ds.frames[..n * ds.frame_len], &one.frames[..]);
+    assert_eq!(&ds.step[..n], &one.step[..]);
+    // The hand split holds out the second hand, the object split whole objects.
+    for (i, &t) in ds.trial.iter().enumerate() {
+        assert_eq!(ds.splits["hand_test"][i], t >= 6, "sample {i}");
+    }
+    let held: Vec<&str> = (0..ds.len())
+        .filter(|&i| ds.splits["object_test"][i])
+        .map(|i| ds.trial_objects[ds.trial[i] as usize].as_str())
+        .collect();
+    assert!(!held.is_empty());
+    assert!(
+        !held.contains(&"sponge"),
+        "the only soft object stays in training"
+    );
+    for i in 0..ds.len() {
+        let o = ds.trial_objects[ds.trial[i] as usize].as_str();
+        assert_eq!(ds.splits["object_test"][i], held.contains(&o));
+    }
+    assert!(!one.splits.contains_key("hand_test"));
+
+    // Folders of different tasks: one line naming both.
+    let c = tmp.path().join("objects");
+    sim(&c, "object", "bowl", "1", &["--max-steps", "30"]);
+    let out = common::tactile()
+        .args(["dataset", &s(&a), &s(&c), "--out"])
+        .arg(tmp.path().join("x.safetensors"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8(out.stderr).unwrap();
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(
+        err.contains(&s(&a)) && err.contains(&s(&c)) && err.contains("one task"),
+        "{err}"
+    );
+}
+
+#[test]
+fn training_and_eval_default_to_held_out_trials() {
+    let tmp = tempfile::tempdir().unwrap();
+    let corpus = tmp.path().join("corpus");
+    sim(
+        &corpus,
+        "object",
+        "baseball,bowl",
+        "6",
+        &["--max-steps", "260"],
+    );
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    let data = tmp.path().join("obj.safetensors");
+    run_ok(&["dataset", &s(&corpus), "--out", &s(&data)]);
+    let model = tmp.path().join("m.safetensors");
+    let train = [
+        "train", "--task", "object", "--arch", "IV", "--epochs", "1", "--data",
+    ];
+    let err = run_ok(&[&train[..], &[&s(&data), "--out", &s(&model)]].concat());
+    assert!(
+        err.contains("250 trial_train / 50 trial_test samples (whole trials held out)"),
+        "{err}"
+    );
+    let eval = |extra: &[&str]| {
+        let out = common::tactile()
+            .args(["eval", "--model", &s(&model), "--data", &s(&data)])
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8(out.stdout).unwrap()
+    };
+    let out = eval(&[]);
+    let first = out.lines().next().unwrap();
+    assert!(
+        first.ends_with("(trial_test: whole trials held out, 50 samples)"),
+        "{first}"
+    );
+    let j: Value = serde_json::from_str(&eval(&["--json"])).unwrap();
+    assert_eq!(j["split"], "trial_test");
+    assert_eq!(j["split_description"], "whole trials held out");
+    let paper = eval(&["--protocol", "paper"]);
+    assert!(
+        paper
+            .lines()
+            .next()
+            .unwrap()
+            .contains("(test: whole trials held out per object"),
+        "{paper}"
+    );
+    // An unknown split: one line listing the dataset's splits.
+    let out = common::tactile()
+        .args(["eval", "--model", &s(&model), "--data", &s(&data)])
+        .args(["--split", "validation"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8(out.stderr).unwrap();
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(
+        err.contains("no split \"validation\"")
+            && err.contains("its splits: test, train, trial_test, trial_train"),
+        "{err}"
+    );
+    // An old dataset without trial_* splits: the paper's, with a warning.
+    let mut old = Dataset::load(&data).unwrap();
+    old.splits.retain(|k, _| !k.starts_with("trial_"));
+    let old_path = tmp.path().join("old.safetensors");
+    old.save(&old_path).unwrap();
+    let out = common::tactile()
+        .args(["eval", "--model", &s(&model), "--data", &s(&old_path)])
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let err = String::from_utf8(out.stderr).unwrap();
+    assert!(
+        err.contains("warning: split trial_test or trial_train is missing"),
+        "{err}"
+    );
+    assert!(String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .next()
+        .unwrap()
+        .contains("(test: "));
 }

@@ -346,7 +346,7 @@ fn saliency_plots_and_comparison_for_a_small_recognition_corpus() {
     for r in &rows {
         let m = r["mean_percent"].as_f64().unwrap();
         assert!((0.0..=100.0).contains(&m), "{r}");
-        assert_eq!(r["split"], "test");
+        assert_eq!(r["split"], "trial_test");
     }
     check_plot(&chart, 500, 400);
 
@@ -422,12 +422,16 @@ fn roc_curves_for_a_small_properties_corpus() {
     let model = tmp.path().join("props-iv.safetensors");
     train(&data, "properties", "IV", &model, "2");
     let plots = tmp.path().join("plots");
+    // The paper's per-sample test split: the default, one held-out trial of six, has one
+    // label combination, so no label has both classes for a ROC curve.
     run_ok(&[
         "eval",
         "--model",
         s(&model),
         "--data",
         s(&data),
+        "--split",
+        "test",
         "--plots",
         s(&plots),
     ]);

@@ -26,9 +26,20 @@ float32 object_confidence
 # Object properties, in the fixed order heaviness_low, heaviness_medium, heaviness_high,
 # softness_low, softness_medium, softness_high, slipperiness_low, slipperiness_medium,
 # slipperiness_high. property_probabilities[i] (a sigmoid probability in [0, 1]) belongs
-# to property_labels[i]. Both are empty when no properties model is loaded.
+# to property_labels[i]. These are the model's nine independent outputs, as they are: the
+# three of a property need not sum to 1 (two levels can both be likely).
+# Both are empty when no properties model is loaded.
 string[] property_labels
 float32[] property_probabilities
+
+# One answer per property: property_names is heaviness, softness, slipperiness;
+# property_levels[i] (low, medium or high) is the level of property_names[i], the argmax of
+# its three property_probabilities (the lower level on a tie); property_confidences[i] is
+# that probability divided by the sum of the property's three (in [1/3, 1]; 1/3 each, level
+# low, when all three are 0). All three are empty when no properties model is loaded.
+string[] property_names
+string[] property_levels
+float32[] property_confidences
 
 # Measured latency in nanoseconds from receiving the tactile message to publishing this one.
 uint64 receive_to_publish_ns

@@ -170,8 +170,8 @@ struct AccuracyArgs {
     /// A dataset file (`tactile dataset`).
     #[arg(long)]
     data: PathBuf,
-    /// Split (default: `test`, or `transfer_test` for a model trained by transfer, as
-    /// `tactile eval`).
+    /// Split (default: `trial_test`, whole trials held out, as `tactile eval`; `test` for a
+    /// dataset without it).
     #[arg(long)]
     split: Option<String>,
     #[arg(long)]
@@ -756,6 +756,8 @@ fn train_samples_per_s(
         trial: (0..n as u32).collect(),
         step: vec![0; n],
         trials: vec![],
+        trial_objects: Vec::new(),
+        trial_hands: Vec::new(),
         splits,
         provenance: Provenance::default(),
     };
@@ -920,16 +922,16 @@ fn accuracy_cmd(args: AccuracyArgs) -> Result<ExitCode> {
     let (layout, _) = args.layout.load()?;
     let data = Dataset::load(&args.data).with_context(|| format!("{}", args.data.display()))?;
     let mut model = Some(load_model(&args.model, &layout, Backend::Candle)?);
-    let split = args.split.clone().unwrap_or_else(|| {
-        let transfer = model
-            .as_ref()
-            .is_some_and(|m| m.info.transfer_from.is_some());
-        if transfer { "transfer_test" } else { "test" }.to_string()
-    });
-    let idx = data.split(&split);
-    if idx.is_empty() {
-        bail!("{}: no samples in split {split:?}", args.data.display());
-    }
+    let transfer = model
+        .as_ref()
+        .is_some_and(|m| m.info.transfer_from.is_some());
+    let (split, idx) = super::heldout_split(
+        &data,
+        &args.data,
+        args.split.as_deref(),
+        tactile_dataset::Protocol::Trial,
+        transfer,
+    )?;
     let mut rows = Vec::new();
     let mut candle_acc = None;
     for b in [Backend::Candle, Backend::Fast, Backend::FastBf16] {

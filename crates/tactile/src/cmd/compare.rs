@@ -6,27 +6,31 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
 use tactile_baselines::{evaluate_baseline, Baseline, BaselineOptions, MapShape};
-use tactile_dataset::Dataset;
+use tactile_dataset::{Dataset, Protocol, Split};
 use tactile_model::{evaluate, Evaluation, Model};
 use tactile_viz::plots::{arch_comparison, Bar};
 
-use super::LayoutArgs;
+use super::{parse_protocol, LayoutArgs};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// The dataset: baselines train on its train split and every row is scored on its test
-    /// split.
+    /// The dataset: baselines train on its training split and every row is scored on its
+    /// held-out split.
     #[arg(long)]
     data: PathBuf,
     /// MS-CNN model files to score beside the baselines.
     #[arg(long = "model")]
     models: Vec<PathBuf>,
-    /// Test split (the train split is its name with "test" replaced by "train"; default
-    /// test, or transfer_test when a model was trained by transfer).
+    /// Held-out split (the training split is its partner, e.g. trial_train for trial_test;
+    /// default: the held-out split of --protocol).
     #[arg(long)]
     split: Option<String>,
+    /// Default split: `trial` (default), trial_test, whole trials held out; `paper`, test, or
+    /// transfer_test when a model was trained by transfer.
+    #[arg(long, value_parser = parse_protocol, default_value = "trial")]
+    protocol: Protocol,
     /// Linear classifier epochs.
     #[arg(long, default_value_t = BaselineOptions::default().epochs)]
     epochs: usize,
@@ -110,16 +114,21 @@ pub fn run(args: Args) -> Result<ExitCode> {
         .iter()
         .map(|p| Model::load(p, &layout).map(|m| (p, m)))
         .collect::<std::result::Result<Vec<_>, _>>()?;
-    let split = args.split.clone().unwrap_or_else(|| {
-        if models.iter().any(|(_, m)| m.info.transfer_from.is_some()) {
-            "transfer_test".into()
-        } else {
-            "test".into()
-        }
-    });
-    let train_split = split.replace("test", "train");
-    let test = data.split(&split);
-    let train = data.split(&train_split);
+    let transfer = models.iter().any(|(_, m)| m.info.transfer_from.is_some());
+    let (split, test) = super::heldout_split(
+        &data,
+        &args.data,
+        args.split.as_deref(),
+        args.protocol,
+        transfer,
+    )?;
+    let train_split = Split::parse(&split).map_or_else(
+        || split.replace("test", "train"),
+        |s| s.partner().name().into(),
+    );
+    let train = data
+        .split_checked(&train_split)
+        .with_context(|| args.data.display().to_string())?;
     if test.is_empty() || train.is_empty() {
         bail!(
             "{}: split {split:?} or {train_split:?} is empty",
@@ -189,11 +198,12 @@ pub fn run(args: Args) -> Result<ExitCode> {
     } else {
         writeln!(
             out,
-            "{} ({}: {} train / {} test samples; {} draws)",
+            "{} ({}: {} {train_split} / {} {split} samples, {}; {} draws)",
             args.data.display(),
             data.task,
             train.len(),
             test.len(),
+            data.describe_split(&split),
             tactile_model::eval::DRAWS
         )?;
         writeln!(

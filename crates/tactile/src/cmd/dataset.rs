@@ -2,16 +2,18 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{Context, Result};
-use tactile_dataset::{build, BuildOptions, Dataset};
+use tactile_dataset::{build_many, BuildOptions, Dataset, Protocol};
 
 use super::progress::Progress;
 use super::LayoutArgs;
 
-/// Builds a dataset file from a folder of trial bags and its trials.csv.
+/// Builds a dataset file from one or more folders of trial bags with their trials.csv.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// The corpus folder: bags and trials.csv.
-    dir: PathBuf,
+    /// The corpus folders: bags and trials.csv, all of one task; their trials go into one
+    /// dataset in this order (named `<folder name>/<bag>` when there are several).
+    #[arg(required = true, num_args = 1..)]
+    dirs: Vec<PathBuf>,
     /// The dataset file to write (safetensors).
     #[arg(long)]
     out: PathBuf,
@@ -24,6 +26,16 @@ pub struct Args {
     joint_topic: Option<String>,
     #[arg(long)]
     threads: Option<usize>,
+    /// Taxel calibration: `tare` subtracts each taxel axis's offset, taken from the trial's
+    /// first quiet window with no contact (docs/layout.md); `raw` is the paper's raw / 65535.
+    /// Recorded in the dataset and in the models trained on it.
+    #[arg(long, default_value = "tare", value_parser = super::parse_calibration)]
+    calibration: tactile_driver::CalibrationMode,
+    /// Samples drawn from each trial: the object task's time steps (default 25, the paper's)
+    /// or the properties task's touching frames (default 291, the paper's). A corpus of many
+    /// short-sampled trials generalises better than one of few long-sampled ones.
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
+    samples_per_trial: Option<u32>,
     #[command(flatten)]
     layout: LayoutArgs,
 }
@@ -34,11 +46,18 @@ pub fn run(args: Args) -> Result<ExitCode> {
     opts.seed = args.seed;
     opts.tactile_topic = args.tactile_topic;
     opts.joint_topic = args.joint_topic;
+    opts.driver.calibration = tactile_driver::CalibrationConfig::new(args.calibration);
+    if let Some(n) = args.samples_per_trial {
+        opts.object_steps = n as usize;
+        opts.property_samples = n as usize;
+        opts.property_static = opts.property_static.min(n as usize / 4);
+    }
     if let Some(t) = args.threads {
         opts.threads = t.max(1);
     }
     let progress = Progress::new("dataset", "trials");
-    let (ds, report) = build(&args.dir, &opts, &|d, t| progress.update(d, t))?;
+    let dirs: Vec<&std::path::Path> = args.dirs.iter().map(PathBuf::as_path).collect();
+    let (ds, report) = build_many(&dirs, &opts, &|d, t| progress.update(d, t))?;
     ds.save(&args.out)
         .with_context(|| format!("writing {}", args.out.display()))?;
     let splits: Vec<String> = report
@@ -73,7 +92,8 @@ pub fn run(args: Args) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// Scores simple baselines (nearest centroid, linear) on a dataset's train/test split.
+/// Scores simple baselines (nearest centroid, linear) on a dataset's train / held-out split
+/// (default: trial_train / trial_test, whole trials held out).
 #[derive(Debug, clap::Args)]
 pub struct BaselineArgs {
     /// A dataset file.
@@ -84,39 +104,44 @@ pub struct BaselineArgs {
     seed: u64,
     #[arg(long)]
     json: bool,
-    /// Train and test splits (e.g. trial_train / trial_test).
-    #[arg(long, default_value = "train")]
-    train: String,
-    #[arg(long, default_value = "test")]
-    test: String,
+    /// Train and test splits (default: trial_train / trial_test, falling back to the paper's
+    /// train / test for a dataset without them; e.g. train / test for the paper's).
+    #[arg(long)]
+    train: Option<String>,
+    #[arg(long)]
+    test: Option<String>,
 }
 
 pub fn baselines(args: BaselineArgs) -> Result<ExitCode> {
     let ds = Dataset::load(&args.data)?;
-    let s = tactile_dataset::baseline::baselines_on(
-        &ds,
-        &args.train,
-        &args.test,
-        args.epochs,
-        args.seed,
-    );
+    let choice = super::default_splits(&ds, Protocol::Trial, false);
+    let train = args
+        .train
+        .unwrap_or_else(|| choice.train.name().to_string());
+    let test = args
+        .test
+        .unwrap_or_else(|| choice.heldout.name().to_string());
+    for name in [&train, &test] {
+        ds.split_checked(name)
+            .with_context(|| args.data.display().to_string())?;
+    }
+    let s = tactile_dataset::baseline::baselines_on(&ds, &train, &test, args.epochs, args.seed);
     if s.train_samples == 0 || s.test_samples == 0 {
         anyhow::bail!(
-            "dataset {} has no samples in split {:?} or {:?}",
+            "dataset {} has no samples in split {train:?} or {test:?}",
             args.data.display(),
-            args.train,
-            args.test
         );
     }
     if args.json {
         println!("{}", serde_json::to_string_pretty(&s)?);
     } else {
         println!(
-            "dataset {} ({} task, {} train / {} test)",
+            "dataset {} ({} task, {} {train} / {} {test}: {})",
             args.data.display(),
             s.task,
             s.train_samples,
-            s.test_samples
+            s.test_samples,
+            ds.describe_split(&test)
         );
         if let Some(nc) = s.nearest_centroid {
             println!("nearest class centroid, raw values: {:.1} %", nc * 100.0);

@@ -36,6 +36,11 @@ pub struct Args {
     /// Decode and count only; print no frames (for timing the decoder).
     #[arg(long)]
     count_only: bool,
+    /// Taxel calibration: `raw` (default: the layout's raw / 65535) or `tare` (each taxel
+    /// axis's offset from the first quiet window subtracted, as the bundled models see
+    /// frames; frames before it are dropped as `uncalibrated`).
+    #[arg(long, default_value = "raw", value_parser = super::parse_calibration)]
+    calibration: tactile_driver::CalibrationMode,
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -97,6 +102,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
             UnknownJointsArg::Reject => UnknownJointPolicy::Reject,
             UnknownJointsArg::Ignore => UnknownJointPolicy::Ignore,
         },
+        calibration: tactile_driver::CalibrationConfig::new(args.calibration),
         ..DriverConfig::default()
     };
     let mut driver = Driver::new(layout.clone(), &preset, config)?;

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
-use tactile_dataset::{Dataset, Task, PROPERTY_LABELS};
+use tactile_dataset::{Dataset, Protocol, Task, PROPERTY_LABELS};
 use tactile_driver::{Driver, DriverConfig};
 use tactile_model::model::log_path_for;
 use tactile_model::{
@@ -16,7 +16,7 @@ use tactile_ros::node::{argmax, Models};
 use tactile_ros::NodeConfig;
 
 use super::sim::parse_task;
-use super::LayoutArgs;
+use super::{parse_protocol, LayoutArgs};
 
 /// Prints each architecture's layers with shapes and parameter counts (the paper's Fig. 5(b)).
 #[derive(Debug, clap::Args)]
@@ -61,6 +61,7 @@ pub enum StandardizeArg {
     None,
     Joints,
     All,
+    TaxelScale,
 }
 
 #[derive(Debug, clap::Args)]
@@ -88,14 +89,28 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = TrainOptions::default().learning_rate)]
     lr: f64,
     /// Standardise inputs with the training split's per-value mean and spread (stored in the
-    /// model, kept by transfer): the 16 joint values (default), every value, or none (the
-    /// paper: only the layout's normalisation).
+    /// model, kept by transfer): the 16 joint values (default); `taxel-scale`, the joints and
+    /// every taxel by one common scale (1 / the taxels' RMS, no shift: for tared frames, whose
+    /// values are a few hundredths); every value; or none (the paper: only the layout's
+    /// normalisation).
     #[arg(long, value_enum, default_value = "joints")]
     standardize: StandardizeArg,
     /// Copy and freeze the convolution layers of this trained recognition model; FC1 and the
-    /// output start fresh; trains on the transfer split.
+    /// output start fresh (with `--protocol paper`, trains on the paper's transfer split).
     #[arg(long)]
     transfer_from: Option<PathBuf>,
+    /// Which splits to train on and to stop on (select the best epoch, stop early): `trial`
+    /// (default), trial_train / trial_test, whole trials held out; `paper`, the paper's
+    /// per-sample train / test (transfer_train / transfer_test with --transfer-from), for
+    /// reproducing its tables.
+    #[arg(long, value_parser = parse_protocol, default_value = "trial")]
+    protocol: Protocol,
+    /// Train on this split instead (with --split-heldout), e.g. object_train.
+    #[arg(long, requires = "split_heldout", conflicts_with = "protocol")]
+    split_train: Option<String>,
+    /// Stop on this split instead (with --split-train), e.g. object_test.
+    #[arg(long, requires = "split_train", conflicts_with = "protocol")]
+    split_heldout: Option<String>,
     /// Which implementation computes the training steps: `fast` (hand-written forward and
     /// backward) or `candle` (candle's autograd); they differ by rounding only.
     #[arg(long, default_value = "fast", value_parser = parse_train_backend)]
@@ -132,9 +147,31 @@ pub fn train_cmd(args: TrainArgs) -> Result<ExitCode> {
         )?),
         None => None,
     };
-    let (tr, te) = TrainSpec::default_splits(&data, source.is_some());
+    let (train_split, heldout_split) = match (&args.split_train, &args.split_heldout) {
+        (Some(t), Some(h)) => (t.clone(), h.clone()),
+        _ => {
+            let c = super::default_splits(&data, args.protocol, source.is_some());
+            (c.train.name().to_string(), c.heldout.name().to_string())
+        }
+    };
+    let checked = |name: &str| {
+        data.split_checked(name)
+            .with_context(|| args.data.display().to_string())
+    };
+    let (tr, te) = (checked(&train_split)?, checked(&heldout_split)?);
     if tr.is_empty() || te.is_empty() {
-        bail!("{}: an empty train or held-out split", args.data.display());
+        bail!(
+            "{}: an empty train or held-out split ({train_split} {}, {heldout_split} {})",
+            args.data.display(),
+            tr.len(),
+            te.len()
+        );
+    }
+    if let Some(t) = te.iter().find(|&&i| data.splits[&train_split][i]) {
+        bail!(
+            "{}: sample {t} is in both {train_split} and {heldout_split}",
+            args.data.display()
+        );
     }
     let opts = TrainOptions {
         max_epochs: args.epochs,
@@ -151,13 +188,15 @@ pub fn train_cmd(args: TrainArgs) -> Result<ExitCode> {
     spec.net.standardize = args.standardize != StandardizeArg::None;
     spec.standardize_values = match args.standardize {
         StandardizeArg::All => Standardize::All,
+        StandardizeArg::TaxelScale => Standardize::JointsAndTaxelScale,
         StandardizeArg::Joints | StandardizeArg::None => Standardize::Joints,
     };
     eprintln!(
-        "train: architecture {arch}, {} task, {} train / {} held-out samples{}",
+        "train: architecture {arch}, {} task, {} {train_split} / {} {heldout_split} samples ({}){}",
         data.task,
         tr.len(),
         te.len(),
+        data.describe_split(&heldout_split),
         if source.is_some() {
             ", convolutions transferred and frozen"
         } else {
@@ -213,16 +252,21 @@ fn file_name(p: &Path) -> String {
     )
 }
 
-/// Evaluates a model on a dataset's test split as the paper measured it.
+/// Evaluates a model on a dataset's held-out split with the paper's measures.
 #[derive(Debug, clap::Args)]
 pub struct EvalArgs {
     #[arg(long)]
     model: PathBuf,
     #[arg(long)]
     data: PathBuf,
-    /// Split to evaluate on (default: test, or transfer_test for a transferred model).
+    /// Split to evaluate on (default: the held-out split of --protocol).
     #[arg(long)]
     split: Option<String>,
+    /// Default split: `trial` (default), trial_test, whole trials held out (test for a
+    /// dataset without it); `paper`, the paper's test, or transfer_test for a transferred
+    /// model, for reproducing its tables.
+    #[arg(long, value_parser = parse_protocol, default_value = "trial")]
+    protocol: Protocol,
     #[arg(long, default_value_t = 1)]
     seed: u64,
     #[arg(long)]
@@ -248,23 +292,25 @@ pub fn eval(args: EvalArgs) -> Result<ExitCode> {
             data.task
         );
     }
-    let split = args.split.clone().unwrap_or_else(|| {
-        if model.info.transfer_from.is_some() {
-            "transfer_test".into()
-        } else {
-            "test".into()
-        }
-    });
-    let idx = data.split(&split);
-    if idx.is_empty() {
-        bail!("{}: no samples in split {split:?}", args.data.display());
-    }
+    let (split, idx) = super::heldout_split(
+        &data,
+        &args.data,
+        args.split.as_deref(),
+        args.protocol,
+        model.info.transfer_from.is_some(),
+    )?;
     let e = evaluate(&model, &data, &idx, args.seed)?;
+    let what = data.describe_split(&split);
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&e.to_json())?);
+        let mut j = e.to_json();
+        if let Some(o) = j.as_object_mut() {
+            o.insert("split".into(), split.clone().into());
+            o.insert("split_description".into(), what.into());
+        }
+        println!("{}", serde_json::to_string_pretty(&j)?);
     } else {
         println!(
-            "model {} on {} ({split}, {} samples)",
+            "model {} on {} ({split}: {what}, {} samples)",
             args.model.display(),
             args.data.display(),
             idx.len()
@@ -315,7 +361,12 @@ pub fn infer(args: InferArgs) -> Result<ExitCode> {
         )
     })?;
     let joints = bag.topic_index(&preset.joint_topic);
-    let mut driver = Driver::new(layout.clone(), &preset, DriverConfig::default())?;
+    // Frames calibrated as the models' training frames were.
+    let driver_config = DriverConfig {
+        calibration: models.calibration(),
+        ..DriverConfig::default()
+    };
+    let mut driver = Driver::new(layout.clone(), &preset, driver_config)?;
     let wanted: Vec<usize> = std::iter::once(tactile).chain(joints).collect();
     let mut out = std::io::BufWriter::new(std::io::stdout().lock());
     let object_labels: Vec<String> = models

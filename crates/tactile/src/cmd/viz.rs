@@ -38,8 +38,8 @@ pub struct SaliencyArgs {
     /// Frames to draw, spread evenly over the split or the bag.
     #[arg(long, default_value_t = 4)]
     samples: usize,
-    /// Dataset split to take samples from (default: test, or transfer_test for a
-    /// transferred model).
+    /// Dataset split to take samples from (default: trial_test, whole trials held out; test
+    /// for a dataset without it).
     #[arg(long)]
     split: Option<String>,
     /// Output folder (created if absent): one PNG per frame.
@@ -65,12 +65,20 @@ fn parse_class(model: &Model, class: &str) -> Result<usize> {
     }
 }
 
-fn default_split(model: &Model) -> String {
-    if model.info.transfer_from.is_some() {
-        "transfer_test".into()
-    } else {
-        "test".into()
-    }
+/// The split `given` (checked) or the default held-out split, and its samples.
+fn split_for(
+    data: &Dataset,
+    path: &Path,
+    given: Option<&str>,
+    model: &Model,
+) -> Result<(String, Vec<usize>)> {
+    super::heldout_split(
+        data,
+        path,
+        given,
+        tactile_dataset::Protocol::Trial,
+        model.info.transfer_from.is_some(),
+    )
 }
 
 fn load_data(path: &Path, model: &Model) -> Result<Dataset> {
@@ -83,6 +91,9 @@ fn load_data(path: &Path, model: &Model) -> Result<Dataset> {
             model.task()
         );
     }
+    model
+        .info
+        .check_calibration(&data.provenance.calibration, &path.display().to_string())?;
     if data.frame_len != model.frame_len() || data.layout_hash != model.info.layout_hash {
         bail!(
             "{}: made for layout {} ({} values a frame), the model for {} ({})",
@@ -116,6 +127,7 @@ fn bag_frames(
     bag_path: &Path,
     layout: &Arc<Layout>,
     preset: &Preset,
+    calibration: tactile_driver::CalibrationConfig,
     n: usize,
 ) -> Result<(Vec<f32>, Frames)> {
     let pass = |keep: &dyn Fn(usize) -> bool| -> Result<(usize, Frames)> {
@@ -129,7 +141,11 @@ fn bag_frames(
             )
         })?;
         let joints = bag.topic_index(&preset.joint_topic);
-        let mut driver = Driver::new(layout.clone(), preset, DriverConfig::default())?;
+        let config = DriverConfig {
+            calibration,
+            ..DriverConfig::default()
+        };
+        let mut driver = Driver::new(layout.clone(), preset, config)?;
         let wanted: Vec<usize> = std::iter::once(tactile).chain(joints).collect();
         let mut count = 0usize;
         let mut kept = Vec::new();
@@ -174,11 +190,7 @@ pub fn saliency(args: SaliencyArgs) -> Result<ExitCode> {
     let mut written = 0usize;
     if let Some(data_path) = &args.data {
         let data = load_data(data_path, &model)?;
-        let split = args.split.clone().unwrap_or_else(|| default_split(&model));
-        let idx = data.split(&split);
-        if idx.is_empty() {
-            bail!("{}: no samples in split {split:?}", data_path.display());
-        }
+        let (split, idx) = split_for(&data, data_path, args.split.as_deref(), &model)?;
         let figs = saliency_figures(&layout, &model, &data, &idx, class, args.samples)?;
         if figs.is_empty() {
             bail!(
@@ -193,7 +205,13 @@ pub fn saliency(args: SaliencyArgs) -> Result<ExitCode> {
             written += 1;
         }
     } else if let Some(bag_path) = &args.bag {
-        let (first, frames) = bag_frames(bag_path, &layout, &preset, args.samples)?;
+        let (first, frames) = bag_frames(
+            bag_path,
+            &layout,
+            &preset,
+            model.info.calibration,
+            args.samples,
+        )?;
         for (stamp, frame) in frames {
             let s = tactile_viz::grad_cam_pp(&model, &frame, class)?;
             let what = format!("frame {stamp}");
@@ -374,7 +392,8 @@ pub struct ReportArgs {
     model: PathBuf,
     #[arg(long)]
     data: PathBuf,
-    /// Split to evaluate on (default: test, or transfer_test for a transferred model).
+    /// Split to evaluate on (default: trial_test, whole trials held out; test for a dataset
+    /// without it).
     #[arg(long)]
     split: Option<String>,
     /// Saliency maps to include.
@@ -393,11 +412,7 @@ pub fn report(args: ReportArgs) -> Result<ExitCode> {
     let (layout, _) = args.layout.load()?;
     let model = Model::load(&args.model, &layout)?;
     let data = load_data(&args.data, &model)?;
-    let split = args.split.clone().unwrap_or_else(|| default_split(&model));
-    let idx = data.split(&split);
-    if idx.is_empty() {
-        bail!("{}: no samples in split {split:?}", args.data.display());
-    }
+    let (split, idx) = split_for(&data, &args.data, args.split.as_deref(), &model)?;
     let eval = evaluate(&model, &data, &idx, args.seed)?;
     let title = format!("architecture {}", model.info.arch);
     let mut plots = evaluation_figures(&model, &data, &idx, &eval, &title)?;
@@ -414,7 +429,7 @@ pub fn report(args: ReportArgs) -> Result<ExitCode> {
         info: &model.info,
         table: &table,
         data_name: args.data.display().to_string(),
-        split,
+        split: format!("{split} ({})", data.describe_split(&split)),
         evaluation: &eval,
         plots,
         saliency,

@@ -76,13 +76,22 @@ pub fn run_isolated(script: &str, dir: &Path) -> (bool, String, String) {
 
 /// Untrained object (labels [`OBJECTS`]) and properties models in `dir`.
 pub fn random_models(dir: &Path) -> (PathBuf, PathBuf) {
+    random_models_calibrated(dir, tactile_driver::CalibrationConfig::default())
+}
+
+/// The same, recorded as trained on frames calibrated by `calibration` (the daemon then
+/// calibrates its frames so).
+pub fn random_models_calibrated(
+    dir: &Path,
+    calibration: tactile_driver::CalibrationConfig,
+) -> (PathBuf, PathBuf) {
     use tactile_model::{Arch, Model, NetConfig};
     let layout = tactile_layout::Layout::default_layout().unwrap();
     let dev = candle_core::Device::Cpu;
     let labels: Vec<String> = OBJECTS.iter().map(|s| s.to_string()).collect();
     let obj = dir.join("random-object.safetensors");
     let props = dir.join("random-properties.safetensors");
-    Model::new_random(
+    let mut m = Model::new_random(
         &layout,
         NetConfig::new(Arch::IV, labels.len()),
         tactile_dataset::Task::Object,
@@ -90,10 +99,10 @@ pub fn random_models(dir: &Path) -> (PathBuf, PathBuf) {
         1,
         &dev,
     )
-    .unwrap()
-    .save(&obj)
     .unwrap();
-    Model::new_random(
+    m.info.calibration = calibration;
+    m.save(&obj).unwrap();
+    let mut m = Model::new_random(
         &layout,
         NetConfig::new(Arch::IV, 9),
         tactile_dataset::Task::Properties,
@@ -104,9 +113,9 @@ pub fn random_models(dir: &Path) -> (PathBuf, PathBuf) {
         2,
         &dev,
     )
-    .unwrap()
-    .save(&props)
     .unwrap();
+    m.info.calibration = calibration;
+    m.save(&props).unwrap();
     (obj, props)
 }
 
