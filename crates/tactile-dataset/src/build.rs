@@ -13,8 +13,8 @@
 //!   (normalised) over the last [`STATIC_WINDOW`] frames. Up to [`BuildOptions::property_static`] of the
 //!   samples are static frames. Samples are split at random 90/10 into `train`/`test`, and
 //!   half/half into `transfer_train`/`transfer_test`, as the paper did; and, more strictly,
-//!   by whole trials into `trial_train`/`trial_test` (one trial of each label combination
-//!   held out), since samples of one trial share its pose and sensor offsets.
+//!   by whole trials into `trial_train`/`trial_test` (one sixth of each label combination's
+//!   trials held out, at least one), since samples of one trial share its pose and sensor offsets.
 //!
 //! ## Splits
 //! Each `*_train` / `*_test` pair is disjoint and covers the dataset ([`Split`] names them and
@@ -22,8 +22,9 @@
 //! - `train` / `test`: the paper's (above). Kept for reproducing its tables; for properties
 //!   they split samples, so frames of one trial fall on both sides;
 //! - `trial_train` / `trial_test`, both tasks: whole trials held out. Object task: the same
-//!   masks as `train` / `test`. Properties: one trial of each label combination that has two
-//!   or more;
+//!   masks as `train` / `test`. Properties: one sixth of the trials of each label combination
+//!   that has two or more (at least one, at most all but one: one per combination with the
+//!   paper's two trials per object);
 //! - `object_train` / `object_test`, properties: whole objects held out. About one sixth of
 //!   the objects (round(n / 6), at least one when there are two or more), chosen one at a time
 //!   in a seeded random order: each time the object that holds out the most property levels
@@ -606,9 +607,10 @@ fn make_splits(input: &SplitInput, opts: &BuildOptions) -> BTreeMap<String, Vec<
                 ttest[i] = true;
             }
             insert(Split::TransferTest, ttest);
-            // Whole trials held out, one per label combination that has two or more, so a
-            // test sample never shares a trial (and its sensor offsets and pose) with a
-            // training sample.
+            // Whole trials held out, one sixth (at least one, at most all but one) of each
+            // label combination that has two or more trials, so a test sample never shares a
+            // trial (and its sensor offsets and pose) with a training sample. With the paper's
+            // two trials per object that is one trial per combination.
             let mut by_labels: BTreeMap<[u8; 3], Vec<usize>> = BTreeMap::new();
             for (t, label) in input.labels.iter().enumerate() {
                 if let TrialLabel::Properties(l) = label {
@@ -619,7 +621,10 @@ fn make_splits(input: &SplitInput, opts: &BuildOptions) -> BTreeMap<String, Vec<
             for trials in by_labels.values_mut() {
                 if trials.len() >= 2 {
                     trials.shuffle(&mut rng);
-                    held_out[trials[0]] = true;
+                    let k = ((trials.len() as f64 / 6.0).round() as usize).clamp(1, trials.len() - 1);
+                    for &t in &trials[..k] {
+                        held_out[t] = true;
+                    }
                 }
             }
             insert(Split::TrialTest, per_sample(&held_out));

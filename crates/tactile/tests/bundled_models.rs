@@ -14,13 +14,11 @@ fn bundled(name: &str) -> PathBuf {
     common::repo_root().join("models").join(name)
 }
 
-/// Recorded and re-measured accuracy may differ by this many percentage points: the fresh set
-/// is two trials per object (1 000 samples), and errors come in whole trials (2.5 points
-/// each), so this allows three more or fewer misread trials than the recorded rate predicts.
-const TOLERANCE_POINTS: f64 = 7.5;
-
-/// The accuracy the bundled models must have reached on the simulator's test splits.
+/// The accuracy the bundled recognition model must have reached on its held-out trials.
 const TARGET_PERCENT: f64 = 95.0;
+/// The nine-output accuracy the bundled property model must have reached on its held-out
+/// trials (answering "no" to every label scores 66.7 %).
+const PROPERTIES_TARGET_PERCENT: f64 = 85.0;
 
 fn recorded_accuracy(m: &Model) -> f64 {
     m.info.metrics["accuracy_percent"]
@@ -49,12 +47,15 @@ fn bundled_models_load_and_describe_themselves() {
     let props = Model::load(&bundled("ms-cnn-iv-properties.safetensors"), &layout).unwrap();
     assert_eq!(props.task(), Task::Properties);
     assert_eq!(props.labels(), PROPERTY_LABELS.map(String::from));
-    assert_eq!(
-        props.info.transfer_from.as_deref(),
-        Some("ms-cnn-iv-object.safetensors")
-    );
+    // Trained from a fresh initialisation: the paper's transfer scored lower on fresh trials.
+    assert_eq!(props.info.transfer_from, None);
+    // Both were selected on, and record, whole held-out trials.
+    for m in [&obj, &props] {
+        assert_eq!(m.info.metrics["split"], "trial_test", "{}", m.info.metrics);
+        assert_eq!(m.info.calibration.mode, tactile_driver::CalibrationMode::Tare);
+    }
     assert!(
-        recorded_accuracy(&props) >= TARGET_PERCENT,
+        recorded_accuracy(&props) >= PROPERTIES_TARGET_PERCENT,
         "properties {:.2} %",
         recorded_accuracy(&props)
     );
@@ -108,8 +109,9 @@ fn fresh_accuracy(model: &Model, data: &Dataset) -> tactile_model::Evaluation {
     evaluate(model, data, &all, 1).unwrap()
 }
 
-/// The training hands of models/train-bundled.sh; the hands below are none of them.
-const TRAINING_HANDS: [u64; 5] = [1, 7, 8, 9, 10];
+/// The training hands of models/train-bundled.sh (recognition; properties also 11-15); the
+/// other hands below are none of them.
+const TRAINING_HANDS: [u64; 10] = [1, 7, 8, 9, 10, 11, 12, 13, 14, 15];
 
 #[test]
 fn bundled_object_model_recognises_fresh_trials_of_a_training_hand() {
@@ -136,5 +138,23 @@ fn bundled_object_model_recognises_hands_it_never_saw() {
         let acc = fresh_accuracy(&model, &data).accuracy_percent();
         eprintln!("bundled object model, hand {hand}: {acc:.2} %");
         assert!(acc >= 90.0, "hand {hand}: {acc:.2} %");
+    }
+}
+
+#[test]
+fn bundled_properties_model_recognises_properties_of_fresh_trials_and_hands() {
+    let tmp = tempfile::tempdir().unwrap();
+    let layout = Layout::default_layout().unwrap();
+    let model = Model::load(&bundled("ms-cnn-iv-properties.safetensors"), &layout).unwrap();
+    // One trial of each of the 45 objects, on a training hand and on a hand never seen. The
+    // models trained on the paper's per-sample split scored 70 % and 55 % here, where
+    // answering "no" to all nine labels scores 66.7 %.
+    for hand in [1u64, 4] {
+        assert!(hand == 1 || !TRAINING_HANDS.contains(&hand));
+        let data = fresh_dataset(tmp.path(), "properties", hand, 20261218 + hand, 1, &model);
+        let e = fresh_accuracy(&model, &data);
+        let acc = e.accuracy_percent();
+        eprintln!("bundled properties model, fresh trials of hand {hand}: {acc:.2} %");
+        assert!(acc >= 80.0, "hand {hand}: {acc:.2} %");
     }
 }

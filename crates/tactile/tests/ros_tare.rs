@@ -33,7 +33,7 @@ fn val<'a>(d: &'a Value, key: &str) -> &'a str {
 fn run_tare_io(dir: &std::path::Path, run_args: &str, node: &str) -> (Value, String) {
     let script = format!(
         r#"
-timeout 120 "$TACTILE" run $TACTILE_IF {run_args} 2> run.err &
+TACTILE_LOG=info,rustdds=off,ros2_client=error timeout 120 "$TACTILE" run $TACTILE_IF {run_args} 2> run.err &
 pid=$!
 timeout 100 "$PY" "$PYDIR/tare_io.py" --node {node} --timeout 60 > tare.json 2> tare.err || {{ cat tare.err >&2; cat tare.json >&2; kill -INT $pid; cat run.err >&2; exit 1; }}
 kill -INT $pid
@@ -117,7 +117,19 @@ fn tare_service_answers_from_the_driver_and_diagnostics_show_it() {
     let d = diags.last().unwrap();
     assert_eq!(val(d, "calibration_drift_tau_s"), "30");
     // Frames before the first tare are dropped (tare mode) and counted.
-    assert!(err.contains("tactile run:"), "{err}");
+    let totals = err
+        .lines()
+        .find(|l| l.starts_with("tactile run:"))
+        .unwrap_or_else(|| panic!("{err}"));
+    // The first 4 messages (the fifth completes the first quiet window), less any that came
+    // before the first joint state (counted as that).
+    let uncalibrated: u64 = totals
+        .split("\"uncalibrated\": ")
+        .nth(1)
+        .and_then(|r| r.split(|c: char| !c.is_ascii_digit()).next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("{totals}"));
+    assert!((1..=4).contains(&uncalibrated), "{totals}");
     assert!(
         err.contains("tare taken (automatic"),
         "the first tare is logged: {err}"

@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 2991628253
+    nanoseconds: 3213000000
   starting_time:
-    nanoseconds_since_epoch: 1700005007180564263
-  message_count: 390
+    nanoseconds_since_epoch: 1700005007292227082
+  message_count: 416
   topics_with_message_count:
   - topic_metadata:
       name: /xServTopic
@@ -28,7 +28,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: ''
-    message_count: 90
+    message_count: 97
   - topic_metadata:
       name: /joint_states
       type: sensor_msgs/msg/JointState
@@ -50,7 +50,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: ''
-    message_count: 300
+    message_count: 319
   compression_format: ''
   compression_mode: ''
   relative_file_paths:
@@ -58,15 +58,15 @@ rosbag2_bagfile_information:
   files:
   - path: baseball_01_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1700005007180564263
+      nanoseconds_since_epoch: 1700005007292227082
     duration:
-      nanoseconds: 2991628253
-    message_count: 390
+      nanoseconds: 3213000000
+    message_count: 416
   custom_data:
     generator: tactile sim 0.1.0 (synthetic data, not a recording)
     hand_seed: '1'
     object: baseball
-    seed: '1'
+    seed: '424242'
     synthetic: 'true'
     task: object
   ros_distro: ''

@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 2998644411
+    nanoseconds: 3213000000
   starting_time:
-    nanoseconds_since_epoch: 1700000007440430638
-  message_count: 391
+    nanoseconds_since_epoch: 1700000006425980087
+  message_count: 415
   topics_with_message_count:
   - topic_metadata:
       name: /xServTopic
@@ -28,7 +28,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: ''
-    message_count: 91
+    message_count: 96
   - topic_metadata:
       name: /joint_states
       type: sensor_msgs/msg/JointState
@@ -50,7 +50,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: ''
-    message_count: 300
+    message_count: 319
   compression_format: ''
   compression_mode: ''
   relative_file_paths:
@@ -58,15 +58,15 @@ rosbag2_bagfile_information:
   files:
   - path: powder_can_00_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1700000007440430638
+      nanoseconds_since_epoch: 1700000006425980087
     duration:
-      nanoseconds: 2998644411
-    message_count: 391
+      nanoseconds: 3213000000
+    message_count: 415
   custom_data:
     generator: tactile sim 0.1.0 (synthetic data, not a recording)
     hand_seed: '1'
     object: powder_can
-    seed: '1'
+    seed: '424242'
     synthetic: 'true'
     task: object
   ros_distro: ''

@@ -228,6 +228,14 @@ pub fn train_cmd(args: TrainArgs) -> Result<ExitCode> {
     let mut model = trained.model;
     let eval = evaluate(&model, &data, &te, opts.seed)?;
     model.info.metrics = eval.to_json();
+    // The metrics say which samples they were measured on.
+    if let Some(o) = model.info.metrics.as_object_mut() {
+        o.insert("split".into(), heldout_split.clone().into());
+        o.insert(
+            "split_description".into(),
+            data.describe_split(&heldout_split).into(),
+        );
+    }
     model.save(&args.out)?;
     eprintln!(
         "train: best epoch {} of {} ({}); held-out accuracy {:.2} %; wrote {} and {}",
