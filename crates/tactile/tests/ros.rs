@@ -57,8 +57,8 @@ cat hand.json
     let properties = v["received"]["properties"].as_array().unwrap();
     assert_eq!(sent.len(), frames);
     // One output set per frame (loopback, reliable outputs, best-effort inputs: all arrive).
-    assert_eq!(objects.len(), frames, "object messages");
-    assert_eq!(properties.len(), frames, "properties messages");
+    assert_eq!(objects.len(), frames, "object messages; the daemon:\n{err}");
+    assert_eq!(properties.len(), frames, "properties messages; the daemon:\n{err}");
     let first_send = sent[0]["send_wall_ns"].as_u64().unwrap();
     let mut last_stamp = 0;
     let mut latencies = Vec::new();
