@@ -76,6 +76,10 @@ struct DecodeArgs {
     rounds: usize,
     #[arg(long)]
     json: bool,
+    /// The driver's taxel calibration: `raw` (default, the layout's) or `tare` (what the
+    /// bundled models' daemon runs: the quiet window, contact check and offset per frame).
+    #[arg(long, default_value = "raw", value_parser = super::parse_calibration)]
+    calibration: tactile_driver::CalibrationMode,
     #[command(flatten)]
     layout: LayoutArgs,
 }
@@ -486,7 +490,10 @@ fn suite(args: SuiteArgs) -> Result<ExitCode> {
         Some(b) => b.clone(),
         None => simulate_bag(&layout, &preset, Task::Object, args.steps, tmp.path())?,
     };
-    report.insert("decode".into(), decode_figures(&bag, &layout, &preset, 3)?);
+    report.insert(
+        "decode".into(),
+        decode_figures(&bag, &layout, &preset, DriverConfig::default(), 3)?,
+    );
 
     // Training.
     let (samples, epochs) = if args.quick { (1200, 2) } else { (3000, 3) };
@@ -605,12 +612,13 @@ fn decode_figures(
     bag: &Path,
     layout: &Arc<Layout>,
     preset: &tactile_layout::Preset,
+    config: DriverConfig,
     rounds: usize,
 ) -> Result<Value> {
     let mut from_file = Vec::new();
     let mut frames_made = 0;
     for _ in 0..rounds.max(1) {
-        let (n, secs) = decode_count(bag, layout, preset)?;
+        let (n, secs) = decode_count(bag, layout, preset, &config)?;
         frames_made = n;
         from_file.push(n as f64 / secs);
     }
@@ -618,9 +626,9 @@ fn decode_figures(
     let mut in_memory = Vec::new();
     let mut allocs_per_frame = 0.0;
     // One untimed round first: the driver's buffers grow to the messages' sizes.
-    decode_messages(&messages, layout, preset)?;
+    decode_messages(&messages, layout, preset, &config)?;
     for _ in 0..rounds.max(1) {
-        let (n, secs, allocs) = decode_messages(&messages, layout, preset)?;
+        let (n, secs, allocs) = decode_messages(&messages, layout, preset, &config)?;
         in_memory.push(n as f64 / secs);
         allocs_per_frame = allocs as f64 / n.max(1) as f64;
     }
@@ -631,6 +639,7 @@ fn decode_figures(
         "tactile_messages": messages.len() - joints,
         "joint_messages": joints,
         "rounds": rounds.max(1),
+        "calibration": config.calibration.mode.as_str(),
         "frames_per_s_median": median(&mut from_file),
         "in_memory_frames_per_s_median": median(&mut in_memory),
         "in_memory_allocations_per_frame": allocs_per_frame,
@@ -665,8 +674,9 @@ fn decode_messages(
     messages: &[(bool, u64, Vec<u8>)],
     layout: &Arc<Layout>,
     preset: &tactile_layout::Preset,
+    config: &DriverConfig,
 ) -> Result<(u64, f64, u64)> {
-    let mut driver = Driver::new(layout.clone(), preset, DriverConfig::default())?;
+    let mut driver = Driver::new(layout.clone(), preset, config.clone())?;
     let mut frame = HandFrame::zeros(layout);
     let before = allocations();
     let t = Instant::now();
@@ -688,7 +698,11 @@ fn decode_cmd(a: DecodeArgs) -> Result<ExitCode> {
         Some(b) => b.clone(),
         None => simulate_bag(&layout, &preset, Task::Object, a.steps, tmp.path())?,
     };
-    let r = decode_figures(&bag, &layout, &preset, a.rounds)?;
+    let config = DriverConfig {
+        calibration: tactile_driver::CalibrationConfig::new(a.calibration),
+        ..DriverConfig::default()
+    };
+    let r = decode_figures(&bag, &layout, &preset, config, a.rounds)?;
     if a.json {
         println!("{}", serde_json::to_string_pretty(&r)?);
     } else {
@@ -714,10 +728,11 @@ fn decode_count(
     bag: &Path,
     layout: &Arc<Layout>,
     preset: &tactile_layout::Preset,
+    config: &DriverConfig,
 ) -> Result<(u64, f64)> {
     let (b, tactile, wanted) = open_inputs(bag, preset)?;
     let b = Arc::new(b);
-    let mut driver = Driver::new(layout.clone(), preset, DriverConfig::default())?;
+    let mut driver = Driver::new(layout.clone(), preset, config.clone())?;
     let mut frame = HandFrame::zeros(layout);
     let t = Instant::now();
     let mut messages = b.read_ahead(Some(&wanted))?;
