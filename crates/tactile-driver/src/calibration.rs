@@ -211,8 +211,10 @@ pub struct Calibration {
     names: Vec<(u16, u16, u8)>,
     /// Where the z values start in `values`.
     z_start: usize,
-    /// `window_frames` rows of `values.len()` raw counts.
+    /// `rows` rows of `values.len()` raw counts.
     window: Vec<f32>,
+    /// Rows of the window: `window_frames`, at least 2.
+    rows: usize,
     window_filled: usize,
     window_next: usize,
     offset: Vec<f32>,
@@ -240,6 +242,7 @@ impl Calibration {
         let window_frames = config.window_frames.max(2);
         Calibration {
             window: vec![0.0; window_frames * values.len()],
+            rows: window_frames,
             window_filled: 0,
             window_next: 0,
             offset: vec![0.0; values.len()],
@@ -420,7 +423,7 @@ impl Calibration {
     }
 
     fn window_rows(&self) -> usize {
-        self.window.len() / self.values.len().max(1)
+        self.rows
     }
 
     /// The value that varies most over the window, when it varies more than quiet allows.

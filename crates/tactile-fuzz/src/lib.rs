@@ -186,7 +186,9 @@ pub fn cdr_messages(data: &[u8]) {
 
 /// The driver fed a sequence of messages. Input: one policy byte, then records of
 /// `[kind, stamp step, len lo, len hi, bytes...]` (kind even: SensStream, odd: JointState;
-/// the stamp advances by `step` ms, or goes back when `step >= 200`).
+/// the stamp advances by `step` ms, or goes back when `step >= 200`). The policy's bits choose
+/// the missing-patch and unknown-joint policies, the preset, the tare calibration, its drift
+/// tracker and a tare request after every message.
 pub fn driver(data: &[u8]) {
     let Some((&policy, mut rest)) = data.split_first() else {
         return;
@@ -211,6 +213,16 @@ pub fn driver(data: &[u8]) {
             UnknownJointPolicy::Ignore
         },
         limits: CDR_LIMITS,
+        // Bit 3: the tare calibration; bit 4: with its drift tracker; bit 5 (below): a tare
+        // request after every message.
+        calibration: tactile_driver::CalibrationConfig {
+            drift_time_constant_s: (policy & 16 != 0).then_some(0.5),
+            ..tactile_driver::CalibrationConfig::new(if policy & 8 == 0 {
+                tactile_driver::CalibrationMode::Raw
+            } else {
+                tactile_driver::CalibrationMode::Tare
+            })
+        },
         ..DriverConfig::default()
     };
     let Ok(mut driver) = Driver::new(layout().clone(), &preset, config) else {
@@ -240,6 +252,12 @@ pub fn driver(data: &[u8]) {
                 frame.data.iter().all(|v| v.is_finite()),
                 "a frame value is not finite"
             );
+        }
+        if policy & 32 != 0 {
+            // Refused or taken, never a panic; a refusal is one line.
+            if let Err(e) = driver.request_tare() {
+                assert!(!e.to_string().contains('\n'), "one-line refusal");
+            }
         }
         messages += 1;
     }

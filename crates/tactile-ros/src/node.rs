@@ -1687,3 +1687,77 @@ mod tests {
         assert_eq!(argmax(&[0.1, 0.7, 0.2]), (1, 0.7));
     }
 }
+
+#[cfg(test)]
+mod tmp_bench {
+    use super::*;
+    use futures::FutureExt;
+
+    #[test]
+    #[ignore]
+    fn bench_added_per_frame_work() {
+        // (a) The per-property answer and the in-place message fields.
+        let layout = Layout::default_layout().unwrap();
+        let dir = crate::config::models_dir();
+        let config = NodeConfig {
+            object_model: Some(dir.join("ms-cnn-iv-object.safetensors")),
+            properties_model: Some(dir.join("ms-cnn-iv-properties.safetensors")),
+            ..NodeConfig::default()
+        };
+        let models = Models::load(&config, &layout).unwrap();
+        let mut messages = OutMessages::new(&models, "", layout.name(), layout.hash());
+        let mut p = Predictions::default();
+        let frame: Vec<f32> = (0..layout.len()).map(|i| (i % 13) as f32 / 13.0).collect();
+        models.predict_into(&frame, &mut p).unwrap();
+        let n = 1_000_000;
+        let t = Instant::now();
+        let mut acc = 0f32;
+        for i in 0..n {
+            p.properties[i % 9] = (i % 100) as f32 / 100.0;
+            let a = property_answer(&p.properties).unwrap();
+            acc += a.confidences[0];
+        }
+        let answer_ns = t.elapsed().as_nanos() as f64 / n as f64;
+        let t = Instant::now();
+        for i in 0..n {
+            p.properties[i % 9] = (i % 100) as f32 / 100.0;
+            messages.update(i as u64, &p, None);
+        }
+        let update_ns = t.elapsed().as_nanos() as f64 / n as f64;
+        // (b) Polling the two new select branches while nothing is pending.
+        let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+        let (poll_ns, forward_ns) = rt.block_on(async {
+            let ctx = dds::context(&dds::DdsOptions::loopback(Some(77))).unwrap();
+            let mut node = ctx
+                .new_node(NodeName::new("/", "benchnode").unwrap(), NodeOptions::new())
+                .unwrap();
+            let server = node
+                .create_server::<crate::tare::TriggerRequest, crate::tare::TriggerResponse>(
+                    ros2_client::ServiceMapping::Enhanced,
+                    &Name::parse("/benchnode/tare").unwrap(),
+                    &ros2_client::ServiceTypeName::new("std_srvs", "Trigger"),
+                    service_qos(),
+                    service_qos(),
+                )
+                .unwrap();
+            let (_tx, mut rx) = tokio::sync::watch::channel(None::<f64>);
+            let mut s = server.receive_request_stream();
+            let m = 200_000;
+            let t = Instant::now();
+            for _ in 0..m {
+                assert!(s.next().now_or_never().is_none());
+                assert!(rx.changed().now_or_never().is_none());
+            }
+            let poll = t.elapsed().as_nanos() as f64 / m as f64;
+            let t = Instant::now();
+            let k = 2000;
+            for _ in 0..k {
+                models.predict_into(&frame, &mut p).unwrap();
+            }
+            (poll, t.elapsed().as_nanos() as f64 / k as f64)
+        });
+        eprintln!(
+            "property_answer {answer_ns:.1} ns; OutMessages::update (both models' fields) {update_ns:.1} ns; the two new select branches polled idle {poll_ns:.1} ns; forward of the bundled pair {forward_ns:.0} ns ({acc})"
+        );
+    }
+}
