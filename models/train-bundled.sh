@@ -17,7 +17,7 @@
 # 2-core CPU affords the first. Fresh trials and fresh hands are measured by
 # crates/tactile/tests/bundled_models.rs and the commands in docs/results.md.
 #
-# usage: models/train-bundled.sh [WORK_DIR]   (default target/bundled; needs about 5 GB and,
+# usage: models/train-bundled.sh [WORK_DIR]   (default target/bundled; needs about 9.2 GB and,
 #        on 2 cores, about 45 minutes)
 # STOP_AFTER_DATA=1 stops once the datasets exist; TRAIN_BACKEND (default fast) is
 # `tactile train --backend`; TACTILE names a prebuilt binary.

@@ -613,3 +613,27 @@ fn every_error_message_is_one_line() {
         assert!(!e.reason().as_str().is_empty());
     }
 }
+
+#[test]
+fn a_given_tare_is_used_from_the_first_message_and_checked_for_length() {
+    let mut d = tare_driver(CalibrationConfig::new(CalibrationMode::Tare));
+    let l = d.layout().clone();
+    assert_eq!(
+        d.set_tare(&[0.0; 3], 0).unwrap_err().reason(),
+        Reason::Config
+    );
+    // The raw counts of `full_stream` as the offset: its frames are all zero at once.
+    let mut baseline = vec![0.0f32; l.map_len()];
+    for (p, patch) in l.patches().iter().enumerate() {
+        for k in 0..patch.taxels() {
+            for axis in 0..3 {
+                baseline[l.taxel_index(p, k, axis)] = raw(patch.sensor_pos, k, axis) as f32;
+            }
+        }
+    }
+    d.set_tare(&baseline, 0).unwrap();
+    d.on_joint_state(0, &good_joints()).unwrap();
+    let f = d.on_tactile(0, &full_stream()).unwrap();
+    assert!(f.data[..864].iter().all(|v| *v == 0.0));
+    assert_eq!(d.calibration().status().tare_stamp_ns, Some(0));
+}
