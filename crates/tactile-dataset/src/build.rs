@@ -621,7 +621,8 @@ fn make_splits(input: &SplitInput, opts: &BuildOptions) -> BTreeMap<String, Vec<
             for trials in by_labels.values_mut() {
                 if trials.len() >= 2 {
                     trials.shuffle(&mut rng);
-                    let k = ((trials.len() as f64 / 6.0).round() as usize).clamp(1, trials.len() - 1);
+                    let k =
+                        ((trials.len() as f64 / 6.0).round() as usize).clamp(1, trials.len() - 1);
                     for &t in &trials[..k] {
                         held_out[t] = true;
                     }

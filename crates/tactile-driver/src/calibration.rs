@@ -158,7 +158,9 @@ impl CalibrationConfig {
 /// Why a tare was refused.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum TareRefusal {
-    #[error("only {have} of the {need} complete tactile messages a tare averages over have arrived")]
+    #[error(
+        "only {have} of the {need} complete tactile messages a tare averages over have arrived"
+    )]
     NotEnoughFrames { have: usize, need: usize },
     #[error("the hand is touching: {patch} taxel {taxel} z is {rise:.0} counts above its tare (contact at {limit:.0})")]
     Touching {

@@ -437,7 +437,9 @@ fn the_layout_refuses_its_old_tare_setting() {
     let text = tactile_layout::builtin_text("allegro-uskin")
         .unwrap()
         .replace("tare = false", "tare = true");
-    let e = Layout::from_toml_str(&text, "tared").unwrap_err().to_string();
+    let e = Layout::from_toml_str(&text, "tared")
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("--calibration tare"), "{e}");
 }
 
@@ -493,7 +495,10 @@ fn a_tare_is_refused_while_touching_or_moving_and_names_the_taxel() {
     let e = d.request_tare().unwrap_err();
     assert!(matches!(e, TareRefusal::Touching { taxel: 0, .. }), "{e}");
     let text = e.to_string();
-    assert!(text.contains("touching") && text.contains("index.tip"), "{text}");
+    assert!(
+        text.contains("touching") && text.contains("index.tip"),
+        "{text}"
+    );
     // Released: the window now mixes pressed and released frames, so it is not quiet.
     let _ = d.on_tactile(10 * MS, &full_stream());
     let e = d.request_tare().unwrap_err();
@@ -554,7 +559,8 @@ fn the_drift_tracker_follows_the_offset_only_without_contact() {
     // within exp(-3) of it.
     let mut last = 0.0;
     for k in 0..300u64 {
-        d.on_joint_state(5 * MS + k * 10 * MS, &good_joints()).unwrap();
+        d.on_joint_state(5 * MS + k * 10 * MS, &good_joints())
+            .unwrap();
         let f = d.on_tactile(5 * MS + k * 10 * MS, &pressed(300)).unwrap();
         last = f.data[i] * 65535.0;
     }
@@ -562,7 +568,8 @@ fn the_drift_tracker_follows_the_offset_only_without_contact() {
     // A contact does not move the offset.
     let before = last;
     for k in 300..400u64 {
-        d.on_joint_state(5 * MS + k * 10 * MS, &good_joints()).unwrap();
+        d.on_joint_state(5 * MS + k * 10 * MS, &good_joints())
+            .unwrap();
         let f = d.on_tactile(5 * MS + k * 10 * MS, &pressed(3000)).unwrap();
         assert!(f.touching);
         last = f.data[i] * 65535.0 - 2700.0;

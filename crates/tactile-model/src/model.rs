@@ -141,8 +141,8 @@ impl ModelInfo {
             calibration: match meta.get("calibration") {
                 None => CalibrationConfig::default(),
                 Some(text) => {
-                    let c: CalibrationConfig = serde_json::from_str(text)
-                        .map_err(|e| bad(format!("calibration: {e}")))?;
+                    let c: CalibrationConfig =
+                        serde_json::from_str(text).map_err(|e| bad(format!("calibration: {e}")))?;
                     c.validate().map_err(bad)?;
                     c
                 }

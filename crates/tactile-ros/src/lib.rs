@@ -29,8 +29,8 @@ pub mod record;
 pub mod reload;
 pub mod replay;
 pub mod sched;
-pub mod tare;
 mod stats;
+pub mod tare;
 pub mod view;
 
 pub use config::{NodeConfig, QosChoice};

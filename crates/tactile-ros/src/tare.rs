@@ -384,6 +384,40 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn trigger_types_follow_the_reference_srv() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../msgs/reference/std_srvs/srv/Trigger.srv");
+        let text = std::fs::read_to_string(&path).unwrap();
+        let fields = |part: &str| -> Vec<(String, String)> {
+            part.lines()
+                .map(|l| l.split('#').next().unwrap().trim())
+                .filter(|l| !l.is_empty())
+                .map(|l| {
+                    let mut w = l.split_whitespace();
+                    let ty = w.next().unwrap().to_string();
+                    (ty, w.next().unwrap().to_string())
+                })
+                .collect()
+        };
+        let (request, response) = text.split_once("---").unwrap();
+        assert!(fields(request).is_empty(), "an empty request");
+        assert_eq!(
+            fields(response),
+            [
+                ("bool".to_string(), "success".to_string()),
+                ("string".to_string(), "message".to_string())
+            ]
+        );
+        let r = TriggerResponse {
+            success: true,
+            message: "m".into(),
+        };
+        // Field order as serialised: success, then message.
+        let json = serde_json::to_string(&r).unwrap();
+        assert_eq!(json, r#"{"success":true,"message":"m"}"#);
+    }
+
+    #[test]
     fn trigger_types_encode_as_ros_does() {
         use ros2_client::dds::rustdds::no_key::SerializerAdapter;
         use ros2_client::dds::rustdds::CDRSerializerAdapter;

@@ -52,7 +52,10 @@ fn bundled_models_load_and_describe_themselves() {
     // Both were selected on, and record, whole held-out trials.
     for m in [&obj, &props] {
         assert_eq!(m.info.metrics["split"], "trial_test", "{}", m.info.metrics);
-        assert_eq!(m.info.calibration.mode, tactile_driver::CalibrationMode::Tare);
+        assert_eq!(
+            m.info.calibration.mode,
+            tactile_driver::CalibrationMode::Tare
+        );
     }
     assert!(
         recorded_accuracy(&props) >= PROPERTIES_TARGET_PERCENT,

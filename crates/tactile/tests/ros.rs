@@ -58,7 +58,11 @@ cat hand.json
     assert_eq!(sent.len(), frames);
     // One output set per frame (loopback, reliable outputs, best-effort inputs: all arrive).
     assert_eq!(objects.len(), frames, "object messages; the daemon:\n{err}");
-    assert_eq!(properties.len(), frames, "properties messages; the daemon:\n{err}");
+    assert_eq!(
+        properties.len(),
+        frames,
+        "properties messages; the daemon:\n{err}"
+    );
     let first_send = sent[0]["send_wall_ns"].as_u64().unwrap();
     let mut last_stamp = 0;
     let mut latencies = Vec::new();
