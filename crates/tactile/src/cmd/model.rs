@@ -405,6 +405,18 @@ pub fn infer(args: InferArgs) -> Result<ExitCode> {
                 "object_labels": object_labels,
                 "properties": props,
                 "property_labels": PROPERTY_LABELS,
+                "property_answers": props
+                    .as_deref()
+                    .and_then(tactile_ros::properties::property_answer)
+                    .map(|a| {
+                        (0..3)
+                            .map(|g| serde_json::json!({
+                                "property": tactile_ros::properties::PROPERTY_GROUPS[g],
+                                "level": a.level_name(g),
+                                "confidence": a.confidences[g],
+                            }))
+                            .collect::<Vec<_>>()
+                    }),
             });
             writeln!(out, "{line}")?;
         } else {
@@ -416,16 +428,12 @@ pub fn infer(args: InferArgs) -> Result<ExitCode> {
                     c
                 ));
             }
-            if let Some(p) = &props {
-                let guesses: Vec<String> = (0..3)
-                    .map(|g| {
-                        let lv = (0..3)
-                            .max_by(|&a, &b| p[g * 3 + a].total_cmp(&p[g * 3 + b]))
-                            .unwrap_or(0);
-                        PROPERTY_LABELS[g * 3 + lv].to_string()
-                    })
-                    .collect();
-                line.push_str(&format!("  {}", guesses.join(" ")));
+            // One level and confidence per property, as the daemon publishes them.
+            if let Some(a) = props
+                .as_deref()
+                .and_then(tactile_ros::properties::property_answer)
+            {
+                line.push_str(&format!("  {}", a.describe_all()));
             }
             writeln!(out, "{line}")?;
         }
