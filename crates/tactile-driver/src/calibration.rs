@@ -199,6 +199,8 @@ pub struct CalibrationStatus {
     /// Frames with a taxel's z below its tare by more than the contact threshold: the tare was
     /// taken under load.
     pub below_tare: u64,
+    /// Of those, the frames since the current tare (a new tare sets it to 0).
+    pub below_current_tare: u64,
     /// Frame stamp of the newest complete frame.
     pub last_stamp_ns: Option<u64>,
 }
@@ -206,7 +208,6 @@ pub struct CalibrationStatus {
 /// The calibration state for one hand. See the module docs.
 #[derive(Debug, Clone)]
 pub struct Calibration {
-    config: CalibrationConfig,
     /// Hand-map index of each active taxel value, channel-major: x values, then y, then z.
     values: Vec<u32>,
     /// Per value: (patch, taxel within the patch, axis), for refusal messages.
@@ -219,9 +220,9 @@ pub struct Calibration {
     rows: usize,
     window_filled: usize,
     window_next: usize,
-    offset: Vec<f32>,
-    /// The offset laid out over the whole hand map (zero at padding), for subtraction.
+    /// The offset, over the whole hand map (zero at padding).
     offset_map: Vec<f32>,
+    /// Its `config` is the calibration's settings.
     status: CalibrationStatus,
 }
 
@@ -247,7 +248,6 @@ impl Calibration {
             rows: window_frames,
             window_filled: 0,
             window_next: 0,
-            offset: vec![0.0; values.len()],
             offset_map: vec![0.0; layout.map_len()],
             z_start,
             values,
@@ -256,12 +256,11 @@ impl Calibration {
                 config,
                 ..CalibrationStatus::default()
             },
-            config,
         }
     }
 
     pub fn config(&self) -> &CalibrationConfig {
-        &self.config
+        &self.status.config
     }
 
     pub fn status(&self) -> &CalibrationStatus {
@@ -274,15 +273,15 @@ impl Calibration {
 
     /// Turns the drift tracker on (`Some(tau)`) or off at run time.
     pub fn set_drift_time_constant(&mut self, tau_s: Option<f64>) {
-        self.config.drift_time_constant_s = tau_s;
         self.status.config.drift_time_constant_s = tau_s;
     }
 
     /// Sets the offset from a whole hand map of raw counts (padding ignored), as if tared at
     /// `stamp_ns`.
     pub fn set_offset_map(&mut self, map: &[f32], stamp_ns: u64) {
-        for (o, &i) in self.offset.iter_mut().zip(&self.values) {
-            *o = map.get(i as usize).copied().unwrap_or(0.0);
+        for &i in &self.values {
+            let i = i as usize;
+            self.offset_map[i] = map.get(i).copied().unwrap_or(0.0);
         }
         self.tared_at(stamp_ns);
     }
@@ -310,25 +309,25 @@ impl Calibration {
             self.status.touching = false;
             return;
         }
-        let limit = self.config.contact_counts;
+        let limit = self.config().contact_counts;
         let mut touching = false;
         let mut below = false;
-        for (k, &i) in self.values[self.z_start..].iter().enumerate() {
-            let d = map[i as usize] - self.offset[self.z_start + k];
+        for &i in &self.values[self.z_start..] {
+            let d = map[i as usize] - self.offset_map[i as usize];
             touching |= d > limit;
             below |= d < -limit;
         }
         self.status.touching = touching;
         self.status.frames_touching += u64::from(touching);
         self.status.below_tare += u64::from(below);
-        if let (Some(tau), false) = (self.config.drift_time_constant_s, touching) {
+        self.status.below_current_tare += u64::from(below);
+        if let (Some(tau), false) = (self.config().drift_time_constant_s, touching) {
             let dt_s = previous.map_or(0.0, |p| stamp_ns.saturating_sub(p) as f64 * 1e-9);
             let alpha = (dt_s / tau).min(1.0) as f32;
             if alpha > 0.0 {
-                for (k, &i) in self.values.iter().enumerate() {
-                    let o = &mut self.offset[k];
+                for &i in &self.values {
+                    let o = &mut self.offset_map[i as usize];
                     *o += alpha * (map[i as usize] - *o);
-                    self.offset_map[i as usize] = *o;
                 }
             }
         }
@@ -336,13 +335,13 @@ impl Calibration {
 
     /// Whether a frame should be made yet: in tare mode only once tared.
     pub fn ready(&self) -> bool {
-        self.config.mode == CalibrationMode::Raw || self.is_tared()
+        self.config().mode == CalibrationMode::Raw || self.is_tared()
     }
 
     /// Subtracts the offset from `map` (raw counts) in tare mode, at the cells of present
     /// patches (`seen[p]`); padding and missing patches stay 0.
     pub fn apply(&self, layout: &Layout, map: &mut [f32], seen: &[bool]) {
-        if self.config.mode != CalibrationMode::Tare || !self.is_tared() {
+        if self.config().mode != CalibrationMode::Tare || !self.is_tared() {
             return;
         }
         if seen.iter().all(|s| *s) {
@@ -396,16 +395,16 @@ impl Calibration {
             let newest = (self.window_next + need - 1) % need;
             let row = &self.window[newest * n..(newest + 1) * n];
             let worst = (self.z_start..n)
-                .map(|k| (k, row[k] - self.offset[k]))
+                .map(|k| (k, row[k] - self.offset_map[self.values[k] as usize]))
                 .max_by(|a, b| a.1.total_cmp(&b.1));
             if let Some((k, rise)) = worst {
-                if rise > self.config.contact_counts {
+                if rise > self.config().contact_counts {
                     let (patch, taxel, _) = self.name_of(layout, k);
                     return Err(TareRefusal::Touching {
                         patch,
                         taxel,
                         rise,
-                        limit: self.config.contact_counts,
+                        limit: self.config().contact_counts,
                     });
                 }
             }
@@ -418,7 +417,7 @@ impl Calibration {
                 axis,
                 range,
                 frames: need,
-                limit: self.config.quiet_counts,
+                limit: self.config().quiet_counts,
             });
         }
         Ok(stamp)
@@ -441,7 +440,7 @@ impl Calibration {
                 hi = hi.max(v);
             }
             let range = hi - lo;
-            if range > self.config.quiet_counts && worst.is_none_or(|(_, w)| range > w) {
+            if range > self.config().quiet_counts && worst.is_none_or(|(_, w)| range > w) {
                 worst = Some((k, range));
             }
         }
@@ -451,19 +450,17 @@ impl Calibration {
     fn take_tare(&mut self, stamp_ns: u64) {
         let n = self.values.len();
         let rows = self.window_rows();
-        for k in 0..n {
+        for (k, &i) in self.values.iter().enumerate() {
             let sum: f32 = (0..rows).map(|r| self.window[r * n + k]).sum();
-            self.offset[k] = sum / rows as f32;
+            self.offset_map[i as usize] = sum / rows as f32;
         }
         self.tared_at(stamp_ns);
     }
 
     fn tared_at(&mut self, stamp_ns: u64) {
-        for (&i, &o) in self.values.iter().zip(&self.offset) {
-            self.offset_map[i as usize] = o;
-        }
         self.status.tare_stamp_ns = Some(stamp_ns);
         self.status.tares_taken += 1;
+        self.status.below_current_tare = 0;
         self.status.touching = false;
     }
 

@@ -43,8 +43,6 @@ fn stamp_text(ns: u64) -> String {
 pub struct Tare {
     /// `tares_taken` when last looked at: a change is a tare the driver took by itself.
     tares_seen: u64,
-    /// `below_tare` when the current tare was taken.
-    below_at_tare: u64,
     /// The newest tare's result, one line; empty before the first.
     last_result: String,
     /// The resolved service name, for messages.
@@ -56,7 +54,6 @@ impl Tare {
         let s = driver.calibration().status();
         Tare {
             tares_seen: s.tares_taken,
-            below_at_tare: s.below_tare,
             last_result: String::new(),
             service,
         }
@@ -75,7 +72,6 @@ impl Tare {
     fn noticed(&mut self, driver: &Driver, how: &str) {
         let s = driver.calibration().status();
         self.tares_seen = s.tares_taken;
-        self.below_at_tare = s.below_tare;
         let stamp = s.tare_stamp_ns.unwrap_or(0);
         self.last_result = format!("taken at {} ({how})", stamp_text(stamp));
         tracing::info!(
@@ -166,7 +162,7 @@ impl Tare {
                 ),
             );
         }
-        let below = s.below_tare.saturating_sub(self.below_at_tare);
+        let below = s.below_current_tare;
         if below > 0 {
             crate::health::warn(
                 msg,
