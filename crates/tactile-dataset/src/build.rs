@@ -150,6 +150,8 @@ pub struct BuildReport {
 struct TrialFrames {
     frames: Vec<HandFrame>,
     stats: DriverStats,
+    /// What its bag's metadata says about it.
+    meta: BagMeta,
 }
 
 fn decode_trial(folder: &Path, bag_rel: &str, opts: &BuildOptions) -> Result<TrialFrames> {
@@ -202,6 +204,7 @@ fn decode_trial(folder: &Path, bag_rel: &str, opts: &BuildOptions) -> Result<Tri
     Ok(TrialFrames {
         frames,
         stats: driver.stats().clone(),
+        meta: bag_meta(&bag),
     })
 }
 
@@ -328,7 +331,7 @@ pub fn build_many(
     // Decode and sample the trials on `threads` workers; results land by trial index.
     let done = std::sync::atomic::AtomicUsize::new(0);
     let next = std::sync::atomic::AtomicUsize::new(0);
-    type Sampled = Result<(Vec<(usize, HandFrame)>, DriverStats)>;
+    type Sampled = Result<(Vec<(usize, HandFrame)>, DriverStats, BagMeta)>;
     let slots: Vec<std::sync::Mutex<Option<Sampled>>> =
         (0..total).map(|_| std::sync::Mutex::new(None)).collect();
     std::thread::scope(|s| {
@@ -345,7 +348,7 @@ pub fn build_many(
                         .into_iter()
                         .map(|s| (s, t.frames[s].clone()))
                         .collect();
-                    (picked, t.stats)
+                    (picked, t.stats, t.meta)
                 });
                 if let Ok(mut slot) = slots[i].lock() {
                     *slot = Some(r);
@@ -402,7 +405,7 @@ pub fn build_many(
     let mut synthetic = true;
     for (i, r) in results.enumerate() {
         let trial = &manifest.trials[i];
-        let (picked, stats) = match r {
+        let (picked, stats, meta) = match r {
             Some(r) => r?,
             None => {
                 return Err(DatasetError::Trial {
@@ -432,7 +435,6 @@ pub fn build_many(
                 TrialLabel::Properties(l) => ds.property_levels.push(*l),
             }
         }
-        let meta = bag_meta(&trial_folders[i].join(&trial.bag));
         synthetic &= meta.synthetic;
         ds.trial_objects.push(match &trial.label {
             TrialLabel::Object(o) => o.clone(),
@@ -522,11 +524,8 @@ struct BagMeta {
     hand: Option<String>,
 }
 
-fn bag_meta(bag: &Path) -> BagMeta {
-    let Ok(b) = Bag::open(bag) else {
-        return BagMeta::default();
-    };
-    let c = b.custom_data();
+fn bag_meta(bag: &Bag) -> BagMeta {
+    let c = bag.custom_data();
     let value = |k: &str| c.get(k).map(|v| v.trim()).filter(|v| !v.is_empty());
     BagMeta {
         synthetic: value("synthetic") == Some("true"),
