@@ -227,15 +227,8 @@ pub fn train_cmd(args: TrainArgs) -> Result<ExitCode> {
     )?;
     let mut model = trained.model;
     let eval = evaluate(&model, &data, &te, opts.seed)?;
-    model.info.metrics = eval.to_json();
     // The metrics say which samples they were measured on.
-    if let Some(o) = model.info.metrics.as_object_mut() {
-        o.insert("split".into(), heldout_split.clone().into());
-        o.insert(
-            "split_description".into(),
-            data.describe_split(&heldout_split).into(),
-        );
-    }
+    model.info.metrics = metrics_json(&eval, &data, &heldout_split);
     model.save(&args.out)?;
     eprintln!(
         "train: best epoch {} of {} ({}); held-out accuracy {:.2} %; wrote {} and {}",
@@ -251,6 +244,19 @@ pub fn train_cmd(args: TrainArgs) -> Result<ExitCode> {
         log_path.display()
     );
     Ok(ExitCode::SUCCESS)
+}
+
+/// An evaluation as JSON, with the split it was measured on (`split`, `split_description`).
+fn metrics_json(e: &tactile_model::Evaluation, data: &Dataset, split: &str) -> serde_json::Value {
+    let mut j = e.to_json();
+    if let Some(o) = j.as_object_mut() {
+        o.insert("split".into(), split.into());
+        o.insert(
+            "split_description".into(),
+            data.describe_split(split).into(),
+        );
+    }
+    j
 }
 
 fn file_name(p: &Path) -> String {
@@ -310,11 +316,7 @@ pub fn eval(args: EvalArgs) -> Result<ExitCode> {
     let e = evaluate(&model, &data, &idx, args.seed)?;
     let what = data.describe_split(&split);
     if args.json {
-        let mut j = e.to_json();
-        if let Some(o) = j.as_object_mut() {
-            o.insert("split".into(), split.clone().into());
-            o.insert("split_description".into(), what.into());
-        }
+        let j = metrics_json(&e, &data, &split);
         println!("{}", serde_json::to_string_pretty(&j)?);
     } else {
         println!(
