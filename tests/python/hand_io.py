@@ -98,6 +98,30 @@ class Classification(IdlStruct, typename="vision_msgs::msg::dds_::Classification
 JOINTS = [f"ah_joint{f}{j}" for f in (1, 2, 3, 0) for j in range(4)]
 
 
+def joint_state():
+    """A JointState of the preset's 16 joints, stamped now."""
+    js = JointState()
+    now = time.time_ns()
+    js.header.stamp.sec, js.header.stamp.nanosec = now // 10**9, now % 10**9
+    js.name = list(JOINTS)
+    js.position = [0.1 + 0.01 * k for k in range(16)]
+    return js
+
+
+def wait_matched(tpub, jpub, readers, deadline):
+    """Waits until the daemon's readers matched our writers (Cyclone `tpub`, rclpy `jpub`) and
+    our `readers` its writers; by `deadline` (monotonic), returns which did not, else None."""
+    while True:
+        t_ok = len(tpub.get_matched_subscriptions()) >= 1
+        j_ok = jpub.get_subscription_count() >= 1
+        r_ok = all(len(r.get_matched_publications()) >= 1 for r in readers.values())
+        if t_ok and j_ok and r_ok:
+            return None
+        if time.monotonic() > deadline:
+            return {"tactile": t_ok, "joints": j_ok, "outputs": r_ok}
+        time.sleep(0.05)
+
+
 def sens_stream(i, rng):
     sensors = []
     for pos in range(1, 16):
@@ -158,26 +182,11 @@ def main():
     reader.start()
 
     # Wait until the daemon's readers matched our writers, and our readers its writers.
-    deadline = time.monotonic() + args.timeout
-    while True:
-        t_ok = len(tpub.get_matched_subscriptions()) >= 1
-        j_ok = jpub.get_subscription_count() >= 1
-        r_ok = all(len(r.get_matched_publications()) >= 1 for r in readers.values())
-        if t_ok and j_ok and r_ok:
-            break
-        if time.monotonic() > deadline:
-            print(json.dumps({"error": "no match", "tactile": t_ok, "joints": j_ok, "outputs": r_ok}))
-            sys.exit(2)
-        time.sleep(0.05)
+    missing = wait_matched(tpub, jpub, readers, time.monotonic() + args.timeout)
+    if missing is not None:
+        print(json.dumps({"error": "no match", **missing}))
+        sys.exit(2)
     time.sleep(1.0)  # the peers match back (volatile durability)
-
-    def joint_state():
-        js = JointState()
-        now = time.time_ns()
-        js.header.stamp.sec, js.header.stamp.nanosec = now // 10**9, now % 10**9
-        js.name = list(JOINTS)
-        js.position = [0.1 + 0.01 * k for k in range(16)]
-        return js
 
     # A first joint state well before the first tactile message: the two come over different
     # DDS implementations and may arrive in either order.

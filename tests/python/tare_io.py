@@ -38,7 +38,7 @@ from cyclonedds.pub import DataWriter
 from cyclonedds.sub import DataReader
 from cyclonedds.topic import Topic
 
-from hand_io import Classification, JOINTS, SensStream, SensorFull, Taxel
+from hand_io import Classification, SensStream, SensorFull, Taxel, joint_state, wait_matched
 from fault_inject import DiagnosticArray, TactileInference
 
 
@@ -131,26 +131,12 @@ def main():
 
     # Wait until every peer matched, and the service is there.
     deadline = t_start + args.timeout
-    while True:
-        t_ok = len(tpub.get_matched_subscriptions()) >= 1
-        j_ok = jpub.get_subscription_count() >= 1
-        r_ok = all(len(r.get_matched_publications()) >= 1 for r in readers.values())
-        if t_ok and j_ok and r_ok:
-            break
-        if time.monotonic() > deadline:
-            fail("no match", tactile=t_ok, joints=j_ok, outputs=r_ok)
-        time.sleep(0.05)
+    missing = wait_matched(tpub, jpub, readers, deadline)
+    if missing is not None:
+        fail("no match", **missing)
     if not tare.wait_for_service(timeout_sec=max(1.0, deadline - time.monotonic())):
         fail(f"no service {args.node}/tare")
     time.sleep(1.0)  # the peers match back (volatile durability)
-
-    def joint_state():
-        js = JointState()
-        now = time.time_ns()
-        js.header.stamp.sec, js.header.stamp.nanosec = now // 10**9, now % 10**9
-        js.name = list(JOINTS)
-        js.position = [0.1 + 0.01 * k for k in range(16)]
-        return js
 
     def publish_loop():
         period = 1.0 / args.rate
