@@ -10,6 +10,7 @@ use serde::{Deserialize, Serialize};
 use tactile_driver::{MissingPatchPolicy, UnknownJointPolicy};
 
 use crate::dds::{DdsOptions, Reliability};
+use crate::params::{Descriptor, Range};
 use crate::{Result, RosError};
 
 /// Subscription QoS of the inputs.
@@ -106,6 +107,11 @@ pub struct NodeConfig {
     pub inference_priority: u8,
     /// Period of `/diagnostics`, seconds.
     pub diagnostics_period_s: f64,
+    /// `/diagnostics` says ERROR when no tactile message has come for this long (s).
+    pub diagnostics_no_input_error_s: f64,
+    /// `/diagnostics` says ERROR when a period's latency p99 exceeds this (ms); 0: the input's
+    /// frame period (measured).
+    pub diagnostics_latency_budget_ms: f64,
     /// Pictures per second (of frame time) on `tactile/hand_map` (sensor_msgs/Image, rgb8):
     /// the frame's forces on the hand; 0 publishes none.
     pub hand_map_rate_hz: f64,
@@ -115,6 +121,9 @@ pub struct NodeConfig {
     /// that does not touch pulls the tare towards it by dt / tau. 0 (default): off, the tare
     /// stays as taken. Settable at run time.
     pub calibration_drift_tau_s: f64,
+    /// Stamp the outputs in ROS time from `/clock` (rosgraph_msgs/msg/Clock) instead of the
+    /// system clock, as rclcpp's `use_sim_time`.
+    pub use_sim_time: bool,
     /// Topic remapping, resolved name -> resolved name.
     pub remap: BTreeMap<String, String>,
 }
@@ -141,9 +150,12 @@ impl Default for NodeConfig {
             queue_depth: DEFAULT_QUEUE_DEPTH,
             inference_priority: 0,
             diagnostics_period_s: 1.0,
+            diagnostics_no_input_error_s: 2.0,
+            diagnostics_latency_budget_ms: 0.0,
             hand_map_rate_hz: 0.0,
             hand_map_saliency: false,
             calibration_drift_tau_s: 0.0,
+            use_sim_time: false,
             remap: BTreeMap::new(),
         }
     }
@@ -161,44 +173,38 @@ impl NodeConfig {
         toml::from_str(text).map_err(|e| e.to_string())
     }
 
-    /// Applies ROS 2 command-line arguments: everything after `--ros-args` (up to `--`):
-    /// `-p name:=value`, `-r from:=to`, `-r __ns:=/ns`, `-r __node:=name`. Other arguments
-    /// (`--log-level`, `--params-file`) are refused with a clear error.
-    pub fn apply_ros_args(&mut self, args: &[String]) -> Result<()> {
-        let mut it = args.iter().peekable();
-        let mut in_ros = false;
-        while let Some(a) = it.next() {
-            match a.as_str() {
-                "--ros-args" => in_ros = true,
-                "--" => in_ros = false,
-                "-p" | "--param" if in_ros => {
-                    let kv = it
-                        .next()
-                        .ok_or_else(|| RosError::Config("-p needs name:=value".into()))?;
-                    let (k, v) = split_assign(kv)?;
-                    self.set_param(k, v)?;
-                }
-                "-r" | "--remap" if in_ros => {
-                    let kv = it
-                        .next()
-                        .ok_or_else(|| RosError::Config("-r needs from:=to".into()))?;
-                    let (from, to) = split_assign(kv)?;
-                    match from {
-                        "__ns" => self.namespace = to.to_string(),
-                        "__node" | "__name" => self.node_name = to.to_string(),
-                        _ => {
-                            self.remap.insert(from.to_string(), to.to_string());
-                        }
-                    }
-                }
-                other => {
+    /// Applies ROS 2 command-line arguments (everything from `--ros-args` on) as rcl does
+    /// ([`crate::ros_args`]). Returns warnings to log.
+    pub fn apply_ros_args(&mut self, args: &[String]) -> Result<Vec<String>> {
+        crate::ros_args::RosArgs::parse(args)?.apply(self)
+    }
+
+    /// The parameters with their descriptors, each value checked against its range (as
+    /// rclcpp refuses to declare a parameter whose override is outside it).
+    pub fn parameter_table(&self) -> Result<Vec<(String, ParameterValue, Descriptor)>> {
+        self.parameters()
+            .into_iter()
+            .map(|(name, value)| {
+                let d = parameter_descriptor(name).ok_or_else(|| {
+                    RosError::Config(format!("parameter {name} has no descriptor"))
+                })?;
+                if !d.range.admits(&value) {
                     return Err(RosError::Config(format!(
-                        "unsupported argument {other:?} (tactile run takes --ros-args -p name:=value and -r from:=to)"
-                    )))
+                        "parameter {name} = {value:?} is outside its range {}",
+                        d.range
+                    )));
                 }
-            }
-        }
-        Ok(())
+                Ok((name.to_string(), value, d))
+            })
+            .collect()
+    }
+
+    /// Whether `name` is one of the node's parameters.
+    pub fn is_parameter(name: &str) -> bool {
+        NodeConfig::default()
+            .parameters()
+            .iter()
+            .any(|(n, _)| *n == name)
     }
 
     /// Sets one parameter from its text value (YAML-ish: `true`, `3`, `0.5`, `"x"`).
@@ -208,6 +214,7 @@ impl NodeConfig {
         let opt_path = |v: &str| (!v.is_empty()).then(|| PathBuf::from(v));
         match name {
             "node_name" => self.node_name = v.into(),
+            "use_sim_time" => self.use_sim_time = parse_bool(v).ok_or_else(bad)?,
             "namespace" => self.namespace = v.into(),
             "layout" => self.layout = v.into(),
             "preset" => self.preset = v.into(),
@@ -255,6 +262,12 @@ impl NodeConfig {
             }
             "weights" => self.weights = Weights::parse(v).ok_or_else(bad)?,
             "diagnostics_period_s" => self.diagnostics_period_s = v.parse().map_err(|_| bad())?,
+            DIAGNOSTICS_NO_INPUT_PARAMETER => {
+                self.diagnostics_no_input_error_s = v.parse().map_err(|_| bad())?
+            }
+            DIAGNOSTICS_LATENCY_PARAMETER => {
+                self.diagnostics_latency_budget_ms = v.parse().map_err(|_| bad())?
+            }
             "hand_map_rate_hz" => self.hand_map_rate_hz = v.parse().map_err(|_| bad())?,
             "hand_map_saliency" => self.hand_map_saliency = parse_bool(v).ok_or_else(bad)?,
             "calibration_drift_tau_s" => {
@@ -281,6 +294,7 @@ impl NodeConfig {
             )
         };
         vec![
+            ("use_sim_time", ParameterValue::Boolean(self.use_sim_time)),
             ("layout", s(&self.layout)),
             ("preset", s(&self.preset)),
             ("object_model", p(&self.object_model)),
@@ -330,6 +344,14 @@ impl NodeConfig {
                 ParameterValue::Double(self.diagnostics_period_s),
             ),
             (
+                DIAGNOSTICS_NO_INPUT_PARAMETER,
+                ParameterValue::Double(self.diagnostics_no_input_error_s),
+            ),
+            (
+                DIAGNOSTICS_LATENCY_PARAMETER,
+                ParameterValue::Double(self.diagnostics_latency_budget_ms),
+            ),
+            (
                 "hand_map_rate_hz",
                 ParameterValue::Double(self.hand_map_rate_hz),
             ),
@@ -356,6 +378,117 @@ impl NodeConfig {
     }
 }
 
+/// What `ros2 param describe` says of each parameter: its description, whether a run-time
+/// set is refused (all but the model files and the drift tracker: tactile reads the rest at
+/// start), and its range. `None` for a name that is not a parameter.
+pub fn parameter_descriptor(name: &str) -> Option<Descriptor> {
+    let fixed = |description, range, constraints| Descriptor {
+        description,
+        read_only: true,
+        range,
+        constraints,
+    };
+    let int = |from, to| Range::Integer { from, to, step: 0 };
+    let float = |from, to| Range::Float {
+        from,
+        to,
+        step: 0.0,
+    };
+    Some(match name {
+        "use_sim_time" => fixed(
+            "stamp the outputs in ROS time from /clock (rosgraph_msgs/msg/Clock) instead of the system clock",
+            Range::None,
+            "read at start: restart the node to change it",
+        ),
+        "layout" => fixed("hand frame layout: a built-in name or a layout TOML file", Range::None, ""),
+        "preset" => fixed("joint-name and topic preset of the layout", Range::None, ""),
+        "object_model" | "properties_model" => Descriptor {
+            description: if name == "object_model" {
+                "object model file (.safetensors); a new file is loaded, checked against the layout and swapped in"
+            } else {
+                "properties model file (.safetensors); a new file is loaded, checked against the layout and swapped in"
+            },
+            read_only: false,
+            range: Range::None,
+            constraints: "a model file of the same task and layout; cannot be emptied at run time",
+        },
+        "weights" => fixed("weights of the forward pass", Range::None, "f32 or bf16"),
+        "tactile_topic" => fixed("XELA SensStream input topic (empty: the preset's)", Range::None, ""),
+        "joint_topic" => fixed("JointState input topic (empty: the preset's)", Range::None, ""),
+        "max_joint_age_ms" => fixed(
+            "a newest joint state older than this (ms) is not paired with a tactile message",
+            float(0.0, 60_000.0),
+            "",
+        ),
+        "missing_patch" => fixed(
+            "a tactile message without every patch: drop the frame, or zero-fill the patch",
+            Range::None,
+            "drop or zero-fill",
+        ),
+        "unknown_joints" => fixed(
+            "a joint state naming joints the preset lacks: reject it, or ignore those joints",
+            Range::None,
+            "reject or ignore",
+        ),
+        "qos_reliability" => fixed(
+            "input QoS reliability",
+            Range::None,
+            "best-effort (sensor data: matches any publisher) or reliable",
+        ),
+        "qos_depth" => fixed("input QoS history depth", int(1, 10_000), ""),
+        "interfaces" => fixed(
+            "IP addresses of the network interfaces DDS uses (empty: all)",
+            Range::None,
+            "IP addresses or loopback",
+        ),
+        "publish_hand_frame" => fixed("also publish tactile/hand_frame (tactile_msgs/HandFrame)", Range::None, ""),
+        "frame_id" => fixed("header.frame_id of the outputs", Range::None, ""),
+        "queue_depth" => fixed(
+            "frames that may wait for inference; when full the oldest is dropped (counted)",
+            int(1, 65_536),
+            "",
+        ),
+        "inference_priority" => fixed(
+            "SCHED_FIFO priority of the inference thread (0: the normal scheduler)",
+            int(0, i64::from(crate::sched::MAX_PRIORITY)),
+            "needs CAP_SYS_NICE or an ulimit -r allowance; refused, /diagnostics says why",
+        ),
+        "diagnostics_period_s" => fixed("period of /diagnostics (s)", float(0.05, 3600.0), ""),
+        DIAGNOSTICS_NO_INPUT_PARAMETER => fixed(
+            "/diagnostics says ERROR when no tactile message has come for this long (s)",
+            float(0.1, 3600.0),
+            "",
+        ),
+        DIAGNOSTICS_LATENCY_PARAMETER => fixed(
+            "/diagnostics says ERROR when the receive-to-publish latency p99 of a period exceeds this (ms); 0: the input's frame period",
+            float(0.0, 60_000.0),
+            "",
+        ),
+        "hand_map_rate_hz" => fixed(
+            "pictures per second (of frame time) on tactile/hand_map (0: none)",
+            float(0.0, 1000.0),
+            "",
+        ),
+        "hand_map_saliency" => fixed(
+            "draw the object model's Grad-CAM++ map beside the forces on tactile/hand_map",
+            Range::None,
+            "",
+        ),
+        DRIFT_TAU_PARAMETER => Descriptor {
+            description: "time constant (s of frame time) of the calibration's drift tracker; 0: off",
+            read_only: false,
+            range: float(0.0, 1e9),
+            constraints: "",
+        },
+        _ => return None,
+    })
+}
+
+/// The parameter of the no-input threshold of `/diagnostics`.
+pub const DIAGNOSTICS_NO_INPUT_PARAMETER: &str = "diagnostics_no_input_error_s";
+/// The parameter of the latency budget of `/diagnostics`.
+pub const DIAGNOSTICS_LATENCY_PARAMETER: &str = "diagnostics_latency_budget_ms";
+
 /// The parameter of the drift tracker's time constant (changeable at run time).
 pub const DRIFT_TAU_PARAMETER: &str = "calibration_drift_tau_s";
 
@@ -371,11 +504,6 @@ pub fn drift_tau(seconds: f64) -> std::result::Result<Option<f64>, String> {
             "{DRIFT_TAU_PARAMETER} is {seconds}: a time constant in seconds (> 0), or 0 for no drift tracking"
         ))
     }
-}
-
-fn split_assign(kv: &str) -> Result<(&str, &str)> {
-    kv.split_once(":=")
-        .ok_or_else(|| RosError::Config(format!("{kv:?}: expected name:=value")))
 }
 
 fn parse_bool(v: &str) -> Option<bool> {
@@ -414,6 +542,26 @@ pub fn models_dir() -> PathBuf {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_parameter_is_described_and_defaults_are_in_range() {
+        let table = NodeConfig::default().parameter_table().unwrap();
+        assert_eq!(table.len(), NodeConfig::default().parameters().len());
+        let settable: Vec<&str> = table
+            .iter()
+            .filter(|(_, _, d)| !d.read_only)
+            .map(|(n, _, _)| n.as_str())
+            .collect();
+        assert_eq!(
+            settable,
+            ["object_model", "properties_model", DRIFT_TAU_PARAMETER]
+        );
+        assert!(table.iter().all(|(_, _, d)| !d.description.is_empty()));
+        let mut c = NodeConfig::default();
+        c.set_param("queue_depth", "0").unwrap();
+        let e = c.parameter_table().unwrap_err().to_string();
+        assert!(e.contains("queue_depth") && e.contains("1..=65536"), "{e}");
+    }
 
     #[test]
     fn toml_and_ros_args() {

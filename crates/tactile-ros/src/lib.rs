@@ -17,6 +17,7 @@
 //! - [`dds`]: what they share: participants (`ROS_DOMAIN_ID`, interfaces), QoS, raw CDR
 //!   adapters, ROS <-> DDS names, shutdown signals.
 
+pub mod clock;
 pub mod config;
 pub mod dds;
 pub mod demo;
@@ -24,10 +25,13 @@ pub mod echo;
 pub mod hand_map;
 pub mod health;
 pub mod node;
+pub mod params;
 pub mod properties;
 pub mod record;
 pub mod reload;
 pub mod replay;
+pub mod ros_args;
+pub mod rosout;
 pub mod sched;
 mod stats;
 pub mod tare;

@@ -31,7 +31,6 @@ use tactile_msgs::vision_msgs::msg::{Classification, ObjectHypothesis};
 use crate::config::{find_model, models_dir, NodeConfig};
 use crate::dds::{self, Shutdown};
 use crate::properties::{property_answer, PROPERTY_GROUPS, PROPERTY_LEVELS};
-use crate::reload;
 use crate::stats::{Latencies, Summary};
 use crate::{Result, RosError};
 
@@ -788,47 +787,13 @@ pub async fn run(
     });
 
     let ctx = dds::context(&config.dds)?;
-    let mut options = NodeOptions::new()
-        .enable_rosout(true)
-        .start_parameter_services(true)
-        .parameter_validator({
-            // The parameters show the settings the node started with; changing them at run
-            // time is refused rather than silently ignored.
-            let declared: BTreeMap<&'static str, ros2_client::parameters::ParameterValue> =
-                config.parameters().into_iter().collect();
-            // Except the model files: a new one is loaded, checked and swapped in; and the
-            // drift tracker's time constant, handed to the driver.
-            let reload = reload.clone();
-            Box::new(move |name: &str, value| match declared.get(name) {
-                _ if reload::MODEL_PARAMETERS.contains(&name) => {
-                    reload.validate_parameter(name, value).unwrap_or(Ok(()))
-                }
-                _ if name == crate::config::DRIFT_TAU_PARAMETER => match value {
-                    ros2_client::parameters::ParameterValue::Double(t) => {
-                        crate::config::drift_tau(*t).map(|_| ())
-                    }
-                    _ => Err(format!("{name}: a double, seconds (0 for off), e.g. 30.0")),
-                },
-                Some(v) if v == value => Ok(()),
-                Some(_) => Err(format!(
-                    "{name}: tactile reads its parameters at start; restart the node to change it"
-                )),
-                None => Ok(()),
-            })
-        })
-        .parameter_set_action(Box::new(move |name: &str, value| {
-            if let (true, ros2_client::parameters::ParameterValue::Double(t)) =
-                (name == crate::config::DRIFT_TAU_PARAMETER, value)
-            {
-                let tau = crate::config::drift_tau(*t)?;
-                // The receive task applies it between two messages.
-                drift_tx.send_if_modified(|now| std::mem::replace(now, tau) != tau);
-            }
-            Ok(())
-        }));
-    for (k, v) in config.parameters() {
-        options = options.declare_parameter(k, v);
-    }
+    // No ros2-client `Spinner`: it would subscribe `/clock` as builtin_interfaces/msg/Time (a
+    // second type on the topic) and describe no parameter. The node serves its parameters
+    // ([`crate::params`]), follows `/clock` ([`crate::clock`]) and logs on `/rosout`
+    // ([`crate::rosout`]) itself, through ros2-client's public API.
+    let options = NodeOptions::new()
+        .enable_rosout(false)
+        .start_parameter_services(false);
     let node_name =
         NodeName::new(&dds::absolute(&config.namespace), &config.node_name).map_err(|e| {
             RosError::Name {
@@ -839,14 +804,61 @@ pub async fn run(
     let mut node = ctx
         .new_node(node_name, options)
         .map_err(|e| RosError::dds("node", format!("{e:?}")))?;
-    let spinner = node
-        .spinner()
-        .map_err(|e| RosError::dds("node spinner", e))?;
-    let spin_task = tokio::spawn(async move {
-        if let Err(e) = spinner.spin().await {
-            tracing::warn!("spinner stopped: {e:?}");
-        }
-    });
+    let clock = Arc::new(crate::clock::RosClock::new(config.use_sim_time));
+    let mut background = Vec::new();
+    if config.use_sim_time {
+        let clock_subscription = crate::clock::subscribe(&mut node)?;
+        background.push(tokio::spawn(crate::clock::follow(
+            clock_subscription,
+            clock.clone(),
+        )));
+    }
+    if let Some(records) = crate::rosout::take_receiver() {
+        let publisher = node
+            .create_publisher::<ros2_client::log::Log>(
+                &ctx.get_rosout_topic(),
+                Some(crate::rosout::qos()),
+            )
+            .map_err(|e| RosError::dds("publisher of /rosout", e))?;
+        background.push(tokio::spawn(crate::rosout::publish(
+            records,
+            publisher,
+            crate::rosout::logger_name(&config.namespace, &config.node_name),
+            clock.clone(),
+        )));
+    }
+    let parameter_table = crate::params::ParameterTable::new(
+        config.parameter_table()?,
+        {
+            // Except the model files: a new one is loaded, checked and swapped in; and the
+            // drift tracker's time constant, handed to the driver. The others are read only.
+            let reload = reload.clone();
+            Box::new(move |name: &str, value| {
+                if let Some(checked) = reload.validate_parameter(name, value) {
+                    return checked;
+                }
+                match (name, value) {
+                    (
+                        crate::config::DRIFT_TAU_PARAMETER,
+                        ros2_client::parameters::ParameterValue::Double(t),
+                    ) => crate::config::drift_tau(*t).map(|_| ()),
+                    _ => Ok(()),
+                }
+            })
+        },
+        Box::new(move |name: &str, value| {
+            if let (true, ros2_client::parameters::ParameterValue::Double(t)) =
+                (name == crate::config::DRIFT_TAU_PARAMETER, value)
+            {
+                let tau = crate::config::drift_tau(*t)?;
+                // The receive task applies it between two messages.
+                drift_tx.send_if_modified(|now| std::mem::replace(now, tau) != tau);
+            }
+            Ok(())
+        }),
+    );
+    let parameter_services = crate::params::ParameterServices::create(&mut node, clock.clone())?;
+    background.push(tokio::spawn(parameter_services.serve(parameter_table)));
 
     // `~/tare` (std_srvs/srv/Trigger), answered on the receive task, where the driver is.
     let tare_service = config.topic(&format!(
@@ -1018,6 +1030,13 @@ pub async fn run(
         last_stats: DriverStats::new(&layout),
         last_queue_dropped: 0,
         last_published: 0,
+        last_input: Instant::now(),
+        no_input_error: seconds_parameter(
+            crate::config::DIAGNOSTICS_NO_INPUT_PARAMETER,
+            config.diagnostics_no_input_error_s,
+        )?,
+        latency_budget_ms: config.diagnostics_latency_budget_ms,
+        clock: clock.clone(),
     };
     let period = diagnostics_period(config.diagnostics_period_s)?;
     let mut diag_tick = tokio::time::interval(period);
@@ -1107,6 +1126,10 @@ pub async fn run(
                     let made = driver.on_tactile_into(stamp, &raw.0, &mut frame).is_ok();
                     tare.after_message(&driver);
                     if made {
+                        if clock.is_sim() {
+                            // Outputs in ROS time; the driver paired on the arrival times.
+                            frame.stamp_ns = clock.now_ns();
+                        }
                         diag.stale.observe(&frame.data);
                         queue.push(&frame, received);
                     }
@@ -1153,12 +1176,28 @@ pub async fn run(
     drop(joint_reader);
     drop(tare_server);
     drop(diagnostics);
-    // Dropping the node stops its spinner.
+    for task in &background {
+        task.abort();
+    }
+    for task in background {
+        let _ = tokio::time::timeout(Duration::from_secs(2), task).await;
+    }
     drop(node);
-    let _ = tokio::time::timeout(Duration::from_secs(2), spin_task).await;
     drop(ctx);
     tracing::info!("tactile node stopped");
     Ok(report)
+}
+
+/// A positive, finite number of seconds from a parameter, else the reason.
+fn seconds_parameter(name: &str, seconds: f64) -> Result<Duration> {
+    Duration::try_from_secs_f64(seconds)
+        .ok()
+        .filter(|d| !d.is_zero())
+        .ok_or_else(|| {
+            RosError::Config(format!(
+                "parameter {name}: bad value {seconds}: a positive number of seconds"
+            ))
+        })
 }
 
 /// The `/diagnostics` period from `diagnostics_period_s`, clamped to 0.05 s ..= 1 h; NaN
@@ -1248,6 +1287,13 @@ struct Diagnostics {
     last_stats: DriverStats,
     last_queue_dropped: u64,
     last_published: u64,
+    /// When the last tactile message came (or the node started).
+    last_input: Instant,
+    /// ERROR past this long without tactile input.
+    no_input_error: Duration,
+    /// ERROR past this latency p99 (ms); 0: the measured frame period.
+    latency_budget_ms: f64,
+    clock: Arc<crate::clock::RosClock>,
 }
 
 impl Diagnostics {
@@ -1336,10 +1382,51 @@ impl Diagnostics {
         kv("patches_stale", stale.join(","));
 
         let new_input = stats.tactile_messages > self.last_stats.tactile_messages;
+        if new_input {
+            self.last_input = now;
+        }
+        let silent_s = now.duration_since(self.last_input).as_secs_f64();
+        let tactile_hz = stats
+            .tactile_messages
+            .saturating_sub(self.last_stats.tactile_messages) as f64
+            / dt;
+        // The budget: as set, else the input's frame period (none before input comes).
+        let budget_ms = if self.latency_budget_ms > 0.0 {
+            Some(self.latency_budget_ms)
+        } else {
+            (tactile_hz > 0.0).then(|| 1e3 / tactile_hz)
+        };
+        let p99_ms = lat.p99_ns as f64 / 1e6;
+        kv("clock", self.clock.describe().to_string());
+        kv("seconds_since_tactile_input", format!("{silent_s:.2}"));
+        kv(
+            "no_input_error_s",
+            format!("{:.2}", self.no_input_error.as_secs_f64()),
+        );
+        kv(
+            "latency_budget_ms",
+            budget_ms.map_or_else(String::new, |b| format!("{b:.3}")),
+        );
         let new_drops = stats.dropped_total() + queue_dropped
             > self.last_stats.dropped_total() + self.last_queue_dropped;
         let new_rejects = stats.rejected_total() > self.last_stats.rejected_total();
-        let (level, message) = if !new_input {
+        let (level, message) = if silent_s >= self.no_input_error.as_secs_f64() {
+            (
+                2u8,
+                format!(
+                    "no tactile input on {} for {silent_s:.1} s",
+                    self.tactile_topic
+                ),
+            )
+        } else if lat.count > 0 && budget_ms.is_some_and(|b| p99_ms > b) {
+            (
+                2u8,
+                format!(
+                    "latency p99 {p99_ms:.2} ms over the budget of {:.2} ms",
+                    budget_ms.unwrap_or_default()
+                ),
+            )
+        } else if !new_input {
             (1u8, format!("no tactile input on {}", self.tactile_topic))
         } else if !stale.is_empty() {
             (
@@ -1364,7 +1451,7 @@ impl Diagnostics {
         self.last_published = published;
         DiagnosticArray {
             header: Header {
-                stamp: dds::ros_time(dds::wall_ns()),
+                stamp: dds::ros_time(self.clock.now_ns()),
                 frame_id: String::new(),
             },
             status: vec![DiagnosticStatus {

@@ -75,15 +75,11 @@ enum Command {
 }
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_env("TACTILE_LOG").unwrap_or_else(|_| {
-                tracing_subscriber::EnvFilter::new("warn,rustdds=off,ros2_client=error")
-            }),
-        )
-        .with_writer(std::io::stderr)
-        .init();
     let cli = Cli::parse();
+    // The daemon's ROS arguments set its logging: `tactile run` installs its own.
+    if !matches!(cli.command, Command::Run(_)) {
+        cmd::logging::init(cmd::logging::DEFAULT, None);
+    }
     let result = match cli.command {
         Command::Layout(args) => cmd::layout::run(args),
         Command::Bag(c) => cmd::bag::run(c),
@@ -109,11 +105,13 @@ fn main() -> ExitCode {
     };
     match result {
         Ok(code) => code,
-        Err(e) => {
-            // One line: the chain of causes, outermost first.
-            let chain: Vec<String> = e.chain().map(ToString::to_string).collect();
-            eprintln!("tactile: error: {}", chain.join(": "));
-            ExitCode::FAILURE
-        }
+        Err(e) => report_error(e),
     }
+}
+
+/// One line: the chain of causes, outermost first.
+fn report_error(e: anyhow::Error) -> ExitCode {
+    let chain: Vec<String> = e.chain().map(ToString::to_string).collect();
+    eprintln!("tactile: error: {}", chain.join(": "));
+    ExitCode::FAILURE
 }

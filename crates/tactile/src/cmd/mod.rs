@@ -6,6 +6,7 @@ pub mod demo;
 pub mod echo;
 pub mod frames;
 pub mod layout;
+pub mod logging;
 pub mod model;
 pub mod progress;
 pub mod record;

@@ -114,8 +114,15 @@ pub struct Args {
     /// Print the effective config as TOML and exit.
     #[arg(long)]
     pub print_config: bool,
-    /// ROS 2 arguments, as ros2 launch passes them: --ros-args -p name:=value -r from:=to.
-    #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
+    /// ROS 2 arguments as rcl reads them (what `ros2 run` and launch_ros pass): --ros-args
+    /// -r/--remap [node:]from:=to, -p/--param [node:]name:=value, --params-file FILE,
+    /// --log-level [logger:=]level, --enable-/--disable-rosout-logs, --enable-/--disable-stdout-logs,
+    /// -e/--enclave, ending with -- (docs/ros.md).
+    #[arg(
+        trailing_var_arg = true,
+        allow_hyphen_values = true,
+        value_name = "ROS_ARGS"
+    )]
     pub ros_args: Vec<String>,
 }
 
@@ -128,7 +135,8 @@ pub fn parse_reliability(s: &str) -> std::result::Result<Reliability, String> {
 }
 
 impl Args {
-    pub fn config(&self) -> Result<NodeConfig> {
+    /// The effective config, and warnings about the ROS arguments to log.
+    pub fn config(&self) -> Result<(NodeConfig, Vec<String>)> {
         let mut c = match &self.config {
             Some(p) => NodeConfig::from_toml_file(p)?,
             None => NodeConfig::default(),
@@ -169,13 +177,25 @@ impl Args {
             c.remap.insert(a.clone(), b.clone());
         }
         self.dds.apply(&mut c.dds);
-        c.apply_ros_args(&self.ros_args)?;
-        Ok(c)
+        let ros = tactile_ros::ros_args::RosArgs::parse(&self.ros_args)?;
+        let warnings = ros.apply(&mut c)?;
+        Ok((c, warnings))
     }
 }
 
+/// The daemon's settings, read before logging starts (the ROS arguments set its levels).
+fn log_settings(args: &Args) -> Result<tactile_ros::ros_args::LogSettings> {
+    Ok(tactile_ros::ros_args::RosArgs::parse(&args.ros_args)?.log)
+}
+
 pub fn run(args: Args) -> Result<ExitCode> {
-    let config = args.config()?;
+    let log = log_settings(&args)?;
+    let (config, warnings) = args.config()?;
+    let logger = tactile_ros::rosout::logger_name(&config.namespace, &config.node_name);
+    super::logging::init(super::logging::RUN, Some((&log, &logger)));
+    for w in warnings {
+        tracing::warn!("{w}");
+    }
     if args.print_config {
         print!("{}", toml::to_string(&config).context("config as TOML")?);
         return Ok(ExitCode::SUCCESS);
