@@ -445,7 +445,7 @@ pub fn parameter_descriptor(name: &str) -> Option<Descriptor> {
         "frame_id" => fixed("header.frame_id of the outputs", Range::None, ""),
         "queue_depth" => fixed(
             "frames that may wait for inference; when full the oldest is dropped (counted)",
-            int(1, 65_536),
+            int(1, 1_000_000),
             "",
         ),
         "inference_priority" => fixed(
@@ -560,7 +560,7 @@ mod tests {
         let mut c = NodeConfig::default();
         c.set_param("queue_depth", "0").unwrap();
         let e = c.parameter_table().unwrap_err().to_string();
-        assert!(e.contains("queue_depth") && e.contains("1..=65536"), "{e}");
+        assert!(e.contains("queue_depth") && e.contains("1..=1000000"), "{e}");
     }
 
     #[test]
