@@ -2,21 +2,30 @@
 replay feeding it.
 
     ros2 launch launch-scripts/tactile.launch.py namespace:=/left_hand \
-        object_model:=models/object.safetensors replay_bag:=models/demo/bowl_00
+        object_model:=models/ms-cnn-iv-object.safetensors replay_bag:=models/demo/bowl_00
 
-`tactile` is a plain executable (no ROS package): it is started with ExecuteProcess and takes
-its settings as ROS 2 arguments (`--ros-args -p name:=value -r from:=to`), declared as ROS
-parameters of the node (`ros2 param list /tactile`).
+Where launch_ros is installed the daemon is a `launch_ros.actions.Node`, so what a ROS user's
+launch files do applies to it: `PushRosNamespace`, `SetParameter` (e.g. `use_sim_time`),
+`SetRemap`, and the parameters below, which launch_ros hands over as a params file
+(`--ros-args -r __node:=NAME -r __ns:=NS --params-file FILE`, rcl's form, docs/ros.md).
+Without launch_ros (a bare `launch`), the same command line is built by hand with
+`ExecuteProcess` and parameters passed as `-p name:=value`.
 """
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, ExecuteProcess
 from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration, PythonExpression
 
+try:
+    from launch_ros.actions import Node
+except ImportError:  # launch without launch_ros
+    Node = None
+
 ARGS = {
     "tactile": ("tactile", "the tactile executable (path or name on PATH)"),
     "node_name": ("tactile", "node name"),
     "namespace": ("/", "namespace: outputs go to <namespace>/tactile/..."),
+    "use_sim_time": ("false", "stamp outputs in ROS time from /clock"),
     "layout": ("allegro-uskin", "hand frame layout"),
     "preset": ("allegro-ros2", "joint-name and topic preset"),
     "object_model": ("", "object model file (empty: models/*object*.safetensors)"),
@@ -26,22 +35,37 @@ ARGS = {
     "max_joint_age_ms": ("50.0", "newest joint state older than this is not paired"),
     "qos_reliability": ("best-effort", "input QoS: best-effort (sensor data) or reliable"),
     "publish_hand_frame": ("false", "also publish <namespace>/tactile/hand_frame"),
-    "interfaces": ("", "comma-separated IP addresses of the interfaces to use (empty: all)"),
+    "log_level": ("info", "log level: debug, info, warn, error"),
     "replay_bag": ("", "a rosbag2 bag to replay into the daemon (empty: none)"),
     "replay_rate": ("1.0", "replay speed"),
 }
 
-PARAMS = ["layout", "preset", "object_model", "properties_model", "tactile_topic", "joint_topic",
-          "max_joint_age_ms", "qos_reliability", "publish_hand_frame", "interfaces"]
+PARAMS = ["use_sim_time", "layout", "preset", "object_model", "properties_model", "tactile_topic",
+          "joint_topic", "max_joint_age_ms", "qos_reliability", "publish_hand_frame"]
+
+
+def daemon(cfg):
+    if Node is not None:
+        return Node(
+            executable=cfg["tactile"],
+            arguments=["run"],
+            name=cfg["node_name"],
+            namespace=cfg["namespace"],
+            parameters=[{p: cfg[p] for p in PARAMS}],
+            ros_arguments=["--log-level", cfg["log_level"]],
+            output="screen",
+            sigterm_timeout="5",
+        )
+    cmd = [cfg["tactile"], "run", "--ros-args",
+           "-r", ["__node:=", cfg["node_name"]], "-r", ["__ns:=", cfg["namespace"]],
+           "--log-level", cfg["log_level"]]
+    for p in PARAMS:
+        cmd += ["-p", [p, ":=", cfg[p]]]
+    return ExecuteProcess(cmd=cmd, output="screen", sigterm_timeout="5")
 
 
 def generate_launch_description():
     cfg = {name: LaunchConfiguration(name) for name in ARGS}
-    cmd = [cfg["tactile"], "run", "--ros-args",
-           "-r", ["__node:=", cfg["node_name"]], "-r", ["__ns:=", cfg["namespace"]]]
-    for p in PARAMS:
-        cmd += ["-p", [p, ":=", cfg[p]]]
-    daemon = ExecuteProcess(cmd=cmd, output="screen", sigterm_timeout="5")
     replay = ExecuteProcess(
         cmd=[cfg["tactile"], "replay", cfg["replay_bag"], "--rate", cfg["replay_rate"],
              "--wait-for-subscribers", "2"],
@@ -50,5 +74,5 @@ def generate_launch_description():
     )
     return LaunchDescription(
         [DeclareLaunchArgument(n, default_value=d, description=h) for n, (d, h) in ARGS.items()]
-        + [daemon, replay]
+        + [daemon(cfg), replay]
     )

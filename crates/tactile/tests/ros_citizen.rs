@@ -256,3 +256,15 @@ cat citizen.json
         .iter()
         .any(|e| e[0] == "/clock"));
 }
+
+/// The launch file is valid Python (no `launch` package can be installed here to run it;
+/// the command line it makes through launch_ros is the one the first test starts).
+#[test]
+fn launch_file_compiles() {
+    let out = std::process::Command::new(common::python())
+        .args(["-m", "py_compile"])
+        .arg(common::repo_root().join("launch-scripts/tactile.launch.py"))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+}
