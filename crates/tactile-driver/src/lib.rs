@@ -285,13 +285,68 @@ impl Driver {
         result
     }
 
-    fn decode_joint_state(&mut self, stamp_ns: u64, cdr: &[u8]) -> Result<()> {
-        let msg = &mut self.joint_view;
-        msg.parse(cdr, &self.config.limits)
+    /// Feeds one `sensor_msgs/msg/JointState` already read into `view` (by a
+    /// [`wire::JointStateSeed`] under a ros2-client subscription); `decoded` says whether it
+    /// could be, and is counted as [`Driver::on_joint_state`] counts a refused message.
+    pub fn on_joint_state_view(
+        &mut self,
+        stamp_ns: u64,
+        decoded: tactile_msgs::cdr::Result<()>,
+        view: &JointStateView,
+    ) -> Result<()> {
+        self.stats.joint_messages += 1;
+        let result = decoded
             .map_err(|source| DriverError::Cdr {
                 input: Input::Joints,
                 source,
-            })?;
+            })
+            .and_then(|()| self.apply_joint_state(stamp_ns, view));
+        if let Err(e) = &result {
+            self.stats.count(e);
+        }
+        result
+    }
+
+    /// Like [`Driver::on_tactile_into`], from a `SensStream` already read into `view` (by a
+    /// [`wire::SensStreamSeed`] under a ros2-client subscription); `decoded` says whether it
+    /// could be.
+    pub fn on_tactile_view_into(
+        &mut self,
+        stamp_ns: u64,
+        decoded: tactile_msgs::cdr::Result<()>,
+        view: &SensStreamView,
+        out: &mut HandFrame,
+    ) -> Result<()> {
+        self.stats.tactile_messages += 1;
+        let result = decoded
+            .map_err(|source| DriverError::Cdr {
+                input: Input::Tactile,
+                source,
+            })
+            .and_then(|()| self.frame_from_view(stamp_ns, view, out));
+        match &result {
+            Ok(()) => self.stats.frames += 1,
+            Err(e) => self.stats.count(e),
+        }
+        result
+    }
+
+    fn decode_joint_state(&mut self, stamp_ns: u64, cdr: &[u8]) -> Result<()> {
+        // Taken out and put back (an empty view allocates nothing), so that applying it can
+        // borrow the driver.
+        let mut view = std::mem::take(&mut self.joint_view);
+        let result = view
+            .parse(cdr, &self.config.limits)
+            .map_err(|source| DriverError::Cdr {
+                input: Input::Joints,
+                source,
+            })
+            .and_then(|()| self.apply_joint_state(stamp_ns, &view));
+        self.joint_view = view;
+        result
+    }
+
+    fn apply_joint_state(&mut self, stamp_ns: u64, msg: &JointStateView) -> Result<()> {
         if msg.name_count() != msg.positions().len() {
             return Err(DriverError::JointLengths {
                 names: msg.name_count(),
@@ -371,12 +426,24 @@ impl Driver {
     }
 
     fn make_frame(&mut self, stamp_ns: u64, cdr: &[u8], out: &mut HandFrame) -> Result<()> {
-        let msg = &mut self.tactile_view;
-        msg.parse(cdr, &self.config.limits)
+        let mut view = std::mem::take(&mut self.tactile_view);
+        let result = view
+            .parse(cdr, &self.config.limits)
             .map_err(|source| DriverError::Cdr {
                 input: Input::Tactile,
                 source,
-            })?;
+            })
+            .and_then(|()| self.frame_from_view(stamp_ns, &view, out));
+        self.tactile_view = view;
+        result
+    }
+
+    fn frame_from_view(
+        &mut self,
+        stamp_ns: u64,
+        msg: &SensStreamView,
+        out: &mut HandFrame,
+    ) -> Result<()> {
         let layout = &*self.layout;
         if out.data.len() != layout.len() {
             out.data.resize(layout.len(), 0.0);

@@ -12,9 +12,12 @@
 //! targets hold it to that against the generated decoders.
 
 use std::ops::Range;
+use std::sync::{Arc, Mutex};
+
+use serde::de::{DeserializeSeed, Deserializer};
 
 use tactile_msgs::builtin_interfaces::msg::Time;
-use tactile_msgs::cdr::{self, CdrReader, Endian, Limits, Primitive};
+use tactile_msgs::cdr::{self, CdrError, CdrReader, Endian, Limits, Primitive};
 use tactile_msgs::xela_server_ros2::msg::{SensorFull, Taxel};
 use tactile_msgs::RosMessage;
 
@@ -167,6 +170,399 @@ impl JointStateView {
 
     pub fn positions(&self) -> &[f64] {
         &self.positions
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// The same views filled through serde
+
+/// What decoding one sample into a view through serde gave: `Ok`, the view holds the
+/// message; else why it was refused.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Decoded(pub cdr::Result<()>);
+
+/// Fills a [`SensStreamView`] from a serde CDR deserializer: what a ros2-client subscription
+/// (`Subscription::async_stream_seed`) hands its seed, RustDDS's deserializer over the
+/// sample, in the sample's byte order. The checks are the walk's (the limits, string
+/// terminators and UTF-8, the fields not kept), so it accepts and refuses the same plain-CDR
+/// bytes; a refusal names its reason but not its byte position, and the deserializer's own
+/// errors (the input ended, ...) come back as [`CdrError::Deserializer`]. The seed never
+/// fails towards the deserializer: each sample is handed on, [`Decoded`] saying whether the
+/// view holds it, so that the driver counts every refusal.
+///
+/// One difference from the walk: RustDDS hands a parameter-list encapsulation (PL_CDR) to
+/// the same deserializer, which the walk refuses by its header.
+#[derive(Debug, Clone)]
+pub struct SensStreamSeed {
+    view: Arc<Mutex<SensStreamView>>,
+    limits: Limits,
+}
+
+/// Fills a [`JointStateView`] from a serde CDR deserializer, as [`SensStreamSeed`] does.
+#[derive(Debug, Clone)]
+pub struct JointStateSeed {
+    view: Arc<Mutex<JointStateView>>,
+    limits: Limits,
+}
+
+impl SensStreamSeed {
+    pub fn new(view: Arc<Mutex<SensStreamView>>, limits: Limits) -> Self {
+        SensStreamSeed { view, limits }
+    }
+}
+
+impl JointStateSeed {
+    pub fn new(view: Arc<Mutex<JointStateView>>, limits: Limits) -> Self {
+        JointStateSeed { view, limits }
+    }
+}
+
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+impl<'de> DeserializeSeed<'de> for SensStreamSeed {
+    type Value = Decoded;
+    fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<Decoded, D::Error> {
+        let mut view = lock(&self.view);
+        view.sensors.clear();
+        view.taxels.clear();
+        let mut st = fill::State::new(&mut *view, self.limits);
+        let r = d.deserialize_tuple(2, fill::StreamV(&mut st));
+        Ok(st.outcome(r))
+    }
+}
+
+impl<'de> DeserializeSeed<'de> for JointStateSeed {
+    type Value = Decoded;
+    fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<Decoded, D::Error> {
+        let mut view = lock(&self.view);
+        view.name_text.clear();
+        view.names.clear();
+        view.positions.clear();
+        view.velocity_len = 0;
+        view.effort_len = 0;
+        let mut st = fill::State::new(&mut *view, self.limits);
+        let r = d.deserialize_tuple(11, fill::JointV(&mut st));
+        Ok(st.outcome(r))
+    }
+}
+
+/// The visitors: each CDR sequence is a serde tuple of its elements, after its count.
+mod fill {
+    use std::marker::PhantomData;
+
+    use serde::de::{self, Deserialize, DeserializeSeed, Deserializer, SeqAccess, Visitor};
+
+    use super::*;
+
+    /// One decode: the view, the limits, and a refusal of ours (serde carries only the
+    /// deserializer's error type back up).
+    pub(super) struct State<'a, V> {
+        view: &'a mut V,
+        limits: Limits,
+        refused: Option<CdrError>,
+    }
+
+    impl<'a, V> State<'a, V> {
+        pub(super) fn new(view: &'a mut V, limits: Limits) -> Self {
+            State {
+                view,
+                limits,
+                refused: None,
+            }
+        }
+
+        pub(super) fn outcome<E: de::Error>(self, r: Result<(), E>) -> Decoded {
+            Decoded(match r {
+                Ok(()) => Ok(()),
+                Err(e) => Err(self.refused.unwrap_or_else(|| CdrError::Deserializer {
+                    reason: e.to_string(),
+                })),
+            })
+        }
+    }
+
+    fn refuse<E: de::Error>(refused: &mut Option<CdrError>, e: CdrError) -> E {
+        let text = e.to_string();
+        *refused = Some(e);
+        E::custom(text)
+    }
+
+    /// A sequence count, checked against the limits.
+    fn count<'de, A: SeqAccess<'de>, V>(
+        seq: &mut A,
+        st: &mut State<'_, V>,
+    ) -> Result<usize, A::Error> {
+        let len: u32 = next(seq)?;
+        if len > st.limits.max_sequence_len {
+            let limit = st.limits.max_sequence_len;
+            return Err(refuse(
+                &mut st.refused,
+                CdrError::SequenceTooLong { len, limit },
+            ));
+        }
+        Ok(len as usize)
+    }
+
+    fn next<'de, T: Deserialize<'de>, A: SeqAccess<'de>>(seq: &mut A) -> Result<T, A::Error> {
+        seq.next_element()?
+            .ok_or_else(|| de::Error::custom("a message ended early"))
+    }
+
+    fn next_seed<'de, S: DeserializeSeed<'de>, A: SeqAccess<'de>>(
+        seq: &mut A,
+        seed: S,
+    ) -> Result<S::Value, A::Error> {
+        seq.next_element_seed(seed)?
+            .ok_or_else(|| de::Error::custom("a message ended early"))
+    }
+
+    macro_rules! expecting {
+        () => {
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a CDR message")
+            }
+        };
+    }
+
+    /// A CDR string (its length with the NUL, then the bytes), checked as the walk checks it;
+    /// its text appended to `sink` when there is one.
+    struct Str<'s> {
+        max_len: u32,
+        sink: Option<&'s mut String>,
+        refused: &'s mut Option<CdrError>,
+    }
+
+    impl<'de> DeserializeSeed<'de> for Str<'_> {
+        type Value = ();
+        fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<(), D::Error> {
+            d.deserialize_bytes(self)
+        }
+    }
+
+    impl<'de> Visitor<'de> for Str<'_> {
+        type Value = ();
+        expecting!();
+        fn visit_bytes<E: de::Error>(self, v: &[u8]) -> Result<(), E> {
+            let Some((&last, text)) = v.split_last() else {
+                return Ok(());
+            };
+            let chars = u32::try_from(text.len()).unwrap_or(u32::MAX);
+            if chars > self.max_len {
+                let e = CdrError::StringTooLong {
+                    len: chars,
+                    limit: self.max_len,
+                };
+                return Err(refuse(self.refused, e));
+            }
+            if last != 0 {
+                let reason = "a string does not end with NUL".to_string();
+                return Err(refuse(self.refused, CdrError::Deserializer { reason }));
+            }
+            let Ok(text) = std::str::from_utf8(text) else {
+                let reason = "a string is not valid UTF-8".to_string();
+                return Err(refuse(self.refused, CdrError::Deserializer { reason }));
+            };
+            if let Some(sink) = self.sink {
+                sink.push_str(text);
+            }
+            Ok(())
+        }
+    }
+
+    /// `n` elements of `T`, each handed to `keep`.
+    struct Elements<T, F> {
+        n: usize,
+        keep: F,
+        _t: PhantomData<T>,
+    }
+
+    fn elements<T, F>(n: usize, keep: F) -> Elements<T, F> {
+        Elements {
+            n,
+            keep,
+            _t: PhantomData,
+        }
+    }
+
+    impl<'de, T: Deserialize<'de>, F: FnMut(T)> DeserializeSeed<'de> for Elements<T, F> {
+        type Value = ();
+        fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<(), D::Error> {
+            let n = self.n;
+            d.deserialize_tuple(n, self)
+        }
+    }
+
+    impl<'de, T: Deserialize<'de>, F: FnMut(T)> Visitor<'de> for Elements<T, F> {
+        type Value = ();
+        expecting!();
+        fn visit_seq<A: SeqAccess<'de>>(mut self, mut seq: A) -> Result<(), A::Error> {
+            for _ in 0..self.n {
+                (self.keep)(next(&mut seq)?);
+            }
+            Ok(())
+        }
+    }
+
+    /// `SensStream`: the sensors' count, then the sensors.
+    pub(super) struct StreamV<'s, 'a>(pub &'s mut State<'a, SensStreamView>);
+
+    impl<'de> Visitor<'de> for StreamV<'_, '_> {
+        type Value = ();
+        expecting!();
+        fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<(), A::Error> {
+            let n = count(&mut seq, self.0)?;
+            next_seed(&mut seq, Sensors(self.0, n))
+        }
+    }
+
+    struct Sensors<'s, 'a>(&'s mut State<'a, SensStreamView>, usize);
+
+    impl<'de> DeserializeSeed<'de> for Sensors<'_, '_> {
+        type Value = ();
+        fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<(), D::Error> {
+            let n = self.1;
+            d.deserialize_tuple(n, self)
+        }
+    }
+
+    impl<'de> Visitor<'de> for Sensors<'_, '_> {
+        type Value = ();
+        expecting!();
+        fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<(), A::Error> {
+            for _ in 0..self.1 {
+                next_seed(&mut seq, Sensor(&mut *self.0))?;
+            }
+            Ok(())
+        }
+    }
+
+    /// `SensorFull`: message, time, model, sensor_pos, taxels, forces.
+    struct Sensor<'s, 'a>(&'s mut State<'a, SensStreamView>);
+
+    impl<'de> DeserializeSeed<'de> for Sensor<'_, '_> {
+        type Value = ();
+        fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<(), D::Error> {
+            d.deserialize_tuple(8, self)
+        }
+    }
+
+    impl<'de> Visitor<'de> for Sensor<'_, '_> {
+        type Value = ();
+        expecting!();
+        fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<(), A::Error> {
+            let st = self.0;
+            let _message: u32 = next(&mut seq)?;
+            let time: f64 = next(&mut seq)?;
+            let max_len = st.limits.max_string_len;
+            next_seed(
+                &mut seq,
+                Str {
+                    max_len,
+                    sink: None,
+                    refused: &mut st.refused,
+                },
+            )?;
+            let sensor_pos: u8 = next(&mut seq)?;
+            let n = count(&mut seq, st)?;
+            let start = st.view.taxels.len();
+            let taxels = &mut st.view.taxels;
+            next_seed(
+                &mut seq,
+                elements(3 * n, {
+                    let mut xyz = [0u16; 3];
+                    let mut k = 0;
+                    move |v: u16| {
+                        xyz[k] = v;
+                        k = (k + 1) % 3;
+                        if k == 0 {
+                            taxels.push(Taxel {
+                                x: xyz[0],
+                                y: xyz[1],
+                                z: xyz[2],
+                            });
+                        }
+                    }
+                }),
+            )?;
+            let forces = count(&mut seq, st)?;
+            next_seed(&mut seq, elements(3 * forces, |_: f32| {}))?;
+            st.view.sensors.push(SensorView {
+                sensor_pos,
+                time,
+                taxels: (start, n),
+            });
+            Ok(())
+        }
+    }
+
+    /// `JointState`: header (stamp, frame_id), name, position, velocity, effort.
+    pub(super) struct JointV<'s, 'a>(pub &'s mut State<'a, JointStateView>);
+
+    impl<'de> Visitor<'de> for JointV<'_, '_> {
+        type Value = ();
+        expecting!();
+        fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<(), A::Error> {
+            let st = self.0;
+            st.view.stamp = Time {
+                sec: next(&mut seq)?,
+                nanosec: next(&mut seq)?,
+            };
+            let max_len = st.limits.max_string_len;
+            next_seed(
+                &mut seq,
+                Str {
+                    max_len,
+                    sink: None,
+                    refused: &mut st.refused,
+                },
+            )?;
+            let n = count(&mut seq, st)?;
+            next_seed(&mut seq, Names(&mut *st, n))?;
+            let n = count(&mut seq, st)?;
+            let positions = &mut st.view.positions;
+            next_seed(&mut seq, elements(n, |q: f64| positions.push(q)))?;
+            let n = count(&mut seq, st)?;
+            next_seed(&mut seq, elements(n, |_: f64| {}))?;
+            st.view.velocity_len = n;
+            let n = count(&mut seq, st)?;
+            next_seed(&mut seq, elements(n, |_: f64| {}))?;
+            st.view.effort_len = n;
+            Ok(())
+        }
+    }
+
+    struct Names<'s, 'a>(&'s mut State<'a, JointStateView>, usize);
+
+    impl<'de> DeserializeSeed<'de> for Names<'_, '_> {
+        type Value = ();
+        fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<(), D::Error> {
+            let n = self.1;
+            d.deserialize_tuple(n, self)
+        }
+    }
+
+    impl<'de> Visitor<'de> for Names<'_, '_> {
+        type Value = ();
+        expecting!();
+        fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<(), A::Error> {
+            let st = self.0;
+            for _ in 0..self.1 {
+                let start = st.view.name_text.len();
+                let max_len = st.limits.max_string_len;
+                next_seed(
+                    &mut seq,
+                    Str {
+                        max_len,
+                        sink: Some(&mut st.view.name_text),
+                        refused: &mut st.refused,
+                    },
+                )?;
+                st.view.names.push(start..st.view.name_text.len());
+            }
+            Ok(())
+        }
     }
 }
 
@@ -354,6 +750,113 @@ mod tests {
                 assert_eq!(bits(view.positions()), bits(&m.position));
                 assert_eq!(view.velocity_len, m.velocity.len());
                 assert_eq!(view.effort_len, m.effort.len());
+            },
+        );
+    }
+
+    /// The serde fill over RustDDS's deserializer (`cdr-encoding`, in the header's byte
+    /// order) on the walk's inputs: both accept, and then read the same, or both refuse.
+    fn fill_agrees<M: RosMessage>(
+        seed: u64,
+        make: fn(&mut Rng) -> M,
+        mut walk: impl FnMut(&[u8], &Limits) -> cdr::Result<()>,
+        mut fill: impl FnMut(&[u8], Endian, &Limits) -> Decoded,
+        same: impl Fn(),
+    ) {
+        let mut rng = Rng(seed);
+        let (mut ok, mut refused) = (0, 0);
+        for case in 0..400 {
+            let msg = make(&mut rng);
+            let endian = if case % 3 == 0 {
+                Endian::Big
+            } else {
+                Endian::Little
+            };
+            for bytes in variants(&mut rng, msg.encode_cdr(endian)) {
+                let limits = limits(&mut rng);
+                // RustDDS gives the seed plain CDR only, without the header.
+                let endian = match bytes.get(..4) {
+                    Some([0, 0, _, _]) => Endian::Big,
+                    Some([0, 1, _, _]) => Endian::Little,
+                    _ => continue,
+                };
+                let walked = walk(&bytes, &limits);
+                let filled = fill(&bytes[4..], endian, &limits);
+                match (&walked, &filled.0) {
+                    (Ok(()), Ok(())) => {
+                        ok += 1;
+                        same();
+                    }
+                    (Err(_), Err(_)) => refused += 1,
+                    _ => panic!("case {case}: walked {walked:?}, filled {filled:?}: {bytes:02x?}"),
+                }
+            }
+        }
+        assert!(
+            ok > 1000 && refused > 1000,
+            "{ok} accepted, {refused} refused"
+        );
+    }
+
+    fn through_serde<S: for<'de> DeserializeSeed<'de, Value = Decoded>>(
+        body: &[u8],
+        endian: Endian,
+        seed: S,
+    ) -> Decoded {
+        use byteorder::{BigEndian, LittleEndian};
+        let r = match endian {
+            Endian::Little => seed.deserialize(
+                &mut cdr_encoding::CdrDeserializer::<LittleEndian>::new(body),
+            ),
+            Endian::Big => {
+                seed.deserialize(&mut cdr_encoding::CdrDeserializer::<BigEndian>::new(body))
+            }
+        };
+        r.expect("the seed never fails towards the deserializer")
+    }
+
+    #[test]
+    fn sens_stream_filled_through_serde_agrees_with_the_walk() {
+        let walked = std::cell::RefCell::new(SensStreamView::new());
+        let filled = Arc::new(Mutex::new(SensStreamView::new()));
+        fill_agrees(
+            0x5eed_0003,
+            sens_stream,
+            |b, l| walked.borrow_mut().parse(b, l),
+            |b, e, l| through_serde(b, e, SensStreamSeed::new(filled.clone(), *l)),
+            || {
+                let (w, f) = (walked.borrow(), lock(&filled));
+                assert_eq!(w.sensors().len(), f.sensors().len());
+                for (a, b) in w.sensors().iter().zip(f.sensors()) {
+                    assert_eq!(
+                        (a.sensor_pos, a.time.to_bits()),
+                        (b.sensor_pos, b.time.to_bits())
+                    );
+                    assert_eq!(w.taxels(a), f.taxels(b));
+                }
+            },
+        );
+    }
+
+    #[test]
+    fn joint_state_filled_through_serde_agrees_with_the_walk() {
+        let walked = std::cell::RefCell::new(JointStateView::new());
+        let filled = Arc::new(Mutex::new(JointStateView::new()));
+        fill_agrees(
+            0x5eed_0004,
+            joint_state,
+            |b, l| walked.borrow_mut().parse(b, l),
+            |b, e, l| through_serde(b, e, JointStateSeed::new(filled.clone(), *l)),
+            || {
+                let (w, f) = (walked.borrow(), lock(&filled));
+                assert_eq!(w.stamp, f.stamp);
+                assert!(w.names().eq(f.names()));
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(w.positions()), bits(f.positions()));
+                assert_eq!(
+                    (w.velocity_len, w.effort_len),
+                    (f.velocity_len, f.effort_len)
+                );
             },
         );
     }

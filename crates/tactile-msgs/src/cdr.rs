@@ -52,6 +52,10 @@ pub enum CdrError {
     /// A string does not end with its NUL terminator.
     #[error("string at byte {at} does not end with NUL")]
     MissingNul { at: usize },
+    /// Refused by a serde CDR deserializer (RustDDS's, under a ros2-client subscription),
+    /// which says why but not where.
+    #[error("CDR: {reason}")]
+    Deserializer { reason: String },
     /// A `bool` byte that is neither 0 nor 1.
     #[error("bool at byte {at} has value {value}, not 0 or 1")]
     InvalidBool { value: u8, at: usize },

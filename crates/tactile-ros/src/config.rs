@@ -560,7 +560,10 @@ mod tests {
         let mut c = NodeConfig::default();
         c.set_param("queue_depth", "0").unwrap();
         let e = c.parameter_table().unwrap_err().to_string();
-        assert!(e.contains("queue_depth") && e.contains("1..=1000000"), "{e}");
+        assert!(
+            e.contains("queue_depth") && e.contains("1..=1000000"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -17,9 +17,12 @@ use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
 use futures::StreamExt;
-use ros2_client::{MessageTypeName, Name, NodeName, NodeOptions, Publisher};
+use ros2_client::{MessageTypeName, Name, NodeName, NodeOptions, Publisher, Subscription};
 use sha2::{Digest, Sha256};
 use tactile_dataset::{Task, PROPERTY_LABELS};
+use tactile_driver::wire::{
+    Decoded, JointStateSeed, JointStateView, SensStreamSeed, SensStreamView,
+};
 use tactile_driver::{Driver, DriverConfig, DriverStats, HandFrame};
 use tactile_layout::Layout;
 use tactile_model::Model;
@@ -727,6 +730,30 @@ fn service_qos() -> ros2_client::QosProfile {
     dds::qos_profile(dds::Reliability::Reliable, 10)
 }
 
+/// A subscription of the node (listed in the graph) to `topic` of type `ros_type`.
+fn typed_subscription<M: 'static>(
+    node: &mut ros2_client::Node,
+    topic: &str,
+    ros_type: &str,
+    qos: ros2_client::QosProfile,
+) -> Result<Subscription<M>> {
+    let name = Name::parse(topic).map_err(|e| RosError::Name {
+        name: topic.to_string(),
+        reason: format!("{e:?}"),
+    })?;
+    let mut parts = ros_type.split('/');
+    let (Some(pkg), Some(_), Some(ty)) = (parts.next(), parts.next(), parts.next()) else {
+        return Err(RosError::TypeName {
+            type_name: ros_type.to_string(),
+        });
+    };
+    let t = node
+        .create_topic(&name, MessageTypeName::new(pkg, ty), &qos)
+        .map_err(|e| RosError::dds(format!("topic {topic}"), e))?;
+    node.create_subscription::<M>(&t, Some(qos))
+        .map_err(|e| RosError::dds(format!("subscription of {topic}"), e))
+}
+
 fn typed_publisher<M: serde::Serialize>(
     node: &mut ros2_client::Node,
     topic: &str,
@@ -941,20 +968,24 @@ pub async fn run(
     let diagnostics: Publisher<DiagnosticArray> =
         typed_publisher(&mut node, &diagnostics_topic, DiagnosticArray::TYPE)?;
 
-    let dp = ctx.domain_participant();
-    let in_qos = dds::qos_policies(config.qos.reliability, config.qos.depth);
-    let tactile_reader = dds::raw_reader(
-        &dp,
+    // The inputs: subscriptions of the node (so the graph lists them), each sample read by a
+    // serde seed straight into the driver's reused view of its message.
+    let in_qos = dds::qos_profile(config.qos.reliability, config.qos.depth);
+    let tactile_subscription: Subscription<Decoded> = typed_subscription(
+        &mut node,
         &tactile_topic,
         tactile_msgs::xela_server_ros2::msg::SensStream::TYPE,
-        &in_qos,
+        in_qos.clone(),
     )?;
-    let joint_reader = dds::raw_reader(
-        &dp,
+    let joint_subscription: Subscription<Decoded> = typed_subscription(
+        &mut node,
         &joint_topic,
         tactile_msgs::sensor_msgs::msg::JointState::TYPE,
-        &in_qos,
+        in_qos,
     )?;
+    let tactile_view = Arc::new(Mutex::new(SensStreamView::new()));
+    let joint_view = Arc::new(Mutex::new(JointStateView::new()));
+    let limits = driver.config().limits;
 
     let model_ids = (
         models
@@ -1042,8 +1073,12 @@ pub async fn run(
     let mut diag_tick = tokio::time::interval(period);
     diag_tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     let mut match_tick = tokio::time::interval(Duration::from_millis(100));
-    let mut ts = Box::pin(tactile_reader.as_async_stream());
-    let mut js = Box::pin(joint_reader.as_async_stream());
+    let mut ts = Box::pin(
+        tactile_subscription.async_stream_seed(SensStreamSeed::new(tactile_view.clone(), limits)),
+    );
+    let mut js = Box::pin(
+        joint_subscription.async_stream_seed(JointStateSeed::new(joint_view.clone(), limits)),
+    );
     let mut frame = HandFrame::zeros(&layout);
     let mut read_errors = 0u64;
     let mut health = crate::health::HealthDiagnostics::new(
@@ -1106,10 +1141,9 @@ pub async fn run(
                 Err(_) => drift_open = false,
             },
             r = js.next() => match r {
-                Some(Ok(sample)) => {
+                Some(Ok((decoded, _))) => {
                     let stamp = dds::wall_ns();
-                    let raw = sample.into_value();
-                    let _ = driver.on_joint_state(stamp, &raw.0);
+                    let _ = driver.on_joint_state_view(stamp, decoded.0, &lock(&joint_view));
                 }
                 Some(Err(e)) => {
                     read_errors += 1;
@@ -1118,12 +1152,13 @@ pub async fn run(
                 None => break,
             },
             r = ts.next() => match r {
-                Some(Ok(sample)) => {
+                Some(Ok((decoded, _))) => {
                     let received = Instant::now();
                     let stamp = dds::wall_ns();
-                    let raw = sample.into_value();
-                    let _s = tracing::debug_span!("decode", input = "tactile", bytes = raw.0.len()).entered();
-                    let made = driver.on_tactile_into(stamp, &raw.0, &mut frame).is_ok();
+                    let _s = tracing::debug_span!("frame", input = "tactile").entered();
+                    let made = driver
+                        .on_tactile_view_into(stamp, decoded.0, &lock(&tactile_view), &mut frame)
+                        .is_ok();
                     tare.after_message(&driver);
                     if made {
                         if clock.is_sim() {
@@ -1172,8 +1207,8 @@ pub async fn run(
         latency,
     };
     // Leave the graph: readers, writers, then the node and the participant.
-    drop(tactile_reader);
-    drop(joint_reader);
+    drop(tactile_subscription);
+    drop(joint_subscription);
     drop(tare_server);
     drop(diagnostics);
     for task in &background {

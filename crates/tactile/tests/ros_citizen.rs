@@ -94,7 +94,8 @@ cat citizen.json
         assert!(d["stamp_ns"].as_u64().unwrap() <= last, "{d}");
     }
 
-    // The graph: one type on /clock, the node subscribes it, publishes its outputs typed.
+    // The graph: one type on /clock; the node subscribes it and its two inputs, and
+    // publishes its outputs, all typed.
     let graph = &v["graph"];
     let types_of = |list: &Value, topic: &str| -> Vec<String> {
         list.as_array()
@@ -119,11 +120,17 @@ cat citizen.json
         .unwrap()
         .iter()
         .any(|n| n[0] == "hand" && n[1] == "/left"));
-    assert_eq!(
-        types_of(&graph["subscriptions"], "/clock"),
-        ["rosgraph_msgs/msg/Clock"],
-        "{graph}"
-    );
+    for (topic, ty) in [
+        ("/clock", "rosgraph_msgs/msg/Clock"),
+        ("/xServTopic", "xela_server_ros2/msg/SensStream"),
+        ("/joint_states", "sensor_msgs/msg/JointState"),
+    ] {
+        assert_eq!(
+            types_of(&graph["subscriptions"], topic),
+            [ty],
+            "{topic}: {graph}"
+        );
+    }
     for (topic, ty) in [
         (
             "/left/tactile/inference",
@@ -266,5 +273,9 @@ fn launch_file_compiles() {
         .arg(common::repo_root().join("launch-scripts/tactile.launch.py"))
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 }
