@@ -110,15 +110,37 @@ fn round_trip<M: RosMessage>(data: &[u8]) {
 
 /// `xela_server_ros2/msg/SensStream` from raw CDR; the driver's walk
 /// (`tactile_driver::wire`) must accept exactly what the generated decoder accepts, refuse
-/// the rest with the same error, and read the same fields.
+/// the rest with the same error, and read the same fields; and its serde seed (what the
+/// daemon's subscription runs) must accept and refuse what the walk does, reading the same.
 pub fn cdr_sens_stream(data: &[u8]) {
     use tactile_msgs::xela_server_ros2::msg::SensStream;
     round_trip::<SensStream>(data);
     let mut view = tactile_driver::wire::SensStreamView::new();
-    match (
-        SensStream::decode_cdr_with(data, &CDR_LIMITS),
-        view.parse(data, &CDR_LIMITS),
-    ) {
+    let walked = view.parse(data, &CDR_LIMITS);
+    let filled = std::sync::Arc::new(std::sync::Mutex::new(
+        tactile_driver::wire::SensStreamView::new(),
+    ));
+    let seeded = through_seed(
+        data,
+        tactile_driver::wire::SensStreamSeed::new(filled.clone(), CDR_LIMITS),
+    );
+    seed_agrees(&walked, seeded, || {
+        let f = filled.lock().unwrap_or_else(|e| e.into_inner());
+        assert_eq!(
+            f.sensors().len(),
+            view.sensors().len(),
+            "seed: sensor count"
+        );
+        for (a, b) in view.sensors().iter().zip(f.sensors()) {
+            assert_eq!(
+                (a.sensor_pos, a.time.to_bits()),
+                (b.sensor_pos, b.time.to_bits()),
+                "seed: sensor"
+            );
+            assert_eq!(view.taxels(a), f.taxels(b), "seed: taxels");
+        }
+    });
+    match (SensStream::decode_cdr_with(data, &CDR_LIMITS), walked) {
         (Ok(m), Ok(())) => {
             assert_eq!(view.sensors().len(), m.sensors.len(), "walk: sensor count");
             for (v, s) in view.sensors().iter().zip(&m.sensors) {
@@ -132,16 +154,73 @@ pub fn cdr_sens_stream(data: &[u8]) {
     }
 }
 
+/// A payload through one of the driver's serde seeds on RustDDS's CDR deserializer, in the
+/// header's byte order, as a ros2-client subscription runs it; `None` for a header the
+/// deserializer is never given (not plain CDR) or no header at all.
+fn through_seed<S>(data: &[u8], seed: S) -> Option<tactile_msgs::cdr::Result<()>>
+where
+    S: for<'de> serde::de::DeserializeSeed<'de, Value = tactile_driver::wire::Decoded>,
+{
+    use byteorder::{BigEndian, LittleEndian};
+    let body = data.get(4..)?;
+    let decoded = match data.get(..2)? {
+        [0, 0] => seed.deserialize(&mut cdr_encoding::CdrDeserializer::<BigEndian>::new(body)),
+        [0, 1] => seed.deserialize(&mut cdr_encoding::CdrDeserializer::<LittleEndian>::new(
+            body,
+        )),
+        _ => return None,
+    };
+    Some(
+        decoded
+            .expect("the seed never fails towards the deserializer")
+            .0,
+    )
+}
+
+/// The serde seed agrees with the walk: both accept (then `same` compares) or both refuse.
+fn seed_agrees(
+    walked: &tactile_msgs::cdr::Result<()>,
+    filled: Option<tactile_msgs::cdr::Result<()>>,
+    same: impl FnOnce(),
+) {
+    match (walked, filled) {
+        (_, None) | (Err(_), Some(Err(_))) => {}
+        (Ok(()), Some(Ok(()))) => same(),
+        (w, Some(f)) => panic!("seed disagrees with the walk: walk {w:?}, seed {f:?}"),
+    }
+}
+
 /// `sensor_msgs/msg/JointState` from raw CDR; the driver's walk against the generated
 /// decoder, as for `cdr_sens_stream`.
 pub fn cdr_joint_state(data: &[u8]) {
     use tactile_msgs::sensor_msgs::msg::JointState;
     round_trip::<JointState>(data);
     let mut view = tactile_driver::wire::JointStateView::new();
-    match (
-        JointState::decode_cdr_with(data, &CDR_LIMITS),
-        view.parse(data, &CDR_LIMITS),
-    ) {
+    let walked = view.parse(data, &CDR_LIMITS);
+    let filled = std::sync::Arc::new(std::sync::Mutex::new(
+        tactile_driver::wire::JointStateView::new(),
+    ));
+    let seeded = through_seed(
+        data,
+        tactile_driver::wire::JointStateSeed::new(filled.clone(), CDR_LIMITS),
+    );
+    seed_agrees(&walked, seeded, || {
+        let f = filled.lock().unwrap_or_else(|e| e.into_inner());
+        assert_eq!(f.stamp, view.stamp, "seed: stamp");
+        assert!(f.names().eq(view.names()), "seed: names");
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(
+            bits(f.positions()),
+            bits(view.positions()),
+            "seed: positions"
+        );
+        assert_eq!(
+            (f.velocity_len, f.effort_len),
+            (view.velocity_len, view.effort_len),
+            "seed: lengths"
+        );
+    });
+    match (JointState::decode_cdr_with(data, &CDR_LIMITS), walked) {
         (Ok(m), Ok(())) => {
             assert_eq!(view.stamp, m.header.stamp, "walk: stamp");
             assert!(
