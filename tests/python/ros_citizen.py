@@ -56,6 +56,8 @@ def main():
     ap.add_argument("--sim-start", type=float, default=5000.0)
     ap.add_argument("--frames", type=int, default=100)
     ap.add_argument("--timeout", type=float, default=60.0)
+    ap.add_argument("--set-sim-time", action="store_true",
+                    help="set use_sim_time true through set_parameters before sending")
     args = ap.parse_args()
     ns, name = args.node.rsplit("/", 1)
     ns = ns or "/"
@@ -97,6 +99,15 @@ def main():
     if missing is not None:
         fail("no match", **missing)
     time.sleep(0.5)
+    before = {"subscriptions": [[t, list(ty)] for t, ty in node.get_subscriber_names_and_types_by_node(name, ns)]}
+    if args.set_sim_time:
+        req = SetParameters.Request()
+        req.parameters = [Parameter(name="use_sim_time", value=ParameterValue(
+            type=ParameterType.PARAMETER_BOOL, bool_value=True))]
+        res = call(node, node.create_client(SetParameters, f"{args.node}/set_parameters"), req,
+                   max(1.0, deadline - time.monotonic()), fail)
+        before["set_sim_time"] = {"successful": res.results[0].successful, "reason": res.results[0].reason}
+        time.sleep(0.5)
 
     def stamp(h):
         return h.stamp.sec * 10**9 + h.stamp.nanosec
@@ -172,7 +183,7 @@ def main():
             for p, r in zip(req.parameters, res.results)}
     time.sleep(0.5)
 
-    print(json.dumps({"sent_clock": [sent_clock[0], sent_clock[-1]], "inference": got["inference"],
+    print(json.dumps({"before": before, "sent_clock": [sent_clock[0], sent_clock[-1]], "inference": got["inference"],
                       "diagnostics": got["diagnostics"], "graph": graph, "parameters": described,
                       "sets": sets, "rosout": logs}))
     node.destroy_node()

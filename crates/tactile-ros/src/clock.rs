@@ -15,7 +15,7 @@ use crate::{Result, RosError};
 /// reader.
 #[derive(Debug, Default)]
 pub struct RosClock {
-    sim: bool,
+    sim: AtomicBool,
     /// Nanoseconds of the latest `/clock`; 0 until the first, as rclcpp's clock reads 0.
     sim_ns: AtomicU64,
     received: AtomicBool,
@@ -24,18 +24,23 @@ pub struct RosClock {
 impl RosClock {
     pub fn new(use_sim_time: bool) -> RosClock {
         RosClock {
-            sim: use_sim_time,
+            sim: AtomicBool::new(use_sim_time),
             ..RosClock::default()
         }
     }
 
     pub fn is_sim(&self) -> bool {
-        self.sim
+        self.sim.load(Ordering::Relaxed)
+    }
+
+    /// Switches between the system clock and `/clock` (`use_sim_time` set at run time).
+    pub fn set_sim(&self, sim: bool) {
+        self.sim.store(sim, Ordering::Relaxed);
     }
 
     /// Now, in nanoseconds since the epoch of the clock in use.
     pub fn now_ns(&self) -> u64 {
-        if self.sim {
+        if self.is_sim() {
             self.sim_ns.load(Ordering::Relaxed)
         } else {
             crate::dds::wall_ns()
@@ -49,7 +54,7 @@ impl RosClock {
 
     /// For `/diagnostics`: which clock, and whether `/clock` has spoken.
     pub fn describe(&self) -> &'static str {
-        match (self.sim, self.received.load(Ordering::Relaxed)) {
+        match (self.is_sim(), self.received.load(Ordering::Relaxed)) {
             (false, _) => "system (use_sim_time false)",
             (true, true) => "ROS time from /clock (use_sim_time true)",
             (true, false) => {

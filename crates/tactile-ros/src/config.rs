@@ -395,11 +395,12 @@ pub fn parameter_descriptor(name: &str) -> Option<Descriptor> {
         step: 0.0,
     };
     Some(match name {
-        "use_sim_time" => fixed(
-            "stamp the outputs in ROS time from /clock (rosgraph_msgs/msg/Clock) instead of the system clock",
-            Range::None,
-            "read at start: restart the node to change it",
-        ),
+        "use_sim_time" => Descriptor {
+            description: "stamp the outputs in ROS time from /clock (rosgraph_msgs/msg/Clock) instead of the system clock",
+            read_only: false,
+            range: Range::None,
+            constraints: "",
+        },
         "layout" => fixed("hand frame layout: a built-in name or a layout TOML file", Range::None, ""),
         "preset" => fixed("joint-name and topic preset of the layout", Range::None, ""),
         "object_model" | "properties_model" => Descriptor {

@@ -833,13 +833,17 @@ pub async fn run(
         .map_err(|e| RosError::dds("node", format!("{e:?}")))?;
     let clock = Arc::new(crate::clock::RosClock::new(config.use_sim_time));
     let mut background = Vec::new();
-    if config.use_sim_time {
-        let clock_subscription = crate::clock::subscribe(&mut node)?;
-        background.push(tokio::spawn(crate::clock::follow(
-            clock_subscription,
+    // The `/clock` reader, while `use_sim_time` is true (as rclcpp: none otherwise).
+    let mut clock_task = if config.use_sim_time {
+        Some(tokio::spawn(crate::clock::follow(
+            crate::clock::subscribe(&mut node)?,
             clock.clone(),
-        )));
-    }
+        )))
+    } else {
+        None
+    };
+    // Run-time sets of `use_sim_time`, from the parameter service to the receive task.
+    let (sim_tx, mut sim_rx) = tokio::sync::watch::channel(config.use_sim_time);
     if let Some(records) = crate::rosout::take_receiver() {
         let publisher = node
             .create_publisher::<ros2_client::log::Log>(
@@ -874,12 +878,19 @@ pub async fn run(
             })
         },
         Box::new(move |name: &str, value| {
-            if let (true, ros2_client::parameters::ParameterValue::Double(t)) =
-                (name == crate::config::DRIFT_TAU_PARAMETER, value)
-            {
-                let tau = crate::config::drift_tau(*t)?;
-                // The receive task applies it between two messages.
-                drift_tx.send_if_modified(|now| std::mem::replace(now, tau) != tau);
+            match (name, value) {
+                (
+                    crate::config::DRIFT_TAU_PARAMETER,
+                    ros2_client::parameters::ParameterValue::Double(t),
+                ) => {
+                    let tau = crate::config::drift_tau(*t)?;
+                    // The receive task applies it between two messages.
+                    drift_tx.send_if_modified(|now| std::mem::replace(now, tau) != tau);
+                }
+                ("use_sim_time", ros2_client::parameters::ParameterValue::Boolean(on)) => {
+                    sim_tx.send_if_modified(|now| std::mem::replace(now, *on) != *on);
+                }
+                _ => {}
             }
             Ok(())
         }),
@@ -1089,7 +1100,7 @@ pub async fn run(
     let mut hangup = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::hangup())
         .map_err(|e| RosError::io("SIGHUP handler", e))?;
     let mut tare_requests = tare_server.receive_request_stream();
-    let (mut tare_open, mut drift_open) = (true, true);
+    let (mut tare_open, mut drift_open, mut sim_open) = (true, true, true);
     loop {
         // In this order, not at random (tokio's default): the rare ticks first, then every
         // joint state that is waiting before the next tactile message, so that after a stall
@@ -1128,6 +1139,24 @@ pub async fn run(
                 }
                 Some(Err(e)) => tracing::warn!("{tare_service}: bad request: {e:?}"),
                 None => tare_open = false,
+            },
+            r = sim_rx.changed(), if sim_open => match r {
+                Ok(()) => {
+                    let on = *sim_rx.borrow_and_update();
+                    match (on, clock_task.take()) {
+                        (true, None) => match crate::clock::subscribe(&mut node) {
+                            Ok(subscription) => {
+                                clock_task = Some(tokio::spawn(crate::clock::follow(subscription, clock.clone())));
+                            }
+                            Err(e) => tracing::warn!("use_sim_time: /clock not subscribed: {e}"),
+                        },
+                        (false, Some(task)) => task.abort(),
+                        (_, task) => clock_task = task,
+                    }
+                    clock.set_sim(on);
+                    tracing::info!("use_sim_time {on}: outputs stamped with {}", clock.describe());
+                }
+                Err(_) => sim_open = false,
             },
             r = drift_rx.changed(), if drift_open => match r {
                 Ok(()) => {
@@ -1211,6 +1240,7 @@ pub async fn run(
     drop(joint_subscription);
     drop(tare_server);
     drop(diagnostics);
+    background.extend(clock_task);
     for task in &background {
         task.abort();
     }

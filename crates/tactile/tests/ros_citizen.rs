@@ -225,14 +225,14 @@ cat citizen.json
 }
 
 #[test]
-fn disabled_rosout_logs_publish_nothing_there() {
+fn disabled_rosout_logs_publish_nothing_there_and_sim_time_can_be_set_at_run_time() {
     let dir = tempfile::tempdir().unwrap();
     let (obj, props) = random_models(dir.path());
     let script = format!(
         r#"
 TACTILE_LOG= timeout 60 "$TACTILE" run $TACTILE_IF --object-model {obj} --properties-model {props} --ros-args --disable-rosout-logs --log-level warn 2> run.err &
 pid=$!
-timeout 40 "$PY" "$PYDIR/ros_citizen.py" --node /tactile --set-model {obj} --frames 20 --timeout 30 > citizen.json 2> citizen.err || {{ cat citizen.err >&2; kill -INT $pid; cat run.err >&2; exit 1; }}
+timeout 40 "$PY" "$PYDIR/ros_citizen.py" --node /tactile --set-model {obj} --frames 20 --timeout 30 --set-sim-time > citizen.json 2> citizen.err || {{ cat citizen.err >&2; kill -INT $pid; cat run.err >&2; exit 1; }}
 kill -INT $pid
 wait $pid
 cat run.err >&2
@@ -256,12 +256,35 @@ cat citizen.json
     assert_eq!(v["rosout"].as_array().unwrap().len(), 0);
     // --log-level warn: the info start-up line is not on stderr either.
     assert!(!err.contains("tactile node running"), "{err}");
-    // Without use_sim_time nothing subscribes /clock, and stamps are the system clock's.
-    assert!(!graph["subscriptions"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .any(|e| e[0] == "/clock"));
+    // Without use_sim_time nothing subscribes /clock; set at run time, the node subscribes
+    // it and stamps in sim time from then on.
+    let subscribes_clock = |g: &Value| {
+        g["subscriptions"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|e| e[0] == "/clock")
+    };
+    assert!(!subscribes_clock(&v["before"]), "{}", v["before"]);
+    assert_eq!(
+        v["before"]["set_sim_time"]["successful"], true,
+        "{}",
+        v["before"]
+    );
+    assert!(subscribes_clock(graph), "{graph}");
+    let (first, last) = (
+        v["sent_clock"][0].as_u64().unwrap(),
+        v["sent_clock"][1].as_u64().unwrap(),
+    );
+    let stamps = v["inference"].as_array().unwrap();
+    assert!(stamps.len() >= 5, "{}", stamps.len());
+    for s in stamps {
+        let s = s.as_u64().unwrap();
+        assert!(
+            s <= last && s + 20_000_000 >= first,
+            "stamp {s}: /clock {first}..{last}"
+        );
+    }
 }
 
 /// The launch file is valid Python (no `launch` package can be installed here to run it;
