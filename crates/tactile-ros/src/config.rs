@@ -555,7 +555,12 @@ mod tests {
             .collect();
         assert_eq!(
             settable,
-            ["object_model", "properties_model", DRIFT_TAU_PARAMETER]
+            [
+                "use_sim_time",
+                "object_model",
+                "properties_model",
+                DRIFT_TAU_PARAMETER
+            ]
         );
         assert!(table.iter().all(|(_, _, d)| !d.description.is_empty()));
         let mut c = NodeConfig::default();
