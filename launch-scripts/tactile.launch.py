@@ -12,7 +12,7 @@ Without launch_ros (a bare `launch`), the same command line is built by hand wit
 `ExecuteProcess` and parameters passed as `-p name:=value`.
 """
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, ExecuteProcess
+from launch.actions import DeclareLaunchArgument, ExecuteProcess, OpaqueFunction
 from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration, PythonExpression
 
@@ -22,7 +22,7 @@ except ImportError:  # launch without launch_ros
     Node = None
 
 ARGS = {
-    "tactile": ("tactile", "the tactile executable (path or name on PATH)"),
+    "tactile": ("", "the tactile executable (empty: the `tactile` ROS package's, else `tactile` on PATH)"),
     "node_name": ("tactile", "node name"),
     "namespace": ("/", "namespace: outputs go to <namespace>/tactile/..."),
     "use_sim_time": ("false", "stamp outputs in ROS time from /clock"),
@@ -44,10 +44,27 @@ PARAMS = ["use_sim_time", "layout", "preset", "object_model", "properties_model"
           "joint_topic", "max_joint_age_ms", "qos_reliability", "publish_hand_frame"]
 
 
-def daemon(cfg):
+def installed_package(name):
+    try:
+        from ament_index_python.packages import get_package_prefix
+        get_package_prefix(name)
+        return True
+    except Exception:  # not installed, or no ament index
+        return False
+
+
+def executable(context, cfg):
+    return cfg["tactile"].perform(context) or "tactile"
+
+
+def daemon(context, cfg):
     if Node is not None:
+        if not cfg["tactile"].perform(context) and installed_package("tactile"):
+            where = dict(package="tactile", executable="tactile")  # ament/tactile's install
+        else:
+            where = dict(executable=executable(context, cfg))
         return Node(
-            executable=cfg["tactile"],
+            **where,
             arguments=["run"],
             name=cfg["node_name"],
             namespace=cfg["namespace"],
@@ -56,7 +73,7 @@ def daemon(cfg):
             output="screen",
             sigterm_timeout="5",
         )
-    cmd = [cfg["tactile"], "run", "--ros-args",
+    cmd = [executable(context, cfg), "run", "--ros-args",
            "-r", ["__node:=", cfg["node_name"]], "-r", ["__ns:=", cfg["namespace"]],
            "--log-level", cfg["log_level"]]
     for p in PARAMS:
@@ -64,15 +81,19 @@ def daemon(cfg):
     return ExecuteProcess(cmd=cmd, output="screen", sigterm_timeout="5")
 
 
-def generate_launch_description():
+def launch_setup(context):
     cfg = {name: LaunchConfiguration(name) for name in ARGS}
     replay = ExecuteProcess(
-        cmd=[cfg["tactile"], "replay", cfg["replay_bag"], "--rate", cfg["replay_rate"],
+        cmd=[executable(context, cfg), "replay", cfg["replay_bag"], "--rate", cfg["replay_rate"],
              "--wait-for-subscribers", "2"],
         output="screen",
         condition=IfCondition(PythonExpression(["'", cfg["replay_bag"], "' != ''"])),
     )
+    return [daemon(context, cfg), replay]
+
+
+def generate_launch_description():
     return LaunchDescription(
         [DeclareLaunchArgument(n, default_value=d, description=h) for n, (d, h) in ARGS.items()]
-        + [daemon(cfg), replay]
+        + [OpaqueFunction(function=launch_setup)]
     )

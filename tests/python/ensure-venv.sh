@@ -17,4 +17,6 @@ if [ ! -x "$venv/bin/python" ] || [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; 
     "$venv/bin/python" -m pip install --quiet --disable-pip-version-check -r "$req" >&2
     echo "$want" >"$stamp"
 fi
+# Its share/*/package.xml must not look like packages to a colcon run over the repository.
+touch "$venv/COLCON_IGNORE"
 echo "$venv/bin/python"
