@@ -23,7 +23,7 @@ import time
 import rclpy
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rcl_interfaces.msg import Log, Parameter, ParameterType, ParameterValue
-from rcl_interfaces.srv import DescribeParameters, ListParameters, SetParameters
+from rcl_interfaces.srv import DescribeParameters, GetParameters, ListParameters, SetParameters
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
@@ -169,6 +169,14 @@ def main():
                           "floating_point_range": [[r.from_value, r.to_value, r.step]
                                                    for r in d.floating_point_range]}
                  for d in desc.descriptors}
+    req = GetParameters.Request()
+    req.names = names
+    got_values = call(node, node.create_client(GetParameters, f"{args.node}/get_parameters"),
+                      req, timeout, fail)
+    # rcl_interfaces/ParameterValue: type 1 bool, 2 int, 3 double, 4 string, 9 string[]
+    values = {n: {1: v.bool_value, 2: v.integer_value, 3: v.double_value, 4: v.string_value,
+                  9: list(v.string_array_value)}.get(v.type)
+              for n, v in zip(names, got_values.values)}
     set_client = node.create_client(SetParameters, f"{args.node}/set_parameters")
     req = SetParameters.Request()
     req.parameters = [
@@ -184,7 +192,7 @@ def main():
     time.sleep(0.5)
 
     print(json.dumps({"before": before, "sent_clock": [sent_clock[0], sent_clock[-1]], "inference": got["inference"],
-                      "diagnostics": got["diagnostics"], "graph": graph, "parameters": described,
+                      "diagnostics": got["diagnostics"], "graph": graph, "parameters": described, "values": values,
                       "sets": sets, "rosout": logs}))
     node.destroy_node()
     rclpy.shutdown()

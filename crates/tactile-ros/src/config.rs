@@ -368,13 +368,25 @@ impl NodeConfig {
 
     /// A topic name resolved against the namespace, then remapped.
     pub fn topic(&self, name: &str) -> String {
-        let resolved = crate::dds::resolve(&self.namespace, name);
+        let resolved = self.resolve(name);
         for (from, to) in &self.remap {
-            if crate::dds::resolve(&self.namespace, from) == resolved {
-                return crate::dds::resolve(&self.namespace, to);
+            if self.resolve(from) == resolved {
+                return self.resolve(to);
             }
         }
         resolved
+    }
+
+    /// A name resolved as rcl does: absolute names stay, `~` is the node's fully qualified
+    /// name (`~/tare` in `/left` of node `hand` is `/left/hand/tare`), others go under the
+    /// namespace.
+    fn resolve(&self, name: &str) -> String {
+        let node = crate::dds::resolve(&self.namespace, &self.node_name);
+        match name.strip_prefix('~') {
+            Some("") => node,
+            Some(rest) if rest.starts_with('/') => format!("{node}{rest}"),
+            _ => crate::dds::resolve(&self.namespace, name),
+        }
     }
 }
 
@@ -602,6 +614,11 @@ mod tests {
         assert_eq!(c.dds.interfaces, vec!["127.0.0.1".to_string()]);
         assert_eq!(c.topic("/xServTopic"), "/left/xServTopic");
         assert_eq!(c.topic("tactile/object"), "/left/tactile/object");
+        // `~` is the node's name: private names and remaps.
+        assert_eq!(c.topic("~/tare"), "/left/hand/tare");
+        c.remap.insert("~/tare".into(), "calibrate".into());
+        assert_eq!(c.topic("/left/hand/tare"), "/left/calibrate");
+        c.remap.remove("~/tare");
         assert!(c
             .apply_ros_args(&["--ros-args".into(), "-p".into(), "x:=1".into()])
             .is_err());

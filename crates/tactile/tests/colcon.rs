@@ -56,7 +56,9 @@ fn the_repository_builds_as_a_colcon_workspace_and_installs_the_daemon() {
     let out = Command::new(&exe).arg("--version").output().unwrap();
     assert!(out.status.success(), "{} --version", exe.display());
     assert!(String::from_utf8_lossy(&out.stdout).starts_with("tactile "));
-    assert!(prefix.join("share/tactile/launch/tactile.launch.py").is_file());
+    assert!(prefix
+        .join("share/tactile/launch/tactile.launch.py")
+        .is_file());
     // The interface package's Python types, from the rclpy venv.
     let out = Command::new(common::python())
         .args([
@@ -118,7 +120,11 @@ cat typed.json
             msgs.len()
         );
         for m in msgs {
-            assert!(in_sim_time(&m["stamp_ns"]), "{topic} stamped {}", m["stamp_ns"]);
+            assert!(
+                in_sim_time(&m["stamp_ns"]),
+                "{topic} stamped {}",
+                m["stamp_ns"]
+            );
         }
     }
     let object = v["object"].as_array().unwrap();
@@ -146,7 +152,10 @@ cat typed.json
     assert!(!diags.is_empty(), "no /diagnostics");
     let last_diag = diags.last().unwrap();
     let status = &last_diag["status"][0];
-    assert!(status["name"].as_str().unwrap().ends_with(": inference"), "{status}");
+    assert!(
+        status["name"].as_str().unwrap().ends_with(": inference"),
+        "{status}"
+    );
     assert!(
         status["values"]["clock"]
             .as_str()

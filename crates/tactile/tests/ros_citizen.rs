@@ -172,6 +172,17 @@ cat citizen.json
         assert_ne!(d["type"], 0, "{name}: {d}");
     }
     assert_eq!(p["use_sim_time"]["type"], 1);
+    // The values read back (GetParameters) are the params file's and the defaults.
+    let values = &v["values"];
+    assert_eq!(values["use_sim_time"], true, "{values}");
+    assert_eq!(values["diagnostics_period_s"], 0.25, "{values}");
+    assert_eq!(values["max_joint_age_ms"], 50.0, "{values}");
+    assert_eq!(
+        values["object_model"],
+        obj.display().to_string(),
+        "{values}"
+    );
+    assert_eq!(values["queue_depth"], 32, "{values}");
     assert_eq!(p["queue_depth"]["read_only"], true);
     assert_eq!(p["queue_depth"]["integer_range"][0][0], 1);
     assert_eq!(p["object_model"]["read_only"], false);
