@@ -128,105 +128,17 @@ pub(crate) fn parse(path: &Path, text: &str) -> Result<BagMetadata> {
     let root: Value = serde_yaml_ng::from_str(text).map_err(|e| ctx.err(e.to_string()))?;
     let info = ctx.field(&root, "rosbag2_bagfile_information", "top level")?;
     let what = "rosbag2_bagfile_information";
-    let version_node = ctx.field(info, "version", what)?;
-    let version = version_node
-        .as_i64()
-        .ok_or_else(|| ctx.err("version: expected an integer"))?;
-    if !(MIN_VERSION..=MAX_VERSION).contains(&version) {
-        return Err(BagError::UnsupportedVersion {
-            path: path.to_path_buf(),
-            version,
-        });
-    }
-    // In range, so the cast cannot truncate.
-    let version = version as u32;
-
+    let version = parse_version(&ctx, info, what)?;
     let storage_identifier = ctx.str_field(info, "storage_identifier", what)?;
     let duration_ns = ctx.nested_u64(info, "duration", "nanoseconds", what)?;
     let starting_time_ns =
         ctx.nested_u64(info, "starting_time", "nanoseconds_since_epoch", what)?;
     let message_count = ctx.u64_field(info, "message_count", what)?;
-
-    let topics_node = ctx.field(info, "topics_with_message_count", what)?;
-    let mut topics = Vec::new();
-    match topics_node {
-        Value::Null => {}
-        Value::Sequence(items) => {
-            for (i, item) in items.iter().enumerate() {
-                let what = format!("topics_with_message_count[{i}]");
-                let tm = ctx.field(item, "topic_metadata", &what)?;
-                let what_tm = format!("{what}.topic_metadata");
-                topics.push(MetaTopic {
-                    name: ctx.str_field(tm, "name", &what_tm)?,
-                    type_name: ctx.str_field(tm, "type", &what_tm)?,
-                    serialization_format: ctx.str_field(tm, "serialization_format", &what_tm)?,
-                    offered_qos_profiles: qos_string(
-                        &ctx,
-                        tm.get("offered_qos_profiles"),
-                        &what_tm,
-                    )?,
-                    type_description_hash: ctx.opt_str_field(
-                        tm,
-                        "type_description_hash",
-                        &what_tm,
-                    )?,
-                    message_count: ctx.u64_field(item, "message_count", &what)?,
-                });
-            }
-        }
-        _ => return Err(ctx.err("topics_with_message_count: expected a list")),
-    }
-
-    let mut relative_file_paths = Vec::new();
-    match ctx.field(info, "relative_file_paths", what)? {
-        Value::Null => {}
-        Value::Sequence(items) => {
-            for item in items {
-                relative_file_paths.push(
-                    scalar_string(item)
-                        .ok_or_else(|| ctx.err("relative_file_paths: expected strings"))?,
-                );
-            }
-        }
-        _ => return Err(ctx.err("relative_file_paths: expected a list")),
-    }
-
-    let mut files = Vec::new();
-    match info.get("files") {
-        None | Some(Value::Null) => {}
-        Some(Value::Sequence(items)) => {
-            for (i, item) in items.iter().enumerate() {
-                let what = format!("files[{i}]");
-                files.push(MetaFile {
-                    path: ctx.str_field(item, "path", &what)?,
-                    starting_time_ns: ctx.nested_u64(
-                        item,
-                        "starting_time",
-                        "nanoseconds_since_epoch",
-                        &what,
-                    )?,
-                    duration_ns: ctx.nested_u64(item, "duration", "nanoseconds", &what)?,
-                    message_count: ctx.u64_field(item, "message_count", &what)?,
-                });
-            }
-        }
-        Some(_) => return Err(ctx.err("files: expected a list")),
-    }
-
-    let mut custom_data = BTreeMap::new();
-    match info.get("custom_data") {
-        None | Some(Value::Null) => {}
-        Some(Value::Mapping(map)) => {
-            for (k, v) in map {
-                let (Some(k), Some(v)) = (scalar_string(k), scalar_string(v)) else {
-                    return Err(ctx.err("custom_data: expected string keys and values"));
-                };
-                custom_data.insert(k, v);
-            }
-        }
-        Some(_) => return Err(ctx.err("custom_data: expected a mapping")),
-    }
-
+    let topics = parse_topics(&ctx, ctx.field(info, "topics_with_message_count", what)?)?;
+    let relative_file_paths =
+        parse_relative_file_paths(&ctx, ctx.field(info, "relative_file_paths", what)?)?;
+    let files = parse_files(&ctx, info.get("files"))?;
+    let custom_data = parse_custom_data(&ctx, info.get("custom_data"))?;
     let ros_distro = match info.get("ros_distro") {
         None | Some(Value::Null) => None,
         Some(v) => Some(scalar_string(v).ok_or_else(|| ctx.err("ros_distro: expected a string"))?),
@@ -246,6 +158,118 @@ pub(crate) fn parse(path: &Path, text: &str) -> Result<BagMetadata> {
         custom_data,
         ros_distro,
     })
+}
+
+/// `version`, which must be one this crate reads.
+fn parse_version(ctx: &Ctx<'_>, info: &Value, what: &str) -> Result<u32> {
+    let version_node = ctx.field(info, "version", what)?;
+    let version = version_node
+        .as_i64()
+        .ok_or_else(|| ctx.err("version: expected an integer"))?;
+    if !(MIN_VERSION..=MAX_VERSION).contains(&version) {
+        return Err(BagError::UnsupportedVersion {
+            path: ctx.path.to_path_buf(),
+            version,
+        });
+    }
+    // In range, so the cast cannot truncate.
+    Ok(version as u32)
+}
+
+/// `topics_with_message_count`: a list (or null) of topic metadata and counts.
+fn parse_topics(ctx: &Ctx<'_>, node: &Value) -> Result<Vec<MetaTopic>> {
+    let mut topics = Vec::new();
+    match node {
+        Value::Null => {}
+        Value::Sequence(items) => {
+            for (i, item) in items.iter().enumerate() {
+                let what = format!("topics_with_message_count[{i}]");
+                let tm = ctx.field(item, "topic_metadata", &what)?;
+                let what_tm = format!("{what}.topic_metadata");
+                topics.push(MetaTopic {
+                    name: ctx.str_field(tm, "name", &what_tm)?,
+                    type_name: ctx.str_field(tm, "type", &what_tm)?,
+                    serialization_format: ctx.str_field(tm, "serialization_format", &what_tm)?,
+                    offered_qos_profiles: qos_string(
+                        ctx,
+                        tm.get("offered_qos_profiles"),
+                        &what_tm,
+                    )?,
+                    type_description_hash: ctx.opt_str_field(
+                        tm,
+                        "type_description_hash",
+                        &what_tm,
+                    )?,
+                    message_count: ctx.u64_field(item, "message_count", &what)?,
+                });
+            }
+        }
+        _ => return Err(ctx.err("topics_with_message_count: expected a list")),
+    }
+    Ok(topics)
+}
+
+/// `relative_file_paths`: a list (or null) of strings.
+fn parse_relative_file_paths(ctx: &Ctx<'_>, node: &Value) -> Result<Vec<String>> {
+    let mut relative_file_paths = Vec::new();
+    match node {
+        Value::Null => {}
+        Value::Sequence(items) => {
+            for item in items {
+                relative_file_paths.push(
+                    scalar_string(item)
+                        .ok_or_else(|| ctx.err("relative_file_paths: expected strings"))?,
+                );
+            }
+        }
+        _ => return Err(ctx.err("relative_file_paths: expected a list")),
+    }
+    Ok(relative_file_paths)
+}
+
+/// `files` (version 5 and later; absent or null before): per file, its path, time range and
+/// message count.
+fn parse_files(ctx: &Ctx<'_>, node: Option<&Value>) -> Result<Vec<MetaFile>> {
+    let mut files = Vec::new();
+    match node {
+        None | Some(Value::Null) => {}
+        Some(Value::Sequence(items)) => {
+            for (i, item) in items.iter().enumerate() {
+                let what = format!("files[{i}]");
+                files.push(MetaFile {
+                    path: ctx.str_field(item, "path", &what)?,
+                    starting_time_ns: ctx.nested_u64(
+                        item,
+                        "starting_time",
+                        "nanoseconds_since_epoch",
+                        &what,
+                    )?,
+                    duration_ns: ctx.nested_u64(item, "duration", "nanoseconds", &what)?,
+                    message_count: ctx.u64_field(item, "message_count", &what)?,
+                });
+            }
+        }
+        Some(_) => return Err(ctx.err("files: expected a list")),
+    }
+    Ok(files)
+}
+
+/// `custom_data`: a mapping (absent or null: empty) of scalars, kept as text.
+fn parse_custom_data(ctx: &Ctx<'_>, node: Option<&Value>) -> Result<BTreeMap<String, String>> {
+    let mut custom_data = BTreeMap::new();
+    match node {
+        None | Some(Value::Null) => {}
+        Some(Value::Mapping(map)) => {
+            for (k, v) in map {
+                let (Some(k), Some(v)) = (scalar_string(k), scalar_string(v)) else {
+                    return Err(ctx.err("custom_data: expected string keys and values"));
+                };
+                custom_data.insert(k, v);
+            }
+        }
+        Some(_) => return Err(ctx.err("custom_data: expected a mapping")),
+    }
+    Ok(custom_data)
 }
 
 // ---- writing (version 9) ----
@@ -460,7 +484,15 @@ rosbag2_bagfile_information:
     #[test]
     fn garbage_is_a_typed_error() {
         for text in ["", "[1, 2", "rosbag2_bagfile_information: 3", "\u{0}\u{1}"] {
-            assert!(parse(Path::new("m.yaml"), text).is_err());
+            let err = parse(Path::new("dir/m.yaml"), text).unwrap_err();
+            assert!(
+                matches!(&err, BagError::Metadata { path, .. } if path == Path::new("dir/m.yaml")),
+                "{text:?}: {err:?}"
+            );
+            assert!(
+                err.to_string().starts_with("dir/m.yaml: "),
+                "{text:?}: {err}"
+            );
         }
     }
 }

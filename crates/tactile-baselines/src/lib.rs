@@ -27,7 +27,7 @@ use ndarray::{Array1, Array2};
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use tactile_dataset::{Dataset, Task, PROPERTY_LABELS};
+use tactile_core::{Dataset, Standardisation, StandardiseRule, Task, PROPERTY_LABELS};
 use tactile_model::eval::{object_eval, property_eval};
 use tactile_model::Evaluation;
 
@@ -111,52 +111,6 @@ impl Default for BaselineOptions {
     }
 }
 
-/// Mean and 1/std of each value over `train` (1 where a value does not vary).
-fn standardisation(data: &Dataset, train: &[usize]) -> (Vec<f32>, Vec<f32>) {
-    let d = data.frame_len;
-    let mut mean = vec![0f64; d];
-    for &i in train {
-        for (m, &v) in mean.iter_mut().zip(data.frame(i)) {
-            *m += v as f64;
-        }
-    }
-    let n = train.len().max(1) as f64;
-    mean.iter_mut().for_each(|m| *m /= n);
-    let mut var = vec![0f64; d];
-    for &i in train {
-        for ((s, &v), m) in var.iter_mut().zip(data.frame(i)).zip(&mean) {
-            *s += (v as f64 - m).powi(2);
-        }
-    }
-    let scale = var
-        .iter()
-        .map(|v| {
-            let sd = (v / n).sqrt();
-            // Below 1e-6 a value is constant up to rounding (a taxel step is 1/65535).
-            if sd > 1e-6 {
-                (1.0 / sd) as f32
-            } else {
-                1.0
-            }
-        })
-        .collect();
-    (mean.iter().map(|&m| m as f32).collect(), scale)
-}
-
-fn standardised(data: &Dataset, idx: &[usize], shift: &[f32], scale: &[f32]) -> Vec<f32> {
-    let mut out = Vec::with_capacity(idx.len() * data.frame_len);
-    for &i in idx {
-        out.extend(
-            data.frame(i)
-                .iter()
-                .zip(shift)
-                .zip(scale)
-                .map(|((v, m), s)| (v - m) * s),
-        );
-    }
-    out
-}
-
 /// 0/1 targets per output: one-hot classes or the nine property labels.
 fn targets(data: &Dataset, idx: &[usize]) -> Vec<Vec<f32>> {
     idx.iter()
@@ -209,11 +163,11 @@ pub fn evaluate_baseline(
             ),
         });
     }
-    let (shift, scale) = standardisation(data, train);
+    let standard = Standardisation::fit(data, train, &StandardiseRule::baselines());
     let probs = match baseline {
-        Baseline::Linear => linear(data, train, test, &shift, &scale, opts)?,
-        Baseline::Svm => svm(data, train, test, &shift, &scale, opts)?,
-        Baseline::ResNet18 => resnet18(data, map, train, test, &shift, &scale, opts, progress)?,
+        Baseline::Linear => linear(data, train, test, &standard, opts)?,
+        Baseline::Svm => svm(data, train, test, &standard, opts)?,
+        Baseline::ResNet18 => resnet18(data, map, train, test, &standard, opts, progress)?,
     };
     Ok(match data.task {
         Task::Object => {
@@ -255,18 +209,13 @@ fn linear(
     data: &Dataset,
     train: &[usize],
     test: &[usize],
-    shift: &[f32],
-    scale: &[f32],
+    standard: &Standardisation,
     opts: &BaselineOptions,
 ) -> Result<Vec<Vec<f32>>> {
     let dev = Device::Cpu;
     let d = data.frame_len;
     let k = outputs(data);
-    let x = Tensor::from_vec(
-        standardised(data, train, shift, scale),
-        (train.len(), d),
-        &dev,
-    )?;
+    let x = Tensor::from_vec(standard.apply(data, train), (train.len(), d), &dev)?;
     let t: Vec<f32> = targets(data, train).into_iter().flatten().collect();
     let y = Tensor::from_vec(t, (train.len(), k), &dev)?;
     let vm = VarMap::new();
@@ -304,11 +253,7 @@ fn linear(
             opt.backward_step(&loss)?;
         }
     }
-    let xt = Tensor::from_vec(
-        standardised(data, test, shift, scale),
-        (test.len(), d),
-        &dev,
-    )?;
+    let xt = Tensor::from_vec(standard.apply(data, test), (test.len(), d), &dev)?;
     let logits = layer.forward(&xt)?;
     let p = match data.task {
         Task::Object => candle_nn::ops::softmax_last_dim(&logits)?,
@@ -335,8 +280,7 @@ fn resnet18(
     map: MapShape,
     train: &[usize],
     test: &[usize],
-    shift: &[f32],
-    scale: &[f32],
+    standard: &Standardisation,
     opts: &BaselineOptions,
     progress: &mut dyn FnMut(String),
 ) -> Result<Vec<Vec<f32>>> {
@@ -344,11 +288,7 @@ fn resnet18(
     let d = data.frame_len;
     let k = outputs(data);
     let picked = at_most(train, opts.resnet_max_train, opts.seed);
-    let x = Tensor::from_vec(
-        standardised(data, &picked, shift, scale),
-        (picked.len(), d),
-        &dev,
-    )?;
+    let x = Tensor::from_vec(standard.apply(data, &picked), (picked.len(), d), &dev)?;
     let (y, head) = match data.task {
         Task::Object => {
             let c: Vec<u32> = picked.iter().map(|&i| data.classes[i]).collect();
@@ -365,11 +305,7 @@ fn resnet18(
             )
         }
     };
-    let xt = Tensor::from_vec(
-        standardised(data, test, shift, scale),
-        (test.len(), d),
-        &dev,
-    )?;
+    let xt = Tensor::from_vec(standard.apply(data, test), (test.len(), d), &dev)?;
     let ropts = resnet::ResNetOptions {
         epochs: opts.resnet_epochs,
         learning_rate: opts.resnet_learning_rate,
@@ -398,15 +334,15 @@ fn svm(
     data: &Dataset,
     train: &[usize],
     test: &[usize],
-    shift: &[f32],
-    scale: &[f32],
+    standard: &Standardisation,
     opts: &BaselineOptions,
 ) -> Result<Vec<Vec<f32>>> {
     let d = data.frame_len;
     let k = outputs(data);
     let picked = at_most(train, opts.svm_max_train, opts.seed);
     let to_array = |idx: &[usize]| -> Result<Array2<f64>> {
-        let v: Vec<f64> = standardised(data, idx, shift, scale)
+        let v: Vec<f64> = standard
+            .apply(data, idx)
             .into_iter()
             .map(f64::from)
             .collect();
@@ -445,7 +381,7 @@ fn svm(
 mod tests {
     use super::*;
     use std::collections::BTreeMap;
-    use tactile_dataset::Provenance;
+    use tactile_core::Provenance;
 
     /// A 3 x 6 x 4 hand map and 4 joints.
     const MAP: MapShape = MapShape {
@@ -544,7 +480,7 @@ mod tests {
         };
         for b in Baseline::ALL {
             let data = separable_for(b, Task::Object);
-            let (train, test) = (data.split("train"), data.split("test"));
+            let (train, test) = (data.split("train").unwrap(), data.split("test").unwrap());
             let mut lines = Vec::new();
             let e = evaluate_baseline(b, &data, MAP, &train, &test, &opts, &mut |l| lines.push(l))
                 .unwrap();
@@ -578,7 +514,7 @@ mod tests {
         };
         for b in Baseline::ALL {
             let data = separable_for(b, Task::Properties);
-            let (train, test) = (data.split("train"), data.split("test"));
+            let (train, test) = (data.split("train").unwrap(), data.split("test").unwrap());
             let e = evaluate_baseline(b, &data, MAP, &train, &test, &opts, &mut |_| {}).unwrap();
             let Evaluation::Properties(p) = e else {
                 panic!("not a properties evaluation")
@@ -593,7 +529,7 @@ mod tests {
             );
         }
         let data = separable_for(Baseline::Svm, Task::Properties);
-        let (train, test) = (data.split("train"), data.split("test"));
+        let (train, test) = (data.split("train").unwrap(), data.split("test").unwrap());
         assert!(
             evaluate_baseline(Baseline::Svm, &data, MAP, &[], &test, &opts, &mut |_| {}).is_err()
         );

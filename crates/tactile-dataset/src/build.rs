@@ -48,6 +48,7 @@
 //! the same dataset whatever the number of threads.
 
 use std::collections::BTreeMap;
+use std::ops::ControlFlow;
 use std::path::Path;
 use std::sync::Arc;
 
@@ -58,6 +59,7 @@ use tactile_bag::Bag;
 use tactile_driver::{Driver, DriverConfig, DriverStats, HandFrame};
 use tactile_layout::{Layout, Preset};
 
+use crate::frames::{Event, HandMessages, HandTopics};
 use crate::manifest::{Manifest, TrialLabel};
 use crate::{Dataset, DatasetError, Provenance, Result, Split, Task, PROPERTY_LABELS};
 
@@ -182,25 +184,23 @@ fn decode_trial(folder: &Path, bag_rel: &str, opts: &BuildOptions) -> Result<Tri
         })?;
     let mut driver = Driver::new(opts.layout.clone(), &opts.preset, opts.driver.clone())?;
     let mut frames = Vec::new();
-    let messages = bag
-        .messages_filtered(&[tactile, joints])
-        .map_err(|source| DatasetError::Bag {
-            bag: path.clone(),
-            source,
-        })?;
-    for m in messages {
-        let m = m.map_err(|source| DatasetError::Bag {
-            bag: path.clone(),
-            source,
-        })?;
-        if m.topic == tactile {
-            if let Ok(f) = driver.on_tactile(m.log_time_ns, &m.data) {
-                frames.push(f);
+    let topics = HandTopics {
+        tactile,
+        joints: Some(joints),
+    };
+    let read = HandMessages::here(&bag, topics).and_then(|messages| {
+        let mut frame = HandFrame::zeros(&opts.layout);
+        messages.drive(&mut driver, &mut frame, |event| {
+            if let Event::Frame(f) = event {
+                frames.push(f.clone());
             }
-        } else {
-            let _ = driver.on_joint_state(m.log_time_ns, &m.data);
-        }
-    }
+            ControlFlow::<()>::Continue(())
+        })
+    });
+    read.map_err(|source| DatasetError::Bag {
+        bag: path.clone(),
+        source,
+    })?;
     Ok(TrialFrames {
         frames,
         stats: driver.stats().clone(),
@@ -291,47 +291,130 @@ pub fn build_many(
     opts: &BuildOptions,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<(Dataset, BuildReport)> {
-    let Some(&folder) = folders.first() else {
-        return Err(DatasetError::Corpora("no corpus folder given".into()));
+    let corpus = Corpus::gather(folders)?;
+    let results = decode_all(&corpus, opts, progress);
+    let task = corpus.manifest.task;
+    let object_labels = corpus.manifest.object_labels();
+    let total = corpus.manifest.trials.len();
+    let mut report = BuildReport {
+        trials: total,
+        ..BuildReport::default()
     };
-    let corpora = folders
-        .iter()
-        .map(|f| Manifest::load(f))
-        .collect::<Result<Vec<_>>>()?;
-    let task = corpora[0].task;
-    if let Some((f, m)) = folders.iter().zip(&corpora).find(|(_, m)| m.task != task) {
-        return Err(DatasetError::Corpora(format!(
-            "{} holds {task} trials but {} holds {} trials: a dataset holds one task",
-            folder.display(),
-            f.display(),
-            m.task
-        )));
-    }
-    let prefixes = trial_prefixes(folders)?;
-    let mut trial_folders: Vec<&Path> = Vec::new();
-    let mut names: Vec<String> = Vec::new();
-    let mut all_trials = Vec::new();
-    for ((&f, m), prefix) in folders.iter().zip(corpora).zip(&prefixes) {
-        for t in m.trials {
-            trial_folders.push(f);
-            names.push(match prefix {
-                Some(p) => format!("{p}/{}", t.bag),
-                None => t.bag.clone(),
+    let mut ds = empty_dataset(&corpus, &object_labels, folders, opts);
+    let want = match task {
+        Task::Object => opts.object_steps,
+        Task::Properties => opts.property_samples,
+    };
+    let mut synthetic = true;
+    for (i, r) in results.into_iter().enumerate() {
+        let Some(r) = r else {
+            return Err(DatasetError::Trial {
+                bag: corpus.trial_folders[i].join(&corpus.manifest.trials[i].bag),
+                reason: "decoding worker failed".into(),
             });
-            all_trials.push(t);
+        };
+        let (picked, stats, meta) = r?;
+        report.add_stats(&stats);
+        if picked.len() < want {
+            report
+                .short_trials
+                .push((corpus.names[i].clone(), picked.len()));
         }
+        synthetic &= meta.synthetic;
+        add_trial(&mut ds, &corpus, &object_labels, i, picked, meta);
     }
-    let manifest = Manifest {
-        folder: folder.to_path_buf(),
-        task,
-        trials: all_trials,
-    };
-    let total = manifest.trials.len();
+    ds.provenance.synthetic = synthetic && total > 0;
 
-    // Decode and sample the trials on `threads` workers; results land by trial index.
+    let labels: Vec<&TrialLabel> = corpus.manifest.trials.iter().map(|t| &t.label).collect();
+    ds.splits = make_splits(
+        &SplitInput {
+            task,
+            labels: &labels,
+            object_labels: &object_labels,
+            objects: &ds.trial_objects,
+            hands: &ds.trial_hands,
+            sample_trial: &ds.trial,
+        },
+        opts,
+    );
+    report.samples = ds.len();
+    for (k, m) in &ds.splits {
+        report
+            .split_sizes
+            .insert(k.clone(), m.iter().filter(|b| **b).count());
+    }
+    Ok((ds, report))
+}
+
+/// The trials of all the corpus folders, in order.
+struct Corpus<'a> {
+    /// All the trials, as one manifest (its folder: the first folder's).
+    manifest: Manifest,
+    /// The folder of each trial.
+    trial_folders: Vec<&'a Path>,
+    /// The name of each trial in the dataset ([`Dataset::trials`]).
+    names: Vec<String>,
+}
+
+impl<'a> Corpus<'a> {
+    /// Reads the manifests of `folders`, which must hold one task.
+    fn gather(folders: &[&'a Path]) -> Result<Corpus<'a>> {
+        let Some(&folder) = folders.first() else {
+            return Err(DatasetError::Corpora("no corpus folder given".into()));
+        };
+        let corpora = folders
+            .iter()
+            .map(|f| Manifest::load(f))
+            .collect::<Result<Vec<_>>>()?;
+        let task = corpora[0].task;
+        if let Some((f, m)) = folders.iter().zip(&corpora).find(|(_, m)| m.task != task) {
+            return Err(DatasetError::Corpora(format!(
+                "{} holds {task} trials but {} holds {} trials: a dataset holds one task",
+                folder.display(),
+                f.display(),
+                m.task
+            )));
+        }
+        let prefixes = trial_prefixes(folders)?;
+        let mut trial_folders: Vec<&Path> = Vec::new();
+        let mut names: Vec<String> = Vec::new();
+        let mut all_trials = Vec::new();
+        for ((&f, m), prefix) in folders.iter().zip(corpora).zip(&prefixes) {
+            for t in m.trials {
+                trial_folders.push(f);
+                names.push(match prefix {
+                    Some(p) => format!("{p}/{}", t.bag),
+                    None => t.bag.clone(),
+                });
+                all_trials.push(t);
+            }
+        }
+        Ok(Corpus {
+            manifest: Manifest {
+                folder: folder.to_path_buf(),
+                task,
+                trials: all_trials,
+            },
+            trial_folders,
+            names,
+        })
+    }
+}
+
+/// The sampled (step, frame) pairs of one trial, its driver's counters and its bag's metadata.
+type Sampled = Result<(Vec<(usize, HandFrame)>, DriverStats, BagMeta)>;
+
+/// Decodes and samples the trials on `opts.threads` workers; results land by trial index
+/// (`None`: the worker died before storing it).
+fn decode_all(
+    corpus: &Corpus,
+    opts: &BuildOptions,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Vec<Option<Sampled>> {
+    let task = corpus.manifest.task;
+    let total = corpus.manifest.trials.len();
     let done = std::sync::atomic::AtomicUsize::new(0);
     let next = std::sync::atomic::AtomicUsize::new(0);
-    type Sampled = Result<(Vec<(usize, HandFrame)>, DriverStats, BagMeta)>;
     let slots: Vec<std::sync::Mutex<Option<Sampled>>> =
         (0..total).map(|_| std::sync::Mutex::new(None)).collect();
     std::thread::scope(|s| {
@@ -341,8 +424,8 @@ pub fn build_many(
                 if i >= total {
                     break;
                 }
-                let trial = &manifest.trials[i];
-                let r = decode_trial(trial_folders[i], &trial.bag, opts).map(|t| {
+                let trial = &corpus.manifest.trials[i];
+                let r = decode_trial(corpus.trial_folders[i], &trial.bag, opts).map(|t| {
                     let steps = sample_trial(task, i, &t.frames, opts);
                     let picked = steps
                         .into_iter()
@@ -358,17 +441,24 @@ pub fn build_many(
             });
         }
     });
-    let results = slots
+    slots
         .into_iter()
-        .map(|slot| slot.into_inner().ok().flatten());
+        .map(|slot| slot.into_inner().ok().flatten())
+        .collect()
+}
 
+/// The dataset of `corpus` before any sample is added: its layout, labels, trials and
+/// provenance (`synthetic` false until the bags are read).
+fn empty_dataset(
+    corpus: &Corpus,
+    object_labels: &[String],
+    folders: &[&Path],
+    opts: &BuildOptions,
+) -> Dataset {
     let layout = &opts.layout;
-    let object_labels = manifest.object_labels();
-    let mut report = BuildReport {
-        trials: total,
-        ..BuildReport::default()
-    };
-    let mut ds = Dataset {
+    let task = corpus.manifest.task;
+    let total = corpus.manifest.trials.len();
+    Dataset {
         task,
         layout_name: layout.name().to_string(),
         layout_hash: layout.hash().to_string(),
@@ -377,12 +467,12 @@ pub fn build_many(
         classes: Vec::new(),
         property_levels: Vec::new(),
         label_names: match task {
-            Task::Object => object_labels.clone(),
+            Task::Object => object_labels.to_vec(),
             Task::Properties => PROPERTY_LABELS.iter().map(|s| s.to_string()).collect(),
         },
         trial: Vec::new(),
         step: Vec::new(),
-        trials: names.clone(),
+        trials: corpus.names.clone(),
         trial_objects: Vec::with_capacity(total),
         trial_hands: Vec::with_capacity(total),
         splits: BTreeMap::new(),
@@ -397,83 +487,59 @@ pub fn build_many(
             synthetic: false,
             calibration: opts.driver.calibration.recorded(),
         },
-    };
-    let want = match task {
-        Task::Object => opts.object_steps,
-        Task::Properties => opts.property_samples,
-    };
-    let mut synthetic = true;
-    for (i, r) in results.enumerate() {
-        let trial = &manifest.trials[i];
-        let (picked, stats, meta) = match r {
-            Some(r) => r?,
-            None => {
-                return Err(DatasetError::Trial {
-                    bag: trial_folders[i].join(&trial.bag),
-                    reason: "decoding worker failed".into(),
-                })
-            }
-        };
-        report.frames_decoded += stats.frames;
+    }
+}
+
+/// Adds trial `i`'s samples `picked` to `ds`, with its object and hand (manifest first, then
+/// the bag's metadata `meta`, then the defaults of the module docs).
+fn add_trial(
+    ds: &mut Dataset,
+    corpus: &Corpus,
+    object_labels: &[String],
+    i: usize,
+    picked: Vec<(usize, HandFrame)>,
+    meta: BagMeta,
+) {
+    let trial = &corpus.manifest.trials[i];
+    for (step, frame) in picked {
+        ds.frames.extend_from_slice(&frame.data);
+        ds.trial.push(i as u32);
+        ds.step.push(step as u32);
+        match &trial.label {
+            TrialLabel::Object(o) => ds
+                .classes
+                .push(object_labels.iter().position(|l| l == o).unwrap_or(0) as u32),
+            TrialLabel::Properties(l) => ds.property_levels.push(*l),
+        }
+    }
+    ds.trial_objects.push(match &trial.label {
+        TrialLabel::Object(o) => o.clone(),
+        TrialLabel::Properties(_) => trial
+            .object
+            .clone()
+            .or(meta.object)
+            .unwrap_or_else(|| corpus.names[i].clone()),
+    });
+    ds.trial_hands.push(
+        trial
+            .hand
+            .clone()
+            .or(meta.hand)
+            .unwrap_or_else(|| DEFAULT_HAND.to_string()),
+    );
+}
+
+impl BuildReport {
+    /// Adds a trial's driver counters.
+    fn add_stats(&mut self, stats: &DriverStats) {
+        self.frames_decoded += stats.frames;
         for (k, v) in stats.rejected() {
-            *report.rejected.entry(k).or_default() += v;
+            *self.rejected.entry(k).or_default() += v;
         }
         for (k, v) in stats.dropped() {
-            *report.dropped.entry(k).or_default() += v;
+            *self.dropped.entry(k).or_default() += v;
         }
-        if picked.len() < want {
-            report.short_trials.push((names[i].clone(), picked.len()));
-        }
-        for (step, frame) in picked {
-            ds.frames.extend_from_slice(&frame.data);
-            ds.trial.push(i as u32);
-            ds.step.push(step as u32);
-            match &trial.label {
-                TrialLabel::Object(o) => ds
-                    .classes
-                    .push(object_labels.iter().position(|l| l == o).unwrap_or(0) as u32),
-                TrialLabel::Properties(l) => ds.property_levels.push(*l),
-            }
-        }
-        synthetic &= meta.synthetic;
-        ds.trial_objects.push(match &trial.label {
-            TrialLabel::Object(o) => o.clone(),
-            TrialLabel::Properties(_) => trial
-                .object
-                .clone()
-                .or(meta.object)
-                .unwrap_or_else(|| names[i].clone()),
-        });
-        ds.trial_hands.push(
-            trial
-                .hand
-                .clone()
-                .or(meta.hand)
-                .unwrap_or_else(|| DEFAULT_HAND.to_string()),
-        );
     }
-    ds.provenance.synthetic = synthetic && total > 0;
-
-    let n = ds.len();
-    let labels: Vec<&TrialLabel> = manifest.trials.iter().map(|t| &t.label).collect();
-    ds.splits = make_splits(
-        &SplitInput {
-            task,
-            labels: &labels,
-            object_labels: &object_labels,
-            objects: &ds.trial_objects,
-            hands: &ds.trial_hands,
-            sample_trial: &ds.trial,
-        },
-        opts,
-    );
-    report.samples = n;
-    for (k, m) in &ds.splits {
-        report
-            .split_sizes
-            .insert(k.clone(), m.iter().filter(|b| **b).count());
-    }
-    Ok((ds, report))
 }
 
 /// How the trials of each folder are prefixed in [`Dataset::trials`]: not at all for one

@@ -1,5 +1,5 @@
 use super::*;
-use tactile_msgs::cdr::Endian;
+use tactile_msgs::cdr::{CdrError, Endian};
 use tactile_msgs::sensor_msgs::msg::JointState;
 use tactile_msgs::xela_server_ros2::msg::{SensStream, SensorFull, Taxel};
 use tactile_msgs::RosMessage;
@@ -378,17 +378,37 @@ fn bad_joint_states_are_rejected_and_the_previous_one_kept() {
     assert_eq!(d.stats().joint_states_accepted, 1);
 }
 
+/// Joint `slot` at a value of its own, so that a joint in the wrong slot shows.
+fn distinct(slot: usize) -> f64 {
+    0.05 + slot as f64 * 0.04
+}
+
+/// Every joint of the preset in its own slot, with the value [`distinct`] gave it.
+fn assert_joints_in_their_slots(d: &Driver, f: &HandFrame) {
+    let l = d.layout();
+    for (slot, joint) in l.joints().iter().enumerate() {
+        assert_eq!(
+            f.data[l.joint_index(slot)],
+            joint.normalise(distinct(slot)),
+            "slot {slot}"
+        );
+    }
+}
+
 #[test]
 fn unknown_joints_can_be_ignored() {
     let mut names = ros2_names();
-    names.push("arm_joint_1".into());
+    // An unknown joint first, so that every known one sits one place off in the message.
+    names.insert(0, "arm_joint_1".into());
     let mut d = driver_with(DriverConfig {
         unknown_joints: UnknownJointPolicy::Ignore,
         ..DriverConfig::default()
     });
-    d.on_joint_state(0, &joints(&names, |_| 0.3).encode_cdr(Endian::Little))
+    let msg = joints(&names, |i| if i == 0 { 0.9 } else { distinct(i - 1) });
+    d.on_joint_state(0, &msg.encode_cdr(Endian::Little))
         .unwrap();
-    assert!(d.on_tactile(0, &full_stream()).is_ok());
+    let f = d.on_tactile(0, &full_stream()).unwrap();
+    assert_joints_in_their_slots(&d, &f);
 }
 
 #[test]
@@ -407,10 +427,15 @@ fn legacy_preset_names_work() {
     let l = layout();
     let preset = l.preset("allegro-legacy").unwrap().clone();
     let mut d = Driver::new(l, &preset, DriverConfig::default()).unwrap();
-    let msg = joints(&preset.joint_names, |_| 0.3);
+    // In reverse order: the names, not the positions, place them.
+    let mut names = preset.joint_names.clone();
+    names.reverse();
+    let n = names.len();
+    let msg = joints(&names, |i| distinct(n - 1 - i));
     d.on_joint_state(0, &msg.encode_cdr(Endian::Little))
         .unwrap();
-    assert!(d.on_tactile(0, &full_stream()).is_ok());
+    let f = d.on_tactile(0, &full_stream()).unwrap();
+    assert_joints_in_their_slots(&d, &f);
     // The ROS 2 names are unknown to the legacy preset.
     assert_eq!(
         d.on_joint_state(0, &good_joints()).unwrap_err().reason(),
@@ -603,20 +628,96 @@ fn frames_can_be_filled_in_place() {
 
 #[test]
 fn every_error_message_is_one_line() {
+    // Names from the input carry line breaks and quotes: the message must still be one line.
+    let name = "evil\njoint\r\"x\"".to_string();
     let errors = [
+        DriverError::Cdr {
+            input: Input::Tactile,
+            source: CdrError::Truncated {
+                needed: 4,
+                remaining: 1,
+                at: 9,
+            },
+        },
+        DriverError::Cdr {
+            input: Input::Joints,
+            source: CdrError::Deserializer {
+                reason: "sequence longer than the limit".into(),
+            },
+        },
+        DriverError::UnknownSensorPos { sensor_pos: 99 },
+        DriverError::DuplicateSensorPos {
+            sensor_pos: 1,
+            patch: "index_tip".into(),
+        },
+        DriverError::TaxelCount {
+            sensor_pos: 1,
+            patch: "index_tip".into(),
+            expected: 16,
+            got: 3,
+        },
+        DriverError::MissingPatches {
+            missing: 2,
+            first: "thumb_tip".into(),
+        },
         DriverError::NoJointState,
         DriverError::StaleJointState {
             age_ns: 1,
             limit_ns: 0,
+        },
+        DriverError::JointUnknown { name: name.clone() },
+        DriverError::JointMissing { name: name.clone() },
+        DriverError::JointDuplicate { name: name.clone() },
+        DriverError::JointNotFinite {
+            name: name.clone(),
+            value: f64::NAN,
         },
         DriverError::JointLengths {
             names: 1,
             positions: 2,
         },
         DriverError::Uncalibrated { need: 5 },
+        DriverError::Calibration {
+            reason: "a tare of 880 values is needed".into(),
+        },
+        DriverError::TareLength {
+            expected: 880,
+            got: 3,
+        },
+        DriverError::UnsupportedLayout {
+            layout: "two-axis".into(),
+            channels: 2,
+        },
     ];
-    for e in errors {
-        assert!(!e.to_string().contains('\n'));
+    // Every variant once: a variant added to DriverError without a case here fails to
+    // compile, and the count below fails if one is listed twice.
+    let variant = |e: &DriverError| match e {
+        DriverError::Cdr { input, .. } => match input {
+            Input::Tactile => 0,
+            Input::Joints => 1,
+        },
+        DriverError::UnknownSensorPos { .. } => 2,
+        DriverError::DuplicateSensorPos { .. } => 3,
+        DriverError::TaxelCount { .. } => 4,
+        DriverError::MissingPatches { .. } => 5,
+        DriverError::NoJointState => 6,
+        DriverError::StaleJointState { .. } => 7,
+        DriverError::JointUnknown { .. } => 8,
+        DriverError::JointMissing { .. } => 9,
+        DriverError::JointDuplicate { .. } => 10,
+        DriverError::JointNotFinite { .. } => 11,
+        DriverError::JointLengths { .. } => 12,
+        DriverError::Uncalibrated { .. } => 13,
+        DriverError::Calibration { .. } => 14,
+        DriverError::TareLength { .. } => 15,
+        DriverError::UnsupportedLayout { .. } => 16,
+    };
+    let kinds: std::collections::BTreeSet<i32> = errors.iter().map(variant).collect();
+    assert_eq!(kinds.len(), errors.len());
+    for e in &errors {
+        let text = e.to_string();
+        assert!(!text.contains('\n') && !text.contains('\r'), "{text:?}");
+        assert!(!text.is_empty());
         assert!(!e.reason().as_str().is_empty());
     }
 }

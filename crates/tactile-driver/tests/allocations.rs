@@ -2,8 +2,6 @@
 //! over the message bytes (`tactile_driver::wire`), the pairing and the frame it fills.
 //! This test binary counts the heap allocations of each thread.
 
-use std::alloc::{GlobalAlloc, Layout as AllocLayout, System};
-use std::cell::Cell;
 use std::sync::Arc;
 
 use tactile_driver::{Driver, DriverConfig, HandFrame};
@@ -13,36 +11,12 @@ use tactile_msgs::sensor_msgs::msg::JointState;
 use tactile_msgs::xela_server_ros2::msg::{Forces, SensStream, SensorFull, Taxel};
 use tactile_msgs::RosMessage;
 
-thread_local! {
-    static COUNT: Cell<u64> = const { Cell::new(0) };
-}
-
-struct Counting;
-
-// SAFETY: every call goes to `System` unchanged; counting touches a const-initialised
-// thread-local `Cell`, which never allocates.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: AllocLayout) -> *mut u8 {
-        COUNT.with(|c| c.set(c.get() + 1));
-        // SAFETY: the caller's contract is passed on unchanged.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: AllocLayout) {
-        // SAFETY: as above.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: AllocLayout, new_size: usize) -> *mut u8 {
-        COUNT.with(|c| c.set(c.get() + 1));
-        // SAFETY: as above.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: tactile_alloc::Counting<std::alloc::System> =
+    tactile_alloc::Counting::new(std::alloc::System);
 
 fn allocations() -> u64 {
-    COUNT.with(|c| c.get())
+    tactile_alloc::thread_allocations()
 }
 
 #[test]

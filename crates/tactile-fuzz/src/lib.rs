@@ -500,7 +500,11 @@ pub fn model_file(data: &[u8]) {
     ) else {
         return;
     };
-    if let Ok(p) = model.predict(&vec![0.0; layout.len()]) {
-        assert_eq!(p.len(), model.labels().len(), "one output per label");
-    }
+    // A file that loads was checked against the layout: a frame of the layout's size must
+    // go through it.
+    let p = match model.predict(&vec![0.0; layout.len()]) {
+        Ok(p) => p,
+        Err(e) => panic!("a model that loaded fails on a frame of the right size: {e}"),
+    };
+    assert_eq!(p.len(), model.labels().len(), "one output per label");
 }

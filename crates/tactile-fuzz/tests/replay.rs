@@ -62,6 +62,21 @@ fn regressions_run_clean() {
         }
     }
     eprintln!("{n} regression inputs replayed");
+    // Every committed regression file, each under a target that exists: a folder renamed
+    // or a target dropped would otherwise replay nothing and pass.
+    let dir = fuzz_dir().join("regressions");
+    let mut committed = 0;
+    for entry in std::fs::read_dir(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display())) {
+        let target = entry.unwrap().path();
+        let name = target.file_name().unwrap().to_string_lossy().into_owned();
+        assert!(
+            tactile_fuzz::TARGETS.iter().any(|t| t.name == name),
+            "fuzz/regressions/{name} is no fuzz target"
+        );
+        committed += std::fs::read_dir(&target).unwrap().count();
+    }
+    assert!(committed > 0, "no regression file in {}", dir.display());
+    assert_eq!(n, committed, "regression files replayed");
 }
 
 /// Truncations and single-byte corruptions of every seed: a cheap, deterministic sweep of

@@ -92,10 +92,62 @@ pub struct PresetFile {
 impl LayoutFile {
     pub fn validate(self) -> Result<Layout> {
         let layout = self.name.clone();
-        let bad = |reason: String| LayoutError::Invalid {
-            layout: layout.clone(),
-            reason,
+        self.check_map(&layout)?;
+        let (rows, cols) = (self.map.rows, self.map.cols);
+        let fingers = checked_fingers(&layout, &self.fingers, cols)?;
+        let shapes = checked_shapes(&layout, &self.shapes, rows, cols)?;
+        let mut placer = PatchPlacer {
+            layout: &layout,
+            rows,
+            cols,
+            fingers: &fingers,
+            shapes: &shapes,
+            patches: Vec::new(),
+            by_sensor_pos: [None; 256],
+            occupied: vec![false; rows as usize * cols as usize],
         };
+        if self.patches.len() > u8::MAX as usize {
+            return Err(invalid(&layout)("more than 255 patches".into()));
+        }
+        for p in &self.patches {
+            placer.place(p)?;
+        }
+        let PatchPlacer {
+            patches,
+            by_sensor_pos,
+            ..
+        } = placer;
+        if patches.is_empty() {
+            return Err(invalid(&layout)("no patches".into()));
+        }
+        let joints = checked_joints(&layout, &self.joints, &fingers)?;
+        let presets = checked_presets(&layout, &self.presets, joints.len())?;
+
+        let mut layout = Layout {
+            name: self.name,
+            description: self.description,
+            rows,
+            cols,
+            channels: self.map.channels,
+            normalisation: Normalisation {
+                taxel_full_scale: self.normalisation.taxel_full_scale,
+                tare: self.normalisation.tare,
+            },
+            shapes,
+            fingers,
+            patches,
+            joints,
+            presets,
+            by_sensor_pos,
+            hash: String::new(),
+        };
+        layout.hash = compute_hash(&layout.canonical_description());
+        Ok(layout)
+    }
+
+    /// The name, the map's size and channels, and the normalisation.
+    fn check_map(&self, layout: &str) -> Result<()> {
+        let bad = invalid(layout);
         if self.name.trim().is_empty() {
             return Err(bad("name is empty".into()));
         }
@@ -115,238 +167,283 @@ impl LayoutFile {
                 "normalisation.taxel_full_scale {nf} must be finite and positive"
             )));
         }
+        Ok(())
+    }
+}
 
-        let mut fingers = Vec::new();
-        for f in &self.fingers {
-            if fingers.iter().any(|g: &Finger| g.name == f.name) {
-                return Err(bad(format!("finger {:?} is listed twice", f.name)));
-            }
-            if f.width == 0 || f.col as u32 + f.width as u32 > cols as u32 {
-                return Err(bad(format!(
-                    "finger {:?} columns {}..{} do not fit the {cols}-column map",
-                    f.name,
-                    f.col,
-                    f.col as u32 + f.width as u32
-                )));
-            }
-            if let Some(g) = fingers
-                .iter()
-                .find(|g: &&Finger| f.col < g.col + g.width && g.col < f.col + f.width)
-            {
-                return Err(bad(format!(
-                    "fingers {:?} and {:?} overlap",
-                    g.name, f.name
-                )));
-            }
-            fingers.push(Finger {
-                name: f.name.clone(),
-                col: f.col,
-                width: f.width,
-            });
+/// The error of an invalid layout, for its reason.
+fn invalid(layout: &str) -> impl Fn(String) -> LayoutError + '_ {
+    move |reason| LayoutError::Invalid {
+        layout: layout.to_string(),
+        reason,
+    }
+}
+
+/// The fingers: distinct names, column ranges inside the map that do not overlap.
+fn checked_fingers(layout: &str, files: &[FingerFile], cols: u16) -> Result<Vec<Finger>> {
+    let bad = invalid(layout);
+    let mut fingers = Vec::new();
+    for f in files {
+        if fingers.iter().any(|g: &Finger| g.name == f.name) {
+            return Err(bad(format!("finger {:?} is listed twice", f.name)));
         }
-        let finger_index = |name: &str| fingers.iter().position(|f| f.name == name);
+        if f.width == 0 || f.col as u32 + f.width as u32 > cols as u32 {
+            return Err(bad(format!(
+                "finger {:?} columns {}..{} do not fit the {cols}-column map",
+                f.name,
+                f.col,
+                f.col as u32 + f.width as u32
+            )));
+        }
+        if let Some(g) = fingers
+            .iter()
+            .find(|g: &&Finger| f.col < g.col + g.width && g.col < f.col + f.width)
+        {
+            return Err(bad(format!(
+                "fingers {:?} and {:?} overlap",
+                g.name, f.name
+            )));
+        }
+        fingers.push(Finger {
+            name: f.name.clone(),
+            col: f.col,
+            width: f.width,
+        });
+    }
+    Ok(fingers)
+}
 
-        let mut shapes = Vec::new();
-        for (name, s) in &self.shapes {
-            let srows = s.cells.len();
-            let scols = s.cells.first().map_or(0, |r| r.chars().count());
-            if srows == 0 || scols == 0 || srows > rows as usize || scols > cols as usize {
-                return Err(bad(format!("shape {name:?} has no usable size")));
+/// The shapes, in name order: rectangular grids of 'X' (taxel) and '.' (padding) that fit
+/// the map and have a taxel.
+fn checked_shapes(
+    layout: &str,
+    files: &BTreeMap<String, ShapeFile>,
+    rows: u16,
+    cols: u16,
+) -> Result<Vec<Shape>> {
+    let bad = invalid(layout);
+    let mut shapes = Vec::new();
+    for (name, s) in files {
+        let srows = s.cells.len();
+        let scols = s.cells.first().map_or(0, |r| r.chars().count());
+        if srows == 0 || scols == 0 || srows > rows as usize || scols > cols as usize {
+            return Err(bad(format!("shape {name:?} has no usable size")));
+        }
+        let mut cells = Vec::new();
+        for (r, line) in s.cells.iter().enumerate() {
+            if line.chars().count() != scols {
+                return Err(bad(format!(
+                    "shape {name:?} row {r} has {} cells, row 0 has {scols}",
+                    line.chars().count()
+                )));
             }
-            let mut cells = Vec::new();
-            for (r, line) in s.cells.iter().enumerate() {
-                if line.chars().count() != scols {
-                    return Err(bad(format!(
-                        "shape {name:?} row {r} has {} cells, row 0 has {scols}",
-                        line.chars().count()
+            for (c, ch) in line.chars().enumerate() {
+                match ch {
+                    'X' | 'x' => cells.push((r as u16, c as u16)),
+                    '.' => {}
+                    other => {
+                        return Err(bad(format!(
+                            "shape {name:?} row {r} has {other:?}; use 'X' (taxel) or '.' (padding)"
+                        )))
+                    }
+                }
+            }
+        }
+        if cells.is_empty() {
+            return Err(bad(format!("shape {name:?} has no active cell")));
+        }
+        shapes.push(Shape {
+            name: name.clone(),
+            rows: srows as u16,
+            cols: scols as u16,
+            cells,
+        });
+    }
+    Ok(shapes)
+}
+
+/// Places patches on the hand map one by one, checking each against those placed.
+struct PatchPlacer<'a> {
+    layout: &'a str,
+    rows: u16,
+    cols: u16,
+    fingers: &'a [Finger],
+    shapes: &'a [Shape],
+    patches: Vec<Patch>,
+    by_sensor_pos: [Option<u8>; 256],
+    /// Per map cell: whether a patch covers it.
+    occupied: Vec<bool>,
+}
+
+impl PatchPlacer<'_> {
+    /// Checks patch `p` (distinct name and `sensor_pos`, a known finger and shape, inside its
+    /// finger and the map, over no other patch) and adds it.
+    fn place(&mut self, p: &PatchFile) -> Result<()> {
+        let bad = invalid(self.layout);
+        let (fingers, shapes) = (self.fingers, self.shapes);
+        if self.patches.iter().any(|q| q.name == p.name) {
+            return Err(bad(format!("patch {:?} is listed twice", p.name)));
+        }
+        let finger = fingers
+            .iter()
+            .position(|f| f.name == p.finger)
+            .ok_or_else(|| bad(format!("patch {:?}: no finger {:?}", p.name, p.finger)))?;
+        let shape = shapes
+            .iter()
+            .position(|s| s.name == p.shape)
+            .ok_or_else(|| bad(format!("patch {:?}: no shape {:?}", p.name, p.shape)))?;
+        if p.sensor_pos == 0 {
+            return Err(bad(format!(
+                "patch {:?}: sensor_pos is 1-based, 0 is not valid",
+                p.name
+            )));
+        }
+        if let Some(q) = self.by_sensor_pos[p.sensor_pos as usize] {
+            let q: u8 = q;
+            return Err(bad(format!(
+                "patches {:?} and {:?} share sensor_pos {}",
+                self.patches[q as usize].name, p.name, p.sensor_pos
+            )));
+        }
+        let f = &fingers[finger];
+        let s = &shapes[shape];
+        let col = p.col.unwrap_or(f.col);
+        self.check_bounds(p, f, s, col)?;
+        self.occupy(p, s, col)?;
+        let cols = self.cols;
+        let taxel_cells = s
+            .cells
+            .iter()
+            .map(|&(r, c)| (p.row + r) * cols + (col + c))
+            .collect();
+        self.by_sensor_pos[p.sensor_pos as usize] = Some(self.patches.len() as u8);
+        self.patches.push(Patch {
+            name: p.name.clone(),
+            finger,
+            shape,
+            sensor_pos: p.sensor_pos,
+            row: p.row,
+            col,
+            rows: s.rows,
+            cols: s.cols,
+            taxel_cells,
+        });
+        Ok(())
+    }
+
+    /// Patch `p` of shape `s` at column `col` lies inside finger `f`'s columns and the map's
+    /// rows.
+    fn check_bounds(&self, p: &PatchFile, f: &Finger, s: &Shape, col: u16) -> Result<()> {
+        let bad = invalid(self.layout);
+        let rows = self.rows;
+        if col < f.col || col as u32 + s.cols as u32 > f.col as u32 + f.width as u32 {
+            return Err(bad(format!(
+                "patch {:?} columns {}..{} leave finger {:?} ({}..{})",
+                p.name,
+                col,
+                col as u32 + s.cols as u32,
+                f.name,
+                f.col,
+                f.col + f.width
+            )));
+        }
+        if p.row as u32 + s.rows as u32 > rows as u32 {
+            return Err(bad(format!(
+                "patch {:?} rows {}..{} leave the {rows}-row map",
+                p.name,
+                p.row,
+                p.row as u32 + s.rows as u32
+            )));
+        }
+        Ok(())
+    }
+
+    /// Marks the cells patch `p` covers, unless another patch covers one.
+    fn occupy(&mut self, p: &PatchFile, s: &Shape, col: u16) -> Result<()> {
+        for r in p.row..p.row + s.rows {
+            for c in col..col + s.cols {
+                let cell = r as usize * self.cols as usize + c as usize;
+                if self.occupied[cell] {
+                    return Err(invalid(self.layout)(format!(
+                        "patch {:?} overlaps another patch at row {r} col {c}",
+                        p.name
                     )));
                 }
-                for (c, ch) in line.chars().enumerate() {
-                    match ch {
-                        'X' | 'x' => cells.push((r as u16, c as u16)),
-                        '.' => {}
-                        other => {
-                            return Err(bad(format!(
-                                "shape {name:?} row {r} has {other:?}; use 'X' (taxel) or '.' (padding)"
-                            )))
-                        }
-                    }
-                }
+                self.occupied[cell] = true;
             }
-            if cells.is_empty() {
-                return Err(bad(format!("shape {name:?} has no active cell")));
-            }
-            shapes.push(Shape {
-                name: name.clone(),
-                rows: srows as u16,
-                cols: scols as u16,
-                cells,
-            });
         }
+        Ok(())
+    }
+}
 
-        let mut patches: Vec<Patch> = Vec::new();
-        let mut by_sensor_pos = [None; 256];
-        let mut occupied = vec![false; rows as usize * cols as usize];
-        if self.patches.len() > u8::MAX as usize {
-            return Err(bad("more than 255 patches".into()));
-        }
-        for p in &self.patches {
-            if patches.iter().any(|q| q.name == p.name) {
-                return Err(bad(format!("patch {:?} is listed twice", p.name)));
-            }
-            let finger = finger_index(&p.finger)
-                .ok_or_else(|| bad(format!("patch {:?}: no finger {:?}", p.name, p.finger)))?;
-            let shape = shapes
-                .iter()
-                .position(|s| s.name == p.shape)
-                .ok_or_else(|| bad(format!("patch {:?}: no shape {:?}", p.name, p.shape)))?;
-            if p.sensor_pos == 0 {
-                return Err(bad(format!(
-                    "patch {:?}: sensor_pos is 1-based, 0 is not valid",
-                    p.name
-                )));
-            }
-            if let Some(q) = by_sensor_pos[p.sensor_pos as usize] {
-                let q: u8 = q;
-                return Err(bad(format!(
-                    "patches {:?} and {:?} share sensor_pos {}",
-                    patches[q as usize].name, p.name, p.sensor_pos
-                )));
-            }
-            let f = &fingers[finger];
-            let s = &shapes[shape];
-            let col = p.col.unwrap_or(f.col);
-            if col < f.col || col as u32 + s.cols as u32 > f.col as u32 + f.width as u32 {
-                return Err(bad(format!(
-                    "patch {:?} columns {}..{} leave finger {:?} ({}..{})",
-                    p.name,
-                    col,
-                    col as u32 + s.cols as u32,
-                    f.name,
-                    f.col,
-                    f.col + f.width
-                )));
-            }
-            if p.row as u32 + s.rows as u32 > rows as u32 {
-                return Err(bad(format!(
-                    "patch {:?} rows {}..{} leave the {rows}-row map",
-                    p.name,
-                    p.row,
-                    p.row as u32 + s.rows as u32
-                )));
-            }
-            for r in p.row..p.row + s.rows {
-                for c in col..col + s.cols {
-                    let cell = r as usize * cols as usize + c as usize;
-                    if occupied[cell] {
-                        return Err(bad(format!(
-                            "patch {:?} overlaps another patch at row {r} col {c}",
-                            p.name
-                        )));
-                    }
-                    occupied[cell] = true;
-                }
-            }
-            let taxel_cells = s
-                .cells
-                .iter()
-                .map(|&(r, c)| (p.row + r) * cols + (col + c))
-                .collect();
-            by_sensor_pos[p.sensor_pos as usize] = Some(patches.len() as u8);
-            patches.push(Patch {
-                name: p.name.clone(),
-                finger,
-                shape,
-                sensor_pos: p.sensor_pos,
-                row: p.row,
-                col,
-                rows: s.rows,
-                cols: s.cols,
-                taxel_cells,
-            });
-        }
-        if patches.is_empty() {
-            return Err(bad("no patches".into()));
-        }
-
-        let mut joints: Vec<Joint> = Vec::new();
-        for j in &self.joints {
-            let finger = finger_index(&j.finger).ok_or_else(|| {
+/// The joints: a known finger each, listed once, with finite limits lower < upper.
+fn checked_joints(layout: &str, files: &[JointFile], fingers: &[Finger]) -> Result<Vec<Joint>> {
+    let bad = invalid(layout);
+    let mut joints: Vec<Joint> = Vec::new();
+    for j in files {
+        let finger = fingers
+            .iter()
+            .position(|f| f.name == j.finger)
+            .ok_or_else(|| {
                 bad(format!(
                     "joint {} {}: no finger {:?}",
                     j.finger, j.joint, j.finger
                 ))
             })?;
-            if joints
-                .iter()
-                .any(|k| k.finger == finger && k.joint == j.joint)
-            {
-                return Err(bad(format!(
-                    "joint {} {} is listed twice",
-                    j.finger, j.joint
-                )));
-            }
-            if !(j.lower.is_finite() && j.upper.is_finite() && j.lower < j.upper) {
-                return Err(bad(format!(
-                    "joint {} {}: limits [{}, {}] must be finite with lower < upper",
-                    j.finger, j.joint, j.lower, j.upper
-                )));
-            }
-            joints.push(Joint {
-                finger,
-                joint: j.joint,
-                lower: j.lower,
-                upper: j.upper,
-            });
+        if joints
+            .iter()
+            .any(|k| k.finger == finger && k.joint == j.joint)
+        {
+            return Err(bad(format!(
+                "joint {} {} is listed twice",
+                j.finger, j.joint
+            )));
         }
-
-        let mut presets: Vec<Preset> = Vec::new();
-        for p in &self.presets {
-            if presets.iter().any(|q| q.name == p.name) {
-                return Err(bad(format!("preset {:?} is listed twice", p.name)));
-            }
-            if p.joint_names.len() != joints.len() {
-                return Err(bad(format!(
-                    "preset {:?} names {} joints, the layout has {}",
-                    p.name,
-                    p.joint_names.len(),
-                    joints.len()
-                )));
-            }
-            let mut seen = HashSet::new();
-            for n in &p.joint_names {
-                if !seen.insert(n.as_str()) {
-                    return Err(bad(format!("preset {:?} names joint {n:?} twice", p.name)));
-                }
-            }
-            presets.push(Preset {
-                name: p.name.clone(),
-                description: p.description.clone(),
-                tactile_topic: p.tactile_topic.clone(),
-                joint_topic: p.joint_topic.clone(),
-                joint_names: p.joint_names.clone(),
-            });
+        if !(j.lower.is_finite() && j.upper.is_finite() && j.lower < j.upper) {
+            return Err(bad(format!(
+                "joint {} {}: limits [{}, {}] must be finite with lower < upper",
+                j.finger, j.joint, j.lower, j.upper
+            )));
         }
-
-        let mut layout = Layout {
-            name: self.name,
-            description: self.description,
-            rows,
-            cols,
-            channels: self.map.channels,
-            normalisation: Normalisation {
-                taxel_full_scale: nf,
-                tare: self.normalisation.tare,
-            },
-            shapes,
-            fingers,
-            patches,
-            joints,
-            presets,
-            by_sensor_pos,
-            hash: String::new(),
-        };
-        layout.hash = compute_hash(&layout.canonical_description());
-        Ok(layout)
+        joints.push(Joint {
+            finger,
+            joint: j.joint,
+            lower: j.lower,
+            upper: j.upper,
+        });
     }
+    Ok(joints)
+}
+
+/// The presets: distinct names, each naming every one of the `n_joints` joints once.
+fn checked_presets(layout: &str, files: &[PresetFile], n_joints: usize) -> Result<Vec<Preset>> {
+    let bad = invalid(layout);
+    let mut presets: Vec<Preset> = Vec::new();
+    for p in files {
+        if presets.iter().any(|q| q.name == p.name) {
+            return Err(bad(format!("preset {:?} is listed twice", p.name)));
+        }
+        if p.joint_names.len() != n_joints {
+            return Err(bad(format!(
+                "preset {:?} names {} joints, the layout has {}",
+                p.name,
+                p.joint_names.len(),
+                n_joints
+            )));
+        }
+        let mut seen = HashSet::new();
+        for n in &p.joint_names {
+            if !seen.insert(n.as_str()) {
+                return Err(bad(format!("preset {:?} names joint {n:?} twice", p.name)));
+            }
+        }
+        presets.push(Preset {
+            name: p.name.clone(),
+            description: p.description.clone(),
+            tactile_topic: p.tactile_topic.clone(),
+            joint_topic: p.joint_topic.clone(),
+            joint_names: p.joint_names.clone(),
+        });
+    }
+    Ok(presets)
 }

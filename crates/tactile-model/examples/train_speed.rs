@@ -13,7 +13,7 @@ use std::collections::BTreeMap;
 use std::time::Instant;
 
 use rand::{Rng, SeedableRng};
-use tactile_dataset::{Dataset, Provenance, Task};
+use tactile_core::{Dataset, Provenance, Task};
 use tactile_layout::Layout;
 use tactile_model::{train, Arch, Model, NetConfig, TrainOptions, TrainSpec};
 

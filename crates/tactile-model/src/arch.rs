@@ -35,6 +35,12 @@ use tactile_layout::Layout;
 
 use crate::{ModelError, Result};
 
+mod gather;
+mod param;
+
+pub use gather::{pack_conv_weight, unpack_conv_weight, PAD};
+pub use param::{ParamId, ParamKind, ParamSpec};
+
 /// The map level a layer works on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -242,6 +248,15 @@ impl ConvPlan {
     pub fn prefix(&self) -> String {
         format!("conv{}.{}", self.index, self.level)
     }
+    /// The id of region `r`'s weight or bias.
+    pub fn param_id(&self, r: &ConvRegion, kind: ParamKind) -> ParamId {
+        ParamId::Conv {
+            layer: self.index,
+            level: self.level,
+            region: r.name.clone(),
+            kind,
+        }
+    }
     /// Output cells per region (the same for every region).
     pub fn out_cells(&self) -> usize {
         self.regions.first().map_or(0, |r| r.out_h * r.out_w)
@@ -293,13 +308,6 @@ pub struct Plan {
     pub convs: Vec<ConvPlan>,
 }
 
-/// A named parameter and its shape, in the order files hold them.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct ParamSpec {
-    pub name: String,
-    pub shape: Vec<usize>,
-}
-
 impl Plan {
     /// Generates the network of `config.arch` for `layout`.
     pub fn generate(config: &NetConfig, layout: &Layout) -> Result<Plan> {
@@ -316,100 +324,14 @@ impl Plan {
         if levels.windows(2).any(|w| w[1] < w[0]) {
             return Err(bad("levels must go from patch towards hand".into()));
         }
-        let input: Vec<InputPatch> = layout
-            .patches()
-            .iter()
-            .map(|p| InputPatch {
-                name: p.name.clone(),
-                row: p.row as usize,
-                col: p.col as usize,
-                rows: p.rows as usize,
-                cols: p.cols as usize,
-            })
-            .collect();
+        let input = input_patches(layout);
         if input.is_empty() {
             return Err(bad("the layout has no patches".into()));
         }
-        // Stage 0: the patches themselves.
-        let mut prev_level = Level::Patch;
-        let mut prev: Vec<Map> = input
-            .iter()
-            .enumerate()
-            .map(|(i, p)| Map::identity(p.name.clone(), i, p.rows, p.cols))
-            .collect();
-        let mut in_channels = layout.channels().len();
-        let mut convs = Vec::new();
-        for depth in 0..3 {
-            let level = levels[depth + 1];
-            let maps = combine(layout, prev_level, &prev, level).map_err(bad)?;
-            let (th, tw) = target_size(level, depth);
-            let mut regions = Vec::new();
-            for m in maps {
-                if m.h < th || m.w < tw {
-                    return Err(bad(format!(
-                        "conv{} {} {:?}: input {}x{} is smaller than the output {th}x{tw}",
-                        depth + 1,
-                        level,
-                        m.name,
-                        m.h,
-                        m.w
-                    )));
-                }
-                regions.push(ConvRegion {
-                    name: m.name,
-                    in_h: m.h,
-                    in_w: m.w,
-                    fh: m.h - th + 1,
-                    fw: m.w - tw + 1,
-                    out_h: th,
-                    out_w: tw,
-                    cells: m.cells,
-                });
-            }
-            let out_channels = config.channels[depth];
-            prev = regions
-                .iter()
-                .enumerate()
-                .map(|(i, r)| Map::identity(r.name.clone(), i, r.out_h, r.out_w))
-                .collect();
-            convs.push(ConvPlan {
-                index: depth + 1,
-                level,
-                in_channels,
-                out_channels,
-                regions,
-            });
-            in_channels = out_channels;
-            prev_level = level;
-        }
+        let convs = conv_layers(config, layout, &input).map_err(bad)?;
         // The sizes come from a model file's config: refuse any whose size arithmetic (layer
-        // outputs, parameter counts) would overflow, so the unchecked sums below cannot.
-        let sizes_fit = || -> Option<()> {
-            let mut total = 0usize;
-            let mut conv_out = 0usize;
-            for c in &convs {
-                let cells = c.out_cells();
-                conv_out = c
-                    .regions
-                    .len()
-                    .checked_mul(cells)?
-                    .checked_mul(c.out_channels)?;
-                for r in &c.regions {
-                    let k = c.in_channels.checked_mul(r.fh)?.checked_mul(r.fw)?;
-                    let params = c.out_channels.checked_mul(k)?.checked_add(c.out_channels)?;
-                    total = total.checked_add(params)?;
-                }
-            }
-            let fc1_in = conv_out.checked_add(layout.len().saturating_sub(layout.map_len()))?;
-            let fc1 = config.fc1.checked_mul(fc1_in)?.checked_add(config.fc1)?;
-            let out = config
-                .outputs
-                .checked_mul(config.fc1)?
-                .checked_add(config.outputs)?;
-            total.checked_add(fc1)?.checked_add(out)?;
-            Some(())
-        };
-        if sizes_fit().is_none() {
+        // outputs, parameter counts) would overflow, so the unchecked sums elsewhere cannot.
+        if sizes_fit(config, layout, &convs).is_none() {
             return Err(bad(format!(
                 "channels {:?}, FC1 width {} and outputs {} are too large",
                 config.channels, config.fc1, config.outputs
@@ -442,64 +364,47 @@ impl Plan {
     /// Every parameter, in file order: `input.shift` and `input.scale` (if the network
     /// standardises), conv layers (regions in plan order, weight then bias), `fc1`, `out`.
     pub fn params(&self) -> Vec<ParamSpec> {
+        use ParamKind::{Bias, Weight};
         let mut v = Vec::new();
         if self.config.standardize {
-            for n in ["input.shift", "input.scale"] {
-                v.push(ParamSpec {
-                    name: n.into(),
-                    shape: vec![self.frame_len],
-                });
+            for id in [ParamId::InputShift, ParamId::InputScale] {
+                v.push(ParamSpec::new(id, vec![self.frame_len]));
             }
         }
         for c in &self.convs {
             for r in &c.regions {
-                let p = format!("{}.{}", c.prefix(), r.name);
-                v.push(ParamSpec {
-                    name: format!("{p}.weight"),
-                    shape: vec![c.out_channels, c.in_channels, r.fh, r.fw],
-                });
-                v.push(ParamSpec {
-                    name: format!("{p}.bias"),
-                    shape: vec![c.out_channels],
-                });
+                v.push(ParamSpec::new(
+                    c.param_id(r, Weight),
+                    c.weight_shape(r).to_vec(),
+                ));
+                v.push(ParamSpec::new(c.param_id(r, Bias), vec![c.out_channels]));
             }
         }
         let (fc1, out) = (self.config.fc1, self.config.outputs);
-        v.push(ParamSpec {
-            name: "fc1.weight".into(),
-            shape: vec![fc1, self.fc1_in()],
-        });
-        v.push(ParamSpec {
-            name: "fc1.bias".into(),
-            shape: vec![fc1],
-        });
-        v.push(ParamSpec {
-            name: "out.weight".into(),
-            shape: vec![out, fc1],
-        });
-        v.push(ParamSpec {
-            name: "out.bias".into(),
-            shape: vec![out],
-        });
+        v.push(ParamSpec::new(
+            ParamId::Fc1(Weight),
+            vec![fc1, self.fc1_in()],
+        ));
+        v.push(ParamSpec::new(ParamId::Fc1(Bias), vec![fc1]));
+        v.push(ParamSpec::new(ParamId::Out(Weight), vec![out, fc1]));
+        v.push(ParamSpec::new(ParamId::Out(Bias), vec![out]));
         v
     }
 
-    /// Whether a parameter belongs to the feature extractor: the convolution layers and the
-    /// input standardisation (what transfer learning copies and freezes).
+    /// Whether checkpoint key `name` is a parameter of the feature extractor
+    /// ([`ParamId::is_feature`]: the convolution layers and the input standardisation).
     pub fn is_conv_param(name: &str) -> bool {
-        name.starts_with("conv") || name.starts_with("input.")
+        ParamId::parse(name).is_some_and(|id| id.is_feature())
     }
 
-    /// Parameters that training updates (all but the input standardisation).
+    /// Whether checkpoint key `name` is a parameter training updates
+    /// ([`ParamId::is_trainable`]: all but the input standardisation).
     pub fn is_trainable(name: &str) -> bool {
-        !name.starts_with("input.")
+        ParamId::parse(name).is_some_and(|id| id.is_trainable())
     }
 
     pub fn param_count(&self) -> usize {
-        self.params()
-            .iter()
-            .map(|p| p.shape.iter().product::<usize>())
-            .sum()
+        self.params().iter().map(ParamSpec::len).sum()
     }
 
     /// The table `tactile arch` prints (the project's version of Fig. 5(b)).
@@ -711,6 +616,119 @@ impl Map {
     }
 }
 
+/// The layout's patches: the input stage.
+fn input_patches(layout: &Layout) -> Vec<InputPatch> {
+    layout
+        .patches()
+        .iter()
+        .map(|p| InputPatch {
+            name: p.name.clone(),
+            row: p.row as usize,
+            col: p.col as usize,
+            rows: p.rows as usize,
+            cols: p.cols as usize,
+        })
+        .collect()
+}
+
+/// The three convolution layers of `config.arch` over the `input` patches: each combines
+/// the previous stage's maps at its level and gives every map the filter that yields the
+/// layer's [`target_size`].
+fn conv_layers(
+    config: &NetConfig,
+    layout: &Layout,
+    input: &[InputPatch],
+) -> std::result::Result<Vec<ConvPlan>, String> {
+    let levels = config.arch.levels();
+    // Stage 0: the patches themselves.
+    let mut prev_level = Level::Patch;
+    let mut prev: Vec<Map> = input
+        .iter()
+        .enumerate()
+        .map(|(i, p)| Map::identity(p.name.clone(), i, p.rows, p.cols))
+        .collect();
+    let mut in_channels = layout.channels().len();
+    let mut convs = Vec::new();
+    for depth in 0..3 {
+        let level = levels[depth + 1];
+        let regions = combine(layout, prev_level, &prev, level)?
+            .into_iter()
+            .map(|m| ConvRegion::over(m, level, depth))
+            .collect::<std::result::Result<Vec<_>, String>>()?;
+        let out_channels = config.channels[depth];
+        prev = regions
+            .iter()
+            .enumerate()
+            .map(|(i, r)| Map::identity(r.name.clone(), i, r.out_h, r.out_w))
+            .collect();
+        convs.push(ConvPlan {
+            index: depth + 1,
+            level,
+            in_channels,
+            out_channels,
+            regions,
+        });
+        in_channels = out_channels;
+        prev_level = level;
+    }
+    Ok(convs)
+}
+
+impl ConvRegion {
+    /// The region over the combined input map `m` of a layer at `level`, depth `depth`: its
+    /// filter is what gives the layer's [`target_size`].
+    fn over(m: Map, level: Level, depth: usize) -> std::result::Result<ConvRegion, String> {
+        let (th, tw) = target_size(level, depth);
+        if m.h < th || m.w < tw {
+            return Err(format!(
+                "conv{} {} {:?}: input {}x{} is smaller than the output {th}x{tw}",
+                depth + 1,
+                level,
+                m.name,
+                m.h,
+                m.w
+            ));
+        }
+        Ok(ConvRegion {
+            name: m.name,
+            in_h: m.h,
+            in_w: m.w,
+            fh: m.h - th + 1,
+            fw: m.w - tw + 1,
+            out_h: th,
+            out_w: tw,
+            cells: m.cells,
+        })
+    }
+}
+
+/// `Some` when no layer output, parameter count or FC size of the plan overflows a `usize`.
+fn sizes_fit(config: &NetConfig, layout: &Layout, convs: &[ConvPlan]) -> Option<()> {
+    let mut total = 0usize;
+    let mut conv_out = 0usize;
+    for c in convs {
+        let cells = c.out_cells();
+        conv_out = c
+            .regions
+            .len()
+            .checked_mul(cells)?
+            .checked_mul(c.out_channels)?;
+        for r in &c.regions {
+            let k = c.in_channels.checked_mul(r.fh)?.checked_mul(r.fw)?;
+            let params = c.out_channels.checked_mul(k)?.checked_add(c.out_channels)?;
+            total = total.checked_add(params)?;
+        }
+    }
+    let fc1_in = conv_out.checked_add(layout.len().saturating_sub(layout.map_len()))?;
+    let fc1 = config.fc1.checked_mul(fc1_in)?.checked_add(config.fc1)?;
+    let out = config
+        .outputs
+        .checked_mul(config.fc1)?
+        .checked_add(config.outputs)?;
+    total.checked_add(fc1)?.checked_add(out)?;
+    Some(())
+}
+
 /// Fingers left to right on the hand map.
 fn fingers_by_col(layout: &Layout) -> Vec<usize> {
     let mut f: Vec<usize> = (0..layout.fingers().len()).collect();
@@ -815,7 +833,17 @@ mod tests {
             }
             let t = plan.table();
             println!("{t}");
-            assert_eq!(t.params, plan.param_count());
+            // Counted independently: the tensors the candle network asks for when it is
+            // built on an empty VarMap (which creates each one with the shape requested).
+            let varmap = candle_nn::VarMap::new();
+            let vb = candle_nn::VarBuilder::from_varmap(
+                &varmap,
+                candle_core::DType::F32,
+                &candle_core::Device::Cpu,
+            );
+            crate::net::MsCnn::new(&plan, vb).unwrap();
+            let built: usize = varmap.all_vars().iter().map(|v| v.elem_count()).sum();
+            assert_eq!(t.params, built, "{arch}: table against the built network");
             let rows_sum: usize = t.rows.iter().map(|r| r.params).sum();
             assert_eq!(rows_sum, t.params);
         }

@@ -12,7 +12,7 @@ use rand::seq::index::sample;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
-use tactile_dataset::Dataset;
+use tactile_core::Dataset;
 
 use crate::model::Model;
 use crate::{ModelError, Result, Task};

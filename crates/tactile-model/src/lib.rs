@@ -9,10 +9,10 @@
 //!   `new(.., vb)`; the `vb` names are the safetensors keys.
 //! - [`train`](mod@train): Adam, batch 100, early stop on held-out loss, transfer learning.
 //! - [`model`]: the self-describing model file and the inference API the daemon uses.
-//! - [`fast`]: the batch-1 inference path `Model::predict` runs (packed weights, no
-//!   per-frame allocation, AVX2 kernel), checked against the candle graph.
-//! - [`fast_train`]: the training step `train` runs by default (forward, backward and Adam
-//!   without candle's per-op tensors), checked against candle's autograd.
+//! - [`packed`]: the batch-1 inference path `Model::predict` runs (weights packed for the
+//!   kernel, no per-frame allocation, AVX2 kernel), checked against the candle graph.
+//! - [`packed_train`]: the training step `train` runs by default (forward, backward and Adam
+//!   on packed buffers, without candle's per-op tensors), checked against candle's autograd.
 //! - [`eval`]: the paper's metrics (accuracy over 10 draws of 1 500, per-class error,
 //!   confusion, property accuracy, ROC AUC).
 //!
@@ -29,7 +29,7 @@
 //! // tactile arch IV
 //! println!("{}", tactile_model::arch_table(Arch::IV, &layout, 20)?);
 //! // tactile train --arch IV --task object --data objects.safetensors --out iv.safetensors
-//! let data = tactile_dataset::Dataset::load(Path::new("objects.safetensors"))?;
+//! let data = tactile_core::Dataset::load(Path::new("objects.safetensors"))?;
 //! let (tr, te) = TrainSpec::default_splits(&data, false);
 //! let spec = TrainSpec::new(Arch::IV, &data, tr, te.clone());
 //! let mut log = std::fs::File::create("iv.train.jsonl")?;
@@ -47,27 +47,33 @@
 
 pub mod arch;
 pub mod eval;
-pub mod fast;
-pub mod fast_train;
 pub mod model;
+pub mod models;
 pub mod net;
+pub mod packed;
+pub mod packed_train;
+pub mod properties;
 pub mod train;
 
 use std::path::PathBuf;
 
-pub use arch::{arch_table, Arch, ArchTable, Level, NetConfig, Plan};
+pub use arch::{arch_table, Arch, ArchTable, Level, NetConfig, ParamId, ParamKind, Plan};
 pub use eval::{evaluate, roc_auc, Evaluation};
-pub use fast::{Backend, FastNet, FastScratch, WeightFormat};
 pub use model::{Expect, Model, ModelInfo, FORMAT};
+pub use models::{argmax, LoadedModel, Models, ModelsError, Predictions};
 pub use net::{MorphConv, MsCnn};
-pub use tactile_dataset::Task;
+pub use tactile_core::Task;
 pub use train::{train, EpochReport, Standardize, TrainBackend, TrainOptions, TrainSpec, Trained};
+
+pub use packed::{Backend, PackedNet, PackedScratch, WeightFormat};
 
 /// Errors of this crate.
 #[derive(Debug, thiserror::Error)]
 pub enum ModelError {
     #[error("unknown architecture {name:?} (expected I..IX or 1..9)")]
     UnknownArch { name: String },
+    #[error("unknown parameter {key:?} (not a checkpoint key of any plan)")]
+    UnknownParam { key: String },
     #[error("architecture {arch}: {reason}")]
     Architecture { arch: Arch, reason: String },
     #[error("{0}")]

@@ -25,13 +25,13 @@ use std::sync::Mutex;
 
 use candle_core::{Device, Module, Tensor};
 use serde::{Deserialize, Serialize};
-use tactile_dataset::st::{self, TensorOut};
-use tactile_driver::CalibrationConfig;
+use tactile_core::st::{self, TensorOut};
+use tactile_core::CalibrationConfig;
 use tactile_layout::Layout;
 
-use crate::arch::{Arch, NetConfig, Plan};
-use crate::fast::{Backend, FastNet, FastScratch, WeightFormat};
+use crate::arch::{Arch, NetConfig, ParamId, Plan};
 use crate::net::{const_builder, MsCnn};
+use crate::packed::{Backend, PackedNet, PackedScratch, WeightFormat};
 use crate::{ModelError, Result, Task};
 
 /// Version of the model file format, in its metadata as `format`.
@@ -205,8 +205,8 @@ pub struct Model {
     backend: Backend,
     /// The packed batch-1 network and its buffers (one caller at a time; others get a
     /// buffer of their own).
-    fast: FastNet,
-    scratch: Mutex<FastScratch>,
+    packed: PackedNet,
+    scratch: Mutex<PackedScratch>,
 }
 
 impl Model {
@@ -240,8 +240,8 @@ impl Model {
             }
         }
         let net = MsCnn::new(&plan, const_builder(tensors.clone(), device))?;
-        let fast = Model::pack(&plan, &tensors, info.task, WeightFormat::F32)?;
-        let scratch = Mutex::new(fast.scratch());
+        let packed = Model::pack(&plan, &tensors, info.task, WeightFormat::F32)?;
+        let scratch = Mutex::new(packed.scratch());
         Ok(Model {
             info,
             plan,
@@ -249,7 +249,7 @@ impl Model {
             tensors,
             device: device.clone(),
             backend: Backend::default(),
-            fast,
+            packed,
             scratch,
         })
     }
@@ -259,24 +259,26 @@ impl Model {
         tensors: &HashMap<String, Tensor>,
         task: Task,
         format: WeightFormat,
-    ) -> Result<FastNet> {
-        let param = |name: &str| -> Result<Vec<f32>> {
-            let t = tensors.get(name).ok_or_else(|| ModelError::Architecture {
-                arch: plan.config.arch,
-                reason: format!("no tensor {name}"),
-            })?;
+    ) -> Result<PackedNet> {
+        let param = |id: &ParamId| -> Result<Vec<f32>> {
+            let t = tensors
+                .get(&id.to_string())
+                .ok_or_else(|| ModelError::Architecture {
+                    arch: plan.config.arch,
+                    reason: format!("no tensor {id}"),
+                })?;
             Ok(t.flatten_all()?.to_vec1::<f32>()?)
         };
-        FastNet::new(plan, param, task == Task::Object, format)
+        PackedNet::new(plan, param, task == Task::Object, format)
     }
 
     /// The same model running `backend` for [`Model::predict`] and
     /// [`Model::predict_batch`] (default [`Backend::Fast`]).
     pub fn with_backend(mut self, backend: Backend) -> Result<Model> {
         if let Some(format) = backend.weight_format() {
-            if format != self.fast.format() {
-                self.fast = Model::pack(&self.plan, &self.tensors, self.info.task, format)?;
-                self.scratch = Mutex::new(self.fast.scratch());
+            if format != self.packed.format() {
+                self.packed = Model::pack(&self.plan, &self.tensors, self.info.task, format)?;
+                self.scratch = Mutex::new(self.packed.scratch());
             }
         }
         self.backend = backend;
@@ -288,17 +290,19 @@ impl Model {
     }
 
     /// The packed batch-1 network (its weight format follows the backend).
-    pub fn fast_net(&self) -> &FastNet {
-        &self.fast
+    pub fn packed_net(&self) -> &PackedNet {
+        &self.packed
     }
 
-    /// Probabilities of one frame into `probs` (as many values as labels) through the fast
+    /// Probabilities of one frame into `probs` (as many values as labels) through the packed
     /// path, whatever the backend: allocates nothing unless another thread is inside the
     /// same model at the same moment.
     pub fn predict_into(&self, frame: &[f32], probs: &mut [f32]) -> Result<()> {
         match self.scratch.try_lock() {
-            Ok(mut s) => self.fast.forward(frame, &mut s, probs),
-            Err(_) => self.fast.forward(frame, &mut self.fast.scratch(), probs),
+            Ok(mut s) => self.packed.forward(frame, &mut s, probs),
+            Err(_) => self
+                .packed
+                .forward(frame, &mut self.packed.scratch(), probs),
         }
     }
 
@@ -375,7 +379,7 @@ impl Model {
             path: path.to_path_buf(),
             reason,
         };
-        let (st, meta) = tactile_dataset::st::parse(bytes).map_err(bad)?;
+        let (st, meta) = tactile_core::st::parse(bytes).map_err(bad)?;
         let info = ModelInfo::from_metadata(&meta, path)?;
         let mismatch = |what: &'static str, expected: String, found: String| {
             Err(ModelError::Mismatch {
@@ -402,8 +406,7 @@ impl Model {
                 return mismatch("task", t.to_string(), info.task.to_string());
             }
         }
-        if info.task == Task::Properties
-            && info.labels.len() != tactile_dataset::PROPERTY_LABELS.len()
+        if info.task == Task::Properties && info.labels.len() != tactile_core::PROPERTY_LABELS.len()
         {
             return Err(bad(format!(
                 "a properties model has {} labels, expected 9",
@@ -529,21 +532,21 @@ impl Model {
         let mut their_spare = None;
         let a = match own.as_deref_mut() {
             Some(s) => s,
-            None => own_spare.insert(self.fast.scratch()),
+            None => own_spare.insert(self.packed.scratch()),
         };
         let b = match theirs.as_deref_mut() {
             Some(s) => s,
-            None => their_spare.insert(other.fast.scratch()),
+            None => their_spare.insert(other.packed.scratch()),
         };
-        self.fast
-            .forward_shared(&other.fast, frame, a, probs, b, other_probs)
+        self.packed
+            .forward_shared(&other.packed, frame, a, probs, b, other_probs)
     }
 
     /// Probabilities for one frame (`frame_len` values): softmax over the objects or the
     /// nine sigmoid property scores, in label order.
     pub fn predict(&self, frame: &[f32]) -> Result<Vec<f32>> {
         if self.backend != Backend::Candle {
-            let mut probs = vec![0.0; self.fast.outputs()];
+            let mut probs = vec![0.0; self.packed.outputs()];
             self.predict_into(frame, &mut probs)?;
             return Ok(probs);
         }

@@ -2,8 +2,9 @@
 //!
 //! [`MorphConv`] is one convolution layer of a [`Plan`]: every region (patch, finger or hand)
 //! has its own filters. Instead of one `conv2d` per region (slow on maps this small), the
-//! layer does one gather (`index_select` with precomputed im2col indices, `u32::MAX` giving
-//! zero for padding and unused filter slots) and one batched matmul over the regions.
+//! layer does one gather (`index_select` with the plan's im2col indices, [`Plan::gather`],
+//! whose [`PAD`] gives zero for padding and unused filter slots) and one batched matmul over
+//! the regions.
 //!
 //! Activations between conv layers are kept region-major, `(regions, batch * cells,
 //! channels)`, which is exactly what the batched matmul produces and what the next gather
@@ -18,7 +19,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
-use crate::arch::Plan;
+use crate::arch::{ParamId, ParamKind, Plan, PAD};
 use crate::Result;
 
 /// Standard deviation of the truncated normal initialisation (paper, section III-B1).
@@ -27,9 +28,6 @@ pub const INIT_STD: f64 = 0.1;
 pub const INIT_BIAS: f32 = 0.1;
 /// Default initialisation seed (paper: "a random seed defined as 1").
 pub const DEFAULT_SEED: u64 = 1;
-
-/// Gather sentinel: `index_select` yields 0.0 for it and its backward skips it.
-const ZERO: u32 = u32::MAX;
 
 /// Batch sizes whose gather indices are kept.
 const INDEX_CACHE: usize = 4;
@@ -49,9 +47,10 @@ pub struct MorphConv {
     in_channels: usize,
     map_len: usize,
     plane_len: usize,
-    /// Per sample: `regions * out_cells * taps` entries `(source region, source cell)`, or
-    /// `(ZERO, 0)` for padding and unused taps.
-    table: Vec<(u32, u32)>,
+    /// Per sample: `regions * out_cells * taps` input cells ([`Plan::gather`] of each
+    /// region, padded to `taps`), or [`PAD`] for padding and unused taps: `index_select`
+    /// yields 0.0 for it and its backward skips it.
+    table: Vec<u32>,
     /// Cells of one source region per sample (the hand-map plane for the first layer).
     src_cells: usize,
     src_regions: usize,
@@ -70,7 +69,7 @@ impl MorphConv {
     /// `conv{k}.{level}.{region}.weight` `(out, in, fh, fw)` and `.bias` `(out)`.
     pub fn new(plan: &Plan, layer: usize, vb: VarBuilder) -> Result<MorphConv> {
         let c = &plan.convs[layer];
-        let taps = c.regions.iter().map(|r| r.fh * r.fw).max().unwrap_or(0);
+        let taps = c.max_taps();
         let out_cells = c.out_cells();
         let first = layer == 0;
         let (src_cells, src_regions) = if first {
@@ -80,39 +79,14 @@ impl MorphConv {
             (p.out_cells(), p.regions.len())
         };
         let mut table = Vec::with_capacity(c.regions.len() * out_cells * taps);
-        for r in &c.regions {
-            for oy in 0..r.out_h {
-                for ox in 0..r.out_w {
-                    for t in 0..taps {
-                        if t >= r.fh * r.fw {
-                            table.push((ZERO, 0));
-                            continue;
-                        }
-                        let (ky, kx) = (t / r.fw, t % r.fw);
-                        table.push(match r.cells[(oy + ky) * r.in_w + ox + kx] {
-                            None => (ZERO, 0),
-                            Some((src, y, x)) => {
-                                let (y, x) = (y as usize, x as usize);
-                                if first {
-                                    let p = &plan.input[src as usize];
-                                    (0, ((p.row + y) * plan.map_cols + p.col + x) as u32)
-                                } else {
-                                    let w = plan.convs[layer - 1].regions[src as usize].out_w;
-                                    (src, (y * w + x) as u32)
-                                }
-                            }
-                        });
-                    }
-                }
-            }
-        }
-        let vb = vb.pp(c.prefix());
         let mut weights = Vec::new();
         let mut biases = Vec::new();
-        for r in &c.regions {
-            let vr = vb.pp(&r.name);
-            weights.push(vr.get((c.out_channels, c.in_channels, r.fh, r.fw), "weight")?);
-            biases.push(vr.get(c.out_channels, "bias")?);
+        for (ri, r) in c.regions.iter().enumerate() {
+            table.extend(plan.gather(layer, ri, taps)?);
+            let weight = c.param_id(r, ParamKind::Weight).to_string();
+            weights.push(vb.get(&c.weight_shape(r), &weight)?);
+            let bias = c.param_id(r, ParamKind::Bias).to_string();
+            biases.push(vb.get(c.out_channels, &bias)?);
         }
         let device = vb.device().clone();
         let mut layer = MorphConv {
@@ -143,8 +117,9 @@ impl MorphConv {
         Ok(layer)
     }
 
-    /// The weights as one `(regions, taps * in, out)` tensor (rows tap-major), unused taps
-    /// zero.
+    /// The weights as one `(regions, taps * in, out)` tensor, unused taps zero: each region's
+    /// matrix is [`pack_conv_weight`](crate::arch::pack_conv_weight)'s, built with tensor
+    /// ops so that gradients flow through it.
     fn stack(&self) -> candle_core::Result<(Tensor, Tensor)> {
         let mut ws = Vec::with_capacity(self.weights.len());
         for w in &self.weights {
@@ -167,7 +142,7 @@ impl MorphConv {
         if let Some((_, t)) = cache.iter().find(|(b, _)| *b == batch) {
             return Ok(t.clone());
         }
-        if self.src_regions * batch * self.src_cells >= ZERO as usize {
+        if self.src_regions * batch * self.src_cells >= PAD as usize {
             candle_core::bail!("batch {batch} is too large for 32-bit gather indices");
         }
         let per = self.out_cells * self.taps;
@@ -175,11 +150,16 @@ impl MorphConv {
         for r in 0..self.regions {
             let row = &self.table[r * per..(r + 1) * per];
             for b in 0..batch {
-                for &(src, cell) in row {
-                    idx.push(if src == ZERO {
-                        ZERO
+                for &cell in row {
+                    idx.push(if cell == PAD {
+                        PAD
                     } else {
-                        ((src as usize * batch + b) * self.src_cells + cell as usize) as u32
+                        // Region `src` of the previous layer holds `batch` samples.
+                        let (src, cell) = (
+                            cell as usize / self.src_cells,
+                            cell as usize % self.src_cells,
+                        );
+                        ((src * batch + b) * self.src_cells + cell) as u32
                     });
                 }
             }
@@ -260,12 +240,9 @@ impl MsCnn {
     /// learning `conv_vb` holds the source model's constant tensors.
     pub fn new_parts(plan: &Plan, conv_vb: VarBuilder, head_vb: VarBuilder) -> Result<MsCnn> {
         let input = if plan.config.standardize {
-            let v = conv_vb.pp("input");
             let n = plan.frame_len;
-            Some((
-                v.get(n, "shift")?.reshape((1, n))?,
-                v.get(n, "scale")?.reshape((1, n))?,
-            ))
+            let get = |id: ParamId| conv_vb.get(n, &id.to_string())?.reshape((1, n));
+            Some((get(ParamId::InputShift)?, get(ParamId::InputScale)?))
         } else {
             None
         };
@@ -273,14 +250,14 @@ impl MsCnn {
         for i in 0..plan.convs.len() {
             convs.push(MorphConv::new(plan, i, conv_vb.clone())?);
         }
-        let (fc1, outputs, fin) = (plan.config.fc1, plan.config.outputs, plan.fc1_in());
-        let f = head_vb.pp("fc1");
-        let fc1 = Linear::new(f.get((fc1, fin), "weight")?, Some(f.get(fc1, "bias")?));
-        let o = head_vb.pp("out");
-        let out = Linear::new(
-            o.get((outputs, plan.config.fc1), "weight")?,
-            Some(o.get(outputs, "bias")?),
-        );
+        let (width, outputs, fin) = (plan.config.fc1, plan.config.outputs, plan.fc1_in());
+        let linear = |layer: fn(ParamKind) -> ParamId, (n, k): (usize, usize)| -> Result<Linear> {
+            let weight = head_vb.get((n, k), &layer(ParamKind::Weight).to_string())?;
+            let bias = head_vb.get(n, &layer(ParamKind::Bias).to_string())?;
+            Ok(Linear::new(weight, Some(bias)))
+        };
+        let fc1 = linear(ParamId::Fc1, (width, fin))?;
+        let out = linear(ParamId::Out, (outputs, width))?;
         let frozen = convs.iter().all(|c| c.stacked.is_some());
         Ok(MsCnn {
             input,
@@ -402,7 +379,7 @@ pub fn init_varmap(
     plan: &Plan,
     seed: u64,
     device: &Device,
-    keep: impl Fn(&str) -> bool,
+    keep: impl Fn(&ParamId) -> bool,
 ) -> Result<VarMap> {
     let map = VarMap::new();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -411,24 +388,21 @@ pub fn init_varmap(
     })?;
     let mut vars = HashMap::new();
     for p in plan.params() {
-        let n: usize = p.shape.iter().product();
-        let values: Vec<f32> = if p.name == "input.shift" {
-            vec![0.0; n]
-        } else if p.name == "input.scale" {
-            vec![1.0; n]
-        } else if p.name.ends_with(".bias") {
-            vec![INIT_BIAS; n]
-        } else {
-            (0..n)
+        let n = p.len();
+        let values: Vec<f32> = match (&p.id, p.id.kind()) {
+            (ParamId::InputShift, _) => vec![0.0; n],
+            (ParamId::InputScale, _) => vec![1.0; n],
+            (_, Some(ParamKind::Bias)) => vec![INIT_BIAS; n],
+            _ => (0..n)
                 .map(|_| loop {
                     let v = normal.sample(&mut rng);
                     if v.abs() <= 2.0 * INIT_STD {
                         break v as f32;
                     }
                 })
-                .collect()
+                .collect(),
         };
-        if keep(&p.name) {
+        if keep(&p.id) {
             let t = Tensor::from_vec(values, p.shape.as_slice(), device)?;
             vars.insert(p.name.clone(), candle_core::Var::from_tensor(&t)?);
         }
@@ -582,7 +556,7 @@ mod tests {
         let plan = Plan::generate(&NetConfig::new(Arch::IV, 20), &layout).unwrap();
         let dev = Device::Cpu;
         let a = init_varmap(&plan, 1, &dev, |_| true).unwrap();
-        let b = init_varmap(&plan, 1, &dev, |n| n.starts_with("fc1")).unwrap();
+        let b = init_varmap(&plan, 1, &dev, |id| matches!(id, ParamId::Fc1(_))).unwrap();
         let get = |m: &VarMap, n: &str| {
             m.data().lock().unwrap()[n]
                 .as_tensor()

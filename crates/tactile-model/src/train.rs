@@ -21,13 +21,13 @@ use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
-use tactile_dataset::Dataset;
+use tactile_core::{Dataset, Standardisation, StandardiseRule};
 use tactile_layout::Layout;
 
-use crate::arch::{Arch, NetConfig, Plan};
-use crate::fast_train::{AdamSettings, FastTrainer, Targets};
+use crate::arch::{Arch, NetConfig, ParamId, Plan};
 use crate::model::{normalisation_json, Model, ModelInfo};
 use crate::net::{const_builder, init_varmap, MsCnn, DEFAULT_SEED};
+use crate::packed_train::{AdamSettings, PackedTrainer, Targets};
 use crate::{ModelError, Result, Task};
 
 /// Training settings. The defaults are the paper's optimiser with an epoch budget a 2-core
@@ -58,7 +58,7 @@ pub struct TrainOptions {
 /// differ only by floating-point rounding (the tests hold them together).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum TrainBackend {
-    /// [`FastTrainer`]: buffers allocated once, the matrix products in `gemm`.
+    /// [`PackedTrainer`]: buffers allocated once, the matrix products in `gemm`.
     #[default]
     Fast,
     /// Candle's graph and autograd ([`MsCnn`], `Tensor::backward`), with a fused Adam.
@@ -146,10 +146,12 @@ impl<'a> TrainSpec<'a> {
     /// with or without transfer. A dataset without them (a file from before they were built
     /// for its task) gives the paper's `train` / `test`, or `transfer_train` /
     /// `transfer_test` when fine-tuning a transferred model;
-    /// [`Dataset::default_splits`] says which pair it is and why.
+    /// [`Dataset::default_splits`] says which pair it is and why. Both empty when the
+    /// dataset lacks the pair.
     pub fn default_splits(data: &Dataset, transfer: bool) -> (Vec<usize>, Vec<usize>) {
-        let c = data.default_splits(tactile_dataset::Protocol::Trial, transfer);
-        (data.split(c.train.name()), data.split(c.heldout.name()))
+        data.default_splits(tactile_core::Protocol::Trial, transfer)
+            .samples(data)
+            .unwrap_or_default()
     }
 }
 
@@ -390,29 +392,11 @@ pub fn standardisation(
     first: usize,
     dev: &Device,
 ) -> Result<(Tensor, Tensor)> {
+    let s = Standardisation::fit(data, idx, &StandardiseRule::network(first));
     let n = data.frame_len;
-    let mut sum = vec![0f64; n];
-    let mut sq = vec![0f64; n];
-    for &i in idx {
-        for (j, &v) in data.frame(i).iter().enumerate() {
-            sum[j] += v as f64;
-            sq[j] += v as f64 * v as f64;
-        }
-    }
-    let m = idx.len().max(1) as f64;
-    let mut shift = vec![0f32; n];
-    let mut scale = vec![1f32; n];
-    for j in first.min(n)..n {
-        let mean = sum[j] / m;
-        let std = (sq[j] / m - mean * mean).max(0.0).sqrt();
-        shift[j] = mean as f32;
-        if std > 1e-6 {
-            scale[j] = (1.0 / std) as f32;
-        }
-    }
     Ok((
-        Tensor::from_vec(shift, n, dev)?,
-        Tensor::from_vec(scale, n, dev)?,
+        Tensor::from_vec(s.shift, n, dev)?,
+        Tensor::from_vec(s.scale, n, dev)?,
     ))
 }
 
@@ -467,7 +451,7 @@ fn evaluate_net(
 /// The implementation [`train`] runs, with what it keeps between steps.
 enum Engine {
     Candle(Box<CandleEngine>),
-    Fast(Box<FastEngine>),
+    Packed(Box<PackedEngine>),
 }
 
 struct CandleEngine {
@@ -476,8 +460,8 @@ struct CandleEngine {
     opt: Adam,
 }
 
-struct FastEngine {
-    trainer: FastTrainer,
+struct PackedEngine {
+    trainer: PackedTrainer,
     batch: Batch,
 }
 
@@ -503,9 +487,10 @@ impl Engine {
             MsCnn::new_parts(plan, const_builder(frozen.clone(), dev), vb)?
         } else {
             let mut net = MsCnn::new(plan, vb)?;
-            if let (Some(shift), Some(scale)) =
-                (frozen.get("input.shift"), frozen.get("input.scale"))
-            {
+            if let (Some(shift), Some(scale)) = (
+                frozen.get(&ParamId::InputShift.to_string()),
+                frozen.get(&ParamId::InputScale.to_string()),
+            ) {
                 net.set_input(shift, scale)?;
             }
             net
@@ -528,6 +513,46 @@ impl Engine {
         })))
     }
 
+    /// The packed training step ([`PackedTrainer`]) from the initial `varmap` and the
+    /// constants `frozen`.
+    fn packed(
+        plan: &Plan,
+        varmap: &candle_nn::VarMap,
+        frozen: &HashMap<String, Tensor>,
+        spec: &TrainSpec,
+        opts: &TrainOptions,
+    ) -> Result<Engine> {
+        let mut initial: HashMap<String, Tensor> = varmap
+            .data()
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .iter()
+            .map(|(k, v)| (k.clone(), v.as_tensor().clone()))
+            .collect();
+        initial.extend(frozen.iter().map(|(k, v)| (k.clone(), v.clone())));
+        let transfer = spec.transfer_from.is_some();
+        let trainer = PackedTrainer::new(
+            plan,
+            &initial,
+            |id| !(transfer && id.is_feature()),
+            opts.batch_size.max(opts.eval_batch),
+            AdamSettings {
+                learning_rate: opts.learning_rate,
+                beta1: opts.beta1,
+                beta2: opts.beta2,
+                eps: opts.eps,
+            },
+            // One thread: splitting these products (batch 100, at most 1 360 wide) over
+            // two cores was slower here, 7 038-7 758 against 9 223-9 326 samples/s
+            // (`tactile bench train --threads 2` and `1`, alternating).
+            1,
+        )?;
+        Ok(Engine::Packed(Box::new(PackedEngine {
+            trainer,
+            batch: Batch::default(),
+        })))
+    }
+
     /// One training step on the samples `idx`: their mean loss and correct count.
     fn step(&mut self, data: &Dataset, idx: &[usize]) -> Result<(f64, f64)> {
         match self {
@@ -542,7 +567,7 @@ impl Engine {
                     correct(data.task, &logits.detach(), &y)?,
                 ))
             }
-            Engine::Fast(e) => {
+            Engine::Packed(e) => {
                 e.batch.load(data, idx);
                 let r = e
                     .trainer
@@ -557,7 +582,7 @@ impl Engine {
         let dev = Device::Cpu;
         match self {
             Engine::Candle(e) => evaluate_net(&e.net, data, idx, batch_size, &dev),
-            Engine::Fast(e) => {
+            Engine::Packed(e) => {
                 let (mut loss_sum, mut ok) = (0.0, 0.0);
                 for chunk in idx.chunks(batch_size.clamp(1, e.trainer.max_batch())) {
                     e.batch.load(data, chunk);
@@ -573,7 +598,7 @@ impl Engine {
         }
     }
 
-    /// Every parameter's current value (constants included for the fast engine; the candle
+    /// Every parameter's current value (constants included for the packed engine; the candle
     /// engine's constants are added by the caller).
     fn snapshot(&self, dev: &Device) -> Result<HashMap<String, Tensor>> {
         match self {
@@ -585,7 +610,7 @@ impl Engine {
                 }
                 Ok(m)
             }
-            Engine::Fast(e) => e.trainer.tensors(dev),
+            Engine::Packed(e) => e.trainer.tensors(dev),
         }
     }
 }
@@ -621,8 +646,57 @@ pub fn train(
     spec: &TrainSpec,
     opts: &TrainOptions,
     progress: &mut dyn FnMut(&EpochReport),
-    mut log: Option<&mut dyn Write>,
+    log: Option<&mut dyn Write>,
 ) -> Result<Trained> {
+    let data = spec.data;
+    check_spec(spec, opts, layout)?;
+    let dev = Device::Cpu;
+    let config = net_config(spec)?;
+    let plan = Plan::generate(&config, layout)?;
+    // Parameters: all trainable, or (transfer) conv constants from the source model.
+    let (varmap, frozen) = match spec.transfer_from {
+        None => (
+            init_varmap(&plan, opts.seed, &dev, |_| true)?,
+            standardisation_constants(&plan, spec, &dev)?,
+        ),
+        Some(src) => transferred(src, &plan, spec, layout, opts, &dev)?,
+    };
+    let mut engine = match opts.backend {
+        TrainBackend::Candle => Engine::candle(&plan, &varmap, &frozen, spec, opts, &dev)?,
+        TrainBackend::Fast => Engine::packed(&plan, &varmap, &frozen, spec, opts)?,
+    };
+    let run = run_epochs(&mut engine, spec, opts, progress, log)?;
+    let mut tensors = run.best_tensors;
+    tensors.extend(frozen);
+    let info = ModelInfo {
+        arch: spec.arch,
+        task: data.task,
+        labels: data.label_names.clone(),
+        layout_name: layout.name().to_string(),
+        layout_hash: layout.hash().to_string(),
+        normalisation: normalisation_json(layout),
+        calibration: data.provenance.calibration.recorded(),
+        config,
+        dataset: spec.dataset_name.clone(),
+        seed: opts.seed,
+        epochs: run.history.len(),
+        metrics: serde_json::Value::Null,
+        transfer_from: spec
+            .transfer_from
+            .map(|_| spec.transfer_name.clone().unwrap_or_default()),
+    };
+    let model = Model::from_tensors(info, plan, tensors, &dev)?;
+    Ok(Trained {
+        model,
+        history: run.history,
+        best_epoch: run.best_epoch,
+        stopped_early: run.stopped_early,
+    })
+}
+
+/// Refuses a spec [`train`] cannot run: a dataset that does not fit `layout`, empty or
+/// out-of-range splits, a zero batch size or epoch budget.
+fn check_spec(spec: &TrainSpec, opts: &TrainOptions, layout: &Layout) -> Result<()> {
     let data = spec.data;
     check_dataset(data, layout)?;
     if spec.train.is_empty() || spec.heldout.is_empty() {
@@ -649,7 +723,14 @@ pub fn train(
             reason: "batch size and epochs must be positive".into(),
         });
     }
-    let dev = Device::Cpu;
+    Ok(())
+}
+
+/// The network to train: the spec's sizes, its architecture, the data's outputs; with
+/// transfer, the source model's conv sizes and input standardisation (checked to have been
+/// trained on frames calibrated as the dataset's).
+fn net_config(spec: &TrainSpec) -> Result<NetConfig> {
+    let data = spec.data;
     let mut config = NetConfig {
         arch: spec.arch,
         outputs: data.outputs(),
@@ -664,89 +745,89 @@ pub fn train(
         config.channels = src.info.config.channels;
         config.standardize = src.info.config.standardize;
     }
-    let plan = Plan::generate(&config, layout)?;
-    // Parameters: all trainable, or (transfer) conv constants from the source model.
-    let (varmap, frozen) = match spec.transfer_from {
-        None => {
-            let vm = init_varmap(&plan, opts.seed, &dev, |_| true)?;
-            let mut constants = HashMap::new();
-            if config.standardize {
-                let first = match spec.standardize_values {
-                    Standardize::Joints | Standardize::JointsAndTaxelScale => plan.map_len,
-                    Standardize::All => 0,
-                };
-                let (shift, mut scale) = standardisation(data, &spec.train, first, &dev)?;
-                if spec.standardize_values == Standardize::JointsAndTaxelScale {
-                    scale = common_taxel_scale(data, &spec.train, plan.map_len, &scale)?;
-                }
-                constants.insert("input.shift".to_string(), shift);
-                constants.insert("input.scale".to_string(), scale);
-            }
-            (vm, constants)
+    Ok(config)
+}
+
+/// The input standardisation of a network trained from scratch, from the training split
+/// (none when `plan` does not standardise), keyed by checkpoint name.
+fn standardisation_constants(
+    plan: &Plan,
+    spec: &TrainSpec,
+    dev: &Device,
+) -> Result<HashMap<String, Tensor>> {
+    let mut constants = HashMap::new();
+    if plan.config.standardize {
+        let first = match spec.standardize_values {
+            Standardize::Joints | Standardize::JointsAndTaxelScale => plan.map_len,
+            Standardize::All => 0,
+        };
+        let (shift, mut scale) = standardisation(spec.data, &spec.train, first, dev)?;
+        if spec.standardize_values == Standardize::JointsAndTaxelScale {
+            scale = common_taxel_scale(spec.data, &spec.train, plan.map_len, &scale)?;
         }
-        Some(src) => {
-            let fail = |reason: String| ModelError::Transfer {
-                source_arch: src.info.arch,
-                source_task: src.info.task,
-                reason,
-            };
-            if src.info.arch != spec.arch {
-                return Err(fail(format!("cannot train architecture {}", spec.arch)));
-            }
-            if src.info.layout_hash != layout.hash() {
-                return Err(fail(format!(
-                    "trained on layout {}, running {}",
-                    src.info.layout_hash,
-                    layout.hash()
-                )));
-            }
-            if src.plan().convs != plan.convs {
-                return Err(fail("its conv layers differ from this network's".into()));
-            }
-            let conv: HashMap<String, Tensor> = src
-                .tensors()
-                .iter()
-                .filter(|(k, _)| Plan::is_conv_param(k))
-                .map(|(k, v)| Ok((k.clone(), v.copy()?)))
-                .collect::<candle_core::Result<_>>()?;
-            let vm = init_varmap(&plan, opts.seed, &dev, |n| !Plan::is_conv_param(n))?;
-            (vm, conv)
-        }
+        constants.insert(ParamId::InputShift.to_string(), shift);
+        constants.insert(ParamId::InputScale.to_string(), scale);
+    }
+    Ok(constants)
+}
+
+/// Transfer from `src`: fresh FC1 and output layer, and `src`'s feature extractor (conv
+/// layers and input standardisation) as constants, once `src` is checked to fit.
+fn transferred(
+    src: &Model,
+    plan: &Plan,
+    spec: &TrainSpec,
+    layout: &Layout,
+    opts: &TrainOptions,
+    dev: &Device,
+) -> Result<(candle_nn::VarMap, HashMap<String, Tensor>)> {
+    let fail = |reason: String| ModelError::Transfer {
+        source_arch: src.info.arch,
+        source_task: src.info.task,
+        reason,
     };
-    let mut engine = match opts.backend {
-        TrainBackend::Candle => Engine::candle(&plan, &varmap, &frozen, spec, opts, &dev)?,
-        TrainBackend::Fast => {
-            let mut initial: HashMap<String, Tensor> = varmap
-                .data()
-                .lock()
-                .unwrap_or_else(|e| e.into_inner())
-                .iter()
-                .map(|(k, v)| (k.clone(), v.as_tensor().clone()))
-                .collect();
-            initial.extend(frozen.iter().map(|(k, v)| (k.clone(), v.clone())));
-            let transfer = spec.transfer_from.is_some();
-            let trainer = FastTrainer::new(
-                &plan,
-                &initial,
-                |n| !(transfer && Plan::is_conv_param(n)),
-                opts.batch_size.max(opts.eval_batch),
-                AdamSettings {
-                    learning_rate: opts.learning_rate,
-                    beta1: opts.beta1,
-                    beta2: opts.beta2,
-                    eps: opts.eps,
-                },
-                // One thread: splitting these products (batch 100, at most 1 360 wide) over
-                // two cores was slower here, 7 038-7 758 against 9 223-9 326 samples/s
-                // (`tactile bench train --threads 2` and `1`, alternating).
-                1,
-            )?;
-            Engine::Fast(Box::new(FastEngine {
-                trainer,
-                batch: Batch::default(),
-            }))
-        }
-    };
+    if src.info.arch != spec.arch {
+        return Err(fail(format!("cannot train architecture {}", spec.arch)));
+    }
+    if src.info.layout_hash != layout.hash() {
+        return Err(fail(format!(
+            "trained on layout {}, running {}",
+            src.info.layout_hash,
+            layout.hash()
+        )));
+    }
+    if src.plan().convs != plan.convs {
+        return Err(fail("its conv layers differ from this network's".into()));
+    }
+    let conv: HashMap<String, Tensor> = src
+        .tensors()
+        .iter()
+        .filter(|(k, _)| Plan::is_conv_param(k))
+        .map(|(k, v)| Ok((k.clone(), v.copy()?)))
+        .collect::<candle_core::Result<_>>()?;
+    let vm = init_varmap(plan, opts.seed, dev, |id| !id.is_feature())?;
+    Ok((vm, conv))
+}
+
+/// What [`run_epochs`] gives back.
+struct Run {
+    history: Vec<EpochReport>,
+    best_epoch: usize,
+    /// Every parameter [`Engine::snapshot`] holds, at the best held-out epoch.
+    best_tensors: HashMap<String, Tensor>,
+    stopped_early: bool,
+}
+
+/// The epochs: shuffled mini-batch steps, then the held-out loss, until it has not improved
+/// for `opts.patience` epochs or the budget is spent.
+fn run_epochs(
+    engine: &mut Engine,
+    spec: &TrainSpec,
+    opts: &TrainOptions,
+    progress: &mut dyn FnMut(&EpochReport),
+    mut log: Option<&mut dyn Write>,
+) -> Result<Run> {
+    let (data, dev) = (spec.data, Device::Cpu);
     let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
     let mut order = spec.train.clone();
     let mut best: Option<(f64, usize, HashMap<String, Tensor>)> = None;
@@ -804,32 +885,13 @@ pub fn train(
             break;
         }
     }
-    let (_, best_epoch, mut tensors) = best.ok_or_else(|| ModelError::Train {
+    let (_, best_epoch, best_tensors) = best.ok_or_else(|| ModelError::Train {
         reason: "no epoch ran".into(),
     })?;
-    tensors.extend(frozen);
-    let info = ModelInfo {
-        arch: spec.arch,
-        task: data.task,
-        labels: data.label_names.clone(),
-        layout_name: layout.name().to_string(),
-        layout_hash: layout.hash().to_string(),
-        normalisation: normalisation_json(layout),
-        calibration: data.provenance.calibration.recorded(),
-        config,
-        dataset: spec.dataset_name.clone(),
-        seed: opts.seed,
-        epochs: history.len(),
-        metrics: serde_json::Value::Null,
-        transfer_from: spec
-            .transfer_from
-            .map(|_| spec.transfer_name.clone().unwrap_or_default()),
-    };
-    let model = Model::from_tensors(info, plan, tensors, &dev)?;
-    Ok(Trained {
-        model,
+    Ok(Run {
         history,
         best_epoch,
+        best_tensors,
         stopped_early,
     })
 }

@@ -1,4 +1,4 @@
-//! The fast batch-1 path (`tactile_model::fast`) against the candle graph: every
+//! The packed batch-1 path (`tactile_model::packed`) against the candle graph: every
 //! architecture, both tasks, with and without input standardisation, every kernel this CPU
 //! runs, f32 and bf16 weights.
 
@@ -8,14 +8,14 @@ use candle_core::{Device, Tensor};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tactile_layout::Layout;
-use tactile_model::fast::Kernel;
+use tactile_model::packed::Kernel;
 use tactile_model::{Arch, Backend, Model, NetConfig, Task};
 
 /// A random model whose standardisation (when on) has non-trivial shift and scale.
 fn model(layout: &Layout, arch: Arch, task: Task, standardize: bool, seed: u64) -> Model {
     let labels: Vec<String> = match task {
         Task::Object => (0..20).map(|i| format!("o{i}")).collect(),
-        Task::Properties => tactile_dataset::PROPERTY_LABELS
+        Task::Properties => tactile_core::PROPERTY_LABELS
             .iter()
             .map(|s| s.to_string())
             .collect(),
@@ -66,6 +66,11 @@ fn fast_path_matches_candle_on_all_architectures_and_tasks() {
     let n = layout.len();
     let batch = 3;
     let xs = frames(&layout, batch, 5);
+    eprintln!(
+        "kernels tested: {:?}; skipped, this CPU lacks them: {:?}",
+        Kernel::available(),
+        Kernel::unavailable()
+    );
     for (i, arch) in Arch::ALL.into_iter().enumerate() {
         for task in [Task::Object, Task::Properties] {
             // Standardisation on for every other architecture keeps the test short.
@@ -77,7 +82,7 @@ fn fast_path_matches_candle_on_all_architectures_and_tasks() {
             let d = max_diff(&want, &got);
             assert!(d <= 2e-5, "{arch} {task}: fast vs candle {d}");
             for kernel in Kernel::available() {
-                let net = m.fast_net().clone().with_kernel(kernel);
+                let net = m.packed_net().clone().with_kernel(kernel);
                 let mut scratch = net.scratch();
                 let mut probs = vec![0.0; net.outputs()];
                 for b in 0..batch {
@@ -155,8 +160,8 @@ fn a_transferred_properties_model_shares_the_conv_pass() {
     }
     let props =
         Model::from_tensors(fresh.info.clone(), fresh.plan().clone(), tensors, &dev).unwrap();
-    assert!(object.fast_net().shares_features(props.fast_net()));
-    assert!(!object.fast_net().shares_features(fresh.fast_net()));
+    assert!(object.packed_net().shares_features(props.packed_net()));
+    assert!(!object.packed_net().shares_features(fresh.packed_net()));
     let xs = frames(&layout, 3, 13);
     let n = layout.len();
     for other in [&props, &fresh] {

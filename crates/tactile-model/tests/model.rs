@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 use candle_core::Device;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use tactile_dataset::{Dataset, Provenance, Task, PROPERTY_LABELS};
+use tactile_core::{Dataset, Provenance, Task, PROPERTY_LABELS};
 use tactile_layout::Layout;
 use tactile_model::arch::{Arch, NetConfig, Plan};
 use tactile_model::{

@@ -391,24 +391,3 @@ fn serde_field_order_follows_the_msg() {
     order::<TactileInference>();
     order::<DiagnosticStatus>();
 }
-
-/// Decode throughput of a full hand (15 patches of 16 taxels, with forces); run with
-/// `cargo test --release -p tactile-msgs -- --ignored --nocapture`.
-#[test]
-#[ignore = "timing; run in release"]
-fn decode_throughput() {
-    let hand = SensStream {
-        sensors: (1..=15).map(|p| sensor(p, 16)).collect(),
-    };
-    let bytes = hand.encode_cdr(Endian::Little);
-    let n = 200_000;
-    let start = std::time::Instant::now();
-    let mut taxels = 0usize;
-    for _ in 0..n {
-        let m = SensStream::decode_cdr(std::hint::black_box(&bytes)).unwrap();
-        taxels += m.sensors.iter().map(|s| s.taxels.len()).sum::<usize>();
-    }
-    let dt = start.elapsed().as_secs_f64();
-    assert_eq!(taxels, n * 240);
-    println!("{} bytes/frame: {:.0} frames/s", bytes.len(), n as f64 / dt);
-}

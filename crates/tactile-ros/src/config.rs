@@ -527,29 +527,33 @@ fn parse_bool(v: &str) -> Option<bool> {
     }
 }
 
-/// The first `*<task>*.safetensors` file (sorted by name) in `dir`.
-pub fn find_model(dir: &Path, task: &str) -> Option<PathBuf> {
-    let mut found: Vec<PathBuf> = std::fs::read_dir(dir)
-        .ok()?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| {
-            p.extension().is_some_and(|e| e == "safetensors")
-                && p.file_name()
-                    .and_then(|n| n.to_str())
-                    .is_some_and(|n| n.contains(task))
-        })
-        .collect();
-    found.sort();
-    found.into_iter().next()
-}
-
-/// The folder of the bundled models: `./models` when it exists, else the repository's.
-pub fn models_dir() -> PathBuf {
-    let here = PathBuf::from("models");
-    if here.is_dir() {
-        return here;
+impl NodeConfig {
+    /// The configured models, or the bundled ones (`models/*object*.safetensors`,
+    /// `models/*properties*.safetensors`) when none is configured, on the configured weights.
+    pub fn load_models(&self, layout: &tactile_layout::Layout) -> Result<tactile_model::Models> {
+        let (object, properties) = if self.object_model.is_none() && self.properties_model.is_none()
+        {
+            tactile_model::models::bundled()
+        } else {
+            (self.object_model.clone(), self.properties_model.clone())
+        };
+        if object.is_none() && properties.is_none() {
+            return Err(RosError::Config(format!(
+                "no model: none configured (object_model, properties_model) and none in {}",
+                tactile_model::models::bundled_dir().display()
+            )));
+        }
+        let backend = match self.weights {
+            Weights::F32 => tactile_model::Backend::Fast,
+            Weights::Bf16 => tactile_model::Backend::FastBf16,
+        };
+        Ok(tactile_model::Models::load(
+            object.as_deref(),
+            properties.as_deref(),
+            layout,
+            backend,
+        )?)
     }
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models")
 }
 
 #[cfg(test)]

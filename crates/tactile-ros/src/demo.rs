@@ -9,13 +9,14 @@ use std::time::{Duration, Instant};
 
 use futures::StreamExt;
 use tactile_dataset::{Manifest, TrialLabel, PROPERTY_GROUPS, PROPERTY_LEVELS};
+use tactile_model::argmax;
+use tactile_model::properties::property_answer;
 use tactile_msgs::tactile_msgs::msg::TactileInference;
 use tactile_msgs::RosMessage;
 
 use crate::config::NodeConfig;
 use crate::dds::{self, DdsOptions, Reliability, Shutdown};
-use crate::node::{self, argmax, NodeStatus};
-use crate::properties::property_answer;
+use crate::node::{self, NodeStatus};
 use crate::replay::{self, ReplayOptions};
 use crate::stats::Summary;
 use crate::{Result, RosError};
@@ -108,20 +109,7 @@ pub async fn demo(opts: &DemoOptions, out: &mut (dyn Write + Send)) -> Result<De
     let manifest = Manifest::load(&opts.recording)?;
     let domain = pick_domain(opts.domain_id)?;
     let dds_opts = DdsOptions::loopback(Some(domain));
-    let mut config = NodeConfig {
-        object_model: opts.object_model.clone(),
-        properties_model: opts.properties_model.clone(),
-        dds: dds_opts.clone(),
-        // Replay is as fast as recorded: keep every frame.
-        queue_depth: 64,
-        ..NodeConfig::default()
-    };
-    config.qos.depth = 50;
-    let w = |out: &mut (dyn Write + Send), s: String| {
-        let _ = writeln!(out, "{s}");
-        let _ = out.flush();
-    };
-    w(
+    line(
         out,
         format!(
             "tactile demo: {} trial(s) from {}, DDS domain {domain} on loopback",
@@ -129,39 +117,148 @@ pub async fn demo(opts: &DemoOptions, out: &mut (dyn Write + Send)) -> Result<De
             opts.recording.display()
         ),
     );
-
-    // Outputs subscriber: a plain DDS reader, decoded with the project's codec.
-    let dp = dds::participant(&dds_opts)?;
-    let inference_reader = dds::raw_reader(
-        &dp,
-        "/tactile/inference",
-        TactileInference::TYPE_NAME,
-        &dds::qos_policies(Reliability::Reliable, 1000),
-    )?;
-    let received: Arc<Mutex<Vec<TactileInference>>> = Arc::default();
-    let sink = received.clone();
-    let stop_sub = Shutdown::new();
-    let stop_sub2 = stop_sub.clone();
-    let sub_task = tokio::spawn(async move {
-        let mut s = Box::pin(inference_reader.as_async_stream());
-        while !stop_sub2.is_set() {
-            match tokio::time::timeout(Duration::from_millis(50), s.next()).await {
-                Ok(Some(Ok(sample))) => {
-                    if let Ok(m) = TactileInference::decode_cdr(&sample.into_value().0) {
-                        sink.lock().unwrap_or_else(|e| e.into_inner()).push(m);
-                    }
-                }
-                Ok(None) => break,
-                _ => {}
-            }
-        }
-    });
-
+    let outputs = Outputs::subscribe(&dds_opts)?;
     let node_stop = Shutdown::new();
     let status = Arc::new(NodeStatus::default());
-    let node_task = tokio::spawn(node::run(config, node_stop.clone(), status.clone()));
+    let node_task = tokio::spawn(node::run(
+        demo_config(opts, &dds_opts),
+        node_stop.clone(),
+        status.clone(),
+    ));
+    wait_for_the_node(&node_task, &status).await?;
+    if node_task.is_finished() {
+        return match node_task.await {
+            Ok(Err(e)) => Err(e),
+            Ok(Ok(_)) => Err(RosError::Failed("the node stopped early".into())),
+            Err(e) => Err(RosError::Failed(e.to_string())),
+        };
+    }
 
-    // Wait for our subscriber to be matched by the node's publisher.
+    let replay_dp = dds::participant(&dds_opts)?;
+    let mut trials = Vec::new();
+    let mut latencies = Vec::new();
+    for (i, trial) in manifest.trials.iter().enumerate() {
+        if started.elapsed() > opts.timeout {
+            return Err(RosError::Timeout {
+                what: "the demo".into(),
+                seconds: opts.timeout.as_secs_f64(),
+            });
+        }
+        let bag = manifest.folder.join(&trial.bag);
+        let (outs, messages) = play_trial(&replay_dp, bag, opts, &dds_opts, &outputs).await?;
+        let r = summarise(&trial.bag, &trial.label, &outs);
+        latencies.extend(outs.iter().map(|o| o.receive_to_publish_ns));
+        line(out, trial_line(i, manifest.trials.len(), &r, messages));
+        trials.push(r);
+    }
+    node_stop.trigger();
+    let node_report = match node_task.await {
+        Ok(r) => r?,
+        Err(e) => return Err(RosError::Failed(e.to_string())),
+    };
+    outputs.stop().await;
+    let judged: Vec<bool> = trials.iter().filter_map(|t| t.correct).collect();
+    let accuracy = (!judged.is_empty())
+        .then(|| judged.iter().filter(|&&c| c).count() as f64 / judged.len() as f64);
+    let report = DemoReport {
+        frames: latencies.len(),
+        latency: Summary::of(&mut latencies),
+        trials,
+        accuracy,
+        node: node_report,
+        seconds: started.elapsed().as_secs_f64(),
+    };
+    line(out, summary_line(&report, started.elapsed()));
+    Ok(report)
+}
+
+/// Writes one line and flushes it (the demo is watched as it runs).
+fn line(out: &mut (dyn Write + Send), s: String) {
+    let _ = writeln!(out, "{s}");
+    let _ = out.flush();
+}
+
+/// The daemon's configuration for the demo.
+fn demo_config(opts: &DemoOptions, dds: &DdsOptions) -> NodeConfig {
+    let mut config = NodeConfig {
+        object_model: opts.object_model.clone(),
+        properties_model: opts.properties_model.clone(),
+        dds: dds.clone(),
+        // Replay is as fast as recorded: keep every frame.
+        queue_depth: 64,
+        ..NodeConfig::default()
+    };
+    config.qos.depth = 50;
+    config
+}
+
+/// The demo's subscriber of `/tactile/inference`: a plain DDS reader, decoded with the
+/// project's codec, collecting every message on a task of its own.
+struct Outputs {
+    received: Arc<Mutex<Vec<TactileInference>>>,
+    stop: Shutdown,
+    task: tokio::task::JoinHandle<()>,
+}
+
+impl Outputs {
+    fn subscribe(dds_opts: &DdsOptions) -> Result<Outputs> {
+        let dp = dds::participant(dds_opts)?;
+        let reader = dds::raw_reader(
+            &dp,
+            "/tactile/inference",
+            TactileInference::TYPE_NAME,
+            &dds::qos_policies(Reliability::Reliable, 1000),
+        )?;
+        let received: Arc<Mutex<Vec<TactileInference>>> = Arc::default();
+        let stop = Shutdown::new();
+        let (sink, stopped) = (received.clone(), stop.clone());
+        let task = tokio::spawn(async move {
+            // The participant lives as long as its reader.
+            let _dp = dp;
+            let mut s = Box::pin(reader.as_async_stream());
+            while !stopped.is_set() {
+                match tokio::time::timeout(Duration::from_millis(50), s.next()).await {
+                    Ok(Some(Ok(sample))) => {
+                        if let Ok(m) = TactileInference::decode_cdr(&sample.into_value().0) {
+                            sink.lock().unwrap_or_else(|e| e.into_inner()).push(m);
+                        }
+                    }
+                    Ok(None) => break,
+                    _ => {}
+                }
+            }
+        });
+        Ok(Outputs {
+            received,
+            stop,
+            task,
+        })
+    }
+
+    fn count(&self) -> usize {
+        self.received
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .len()
+    }
+
+    /// The messages from the `from`-th on.
+    fn since(&self, from: usize) -> Vec<TactileInference> {
+        let all = self.received.lock().unwrap_or_else(|e| e.into_inner());
+        all.get(from..).map(<[_]>::to_vec).unwrap_or_default()
+    }
+
+    async fn stop(self) {
+        self.stop.trigger();
+        let _ = self.task.await;
+    }
+}
+
+/// Until the node's publisher has matched the demo's subscriber (or the node stopped).
+async fn wait_for_the_node(
+    node_task: &tokio::task::JoinHandle<Result<node::NodeReport>>,
+    status: &NodeStatus,
+) -> Result<()> {
     let deadline = Instant::now() + Duration::from_secs(20);
     while status.inference_subscribers.load(Ordering::SeqCst) == 0 {
         if node_task.is_finished() {
@@ -175,115 +272,88 @@ pub async fn demo(opts: &DemoOptions, out: &mut (dyn Write + Send)) -> Result<De
         }
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
-    if node_task.is_finished() {
-        return match node_task.await {
-            Ok(Err(e)) => Err(e),
-            Ok(Ok(_)) => Err(RosError::Failed("the node stopped early".into())),
-            Err(e) => Err(RosError::Failed(e.to_string())),
-        };
-    }
+    Ok(())
+}
 
-    let replay_dp = dds::participant(&dds_opts)?;
-    let mut trials = Vec::new();
-    let mut latencies = Vec::new();
-    let mut total_frames = 0usize;
-    for (i, trial) in manifest.trials.iter().enumerate() {
-        if started.elapsed() > opts.timeout {
-            return Err(RosError::Timeout {
-                what: "the demo".into(),
-                seconds: opts.timeout.as_secs_f64(),
-            });
-        }
-        let bag = manifest.folder.join(&trial.bag);
-        let ropts = ReplayOptions {
-            rate: opts.rate,
-            // The node's two input readers.
-            wait_for_subscribers: 2,
-            wait_timeout: Duration::from_secs(20),
-            dds: dds_opts.clone(),
-            ..ReplayOptions::default()
-        };
-        let before = received.lock().unwrap_or_else(|e| e.into_inner()).len();
-        let sd = Shutdown::new();
-        let rdp = replay_dp.clone();
-        let report =
-            tokio::task::spawn_blocking(move || replay::replay_on(&rdp, &bag, &ropts, &sd))
-                .await
-                .map_err(|e| RosError::Failed(e.to_string()))??;
-        // Drain: until no new output for 300 ms.
-        let mut last_len = usize::MAX;
-        let mut quiet_since = Instant::now();
-        loop {
-            let n = received.lock().unwrap_or_else(|e| e.into_inner()).len();
-            if n != last_len {
-                last_len = n;
-                quiet_since = Instant::now();
-            } else if quiet_since.elapsed() > Duration::from_millis(300) {
-                break;
-            }
-            tokio::time::sleep(Duration::from_millis(20)).await;
-        }
-        let outs: Vec<TactileInference> =
-            received.lock().unwrap_or_else(|e| e.into_inner())[before..].to_vec();
-        let r = summarise(&trial.bag, &trial.label, &outs);
-        latencies.extend(outs.iter().map(|o| o.receive_to_publish_ns));
-        total_frames += outs.len();
-        w(
-            out,
-            format!(
-                "trial {:>2}/{}  true {:<18} predicted {:<18} confidence {:.2}  {}({} frames of {} messages)",
-                i + 1,
-                manifest.trials.len(),
-                r.truth,
-                r.predicted,
-                r.confidence,
-                if r.properties.is_empty() {
-                    String::new()
-                } else {
-                    let p: Vec<String> = r.properties.iter().map(|p| p.to_string()).collect();
-                    format!("{}  ", p.join(", "))
-                },
-                r.frames,
-                report.per_topic.get("/xServTopic").copied().unwrap_or(report.messages),
-            ),
-        );
-        trials.push(r);
-    }
-    node_stop.trigger();
-    let node_report = match node_task.await {
-        Ok(r) => r?,
-        Err(e) => return Err(RosError::Failed(e.to_string())),
+/// Replays one trial's bag to the node and collects its outputs, until none has come for
+/// 300 ms; also the number of tactile messages played.
+async fn play_trial(
+    participant: &ros2_client::dds::rustdds::DomainParticipant,
+    bag: PathBuf,
+    opts: &DemoOptions,
+    dds_opts: &DdsOptions,
+    outputs: &Outputs,
+) -> Result<(Vec<TactileInference>, u64)> {
+    let ropts = ReplayOptions {
+        rate: opts.rate,
+        // The node's two input readers.
+        wait_for_subscribers: 2,
+        wait_timeout: Duration::from_secs(20),
+        dds: dds_opts.clone(),
+        ..ReplayOptions::default()
     };
-    stop_sub.trigger();
-    let _ = sub_task.await;
-    let judged: Vec<bool> = trials.iter().filter_map(|t| t.correct).collect();
-    let accuracy = (!judged.is_empty())
-        .then(|| judged.iter().filter(|&&c| c).count() as f64 / judged.len() as f64);
-    let latency = Summary::of(&mut latencies);
-    w(
-        out,
-        format!(
-            "summary: {} trials, {} frames, accuracy {}, {}receive-to-publish latency p50 {:.2} ms p99 {:.2} ms (max {:.2} ms), {:.1} s",
-            trials.len(),
-            total_frames,
-            accuracy
-                .map(|a| format!("{:.1} %", a * 100.0))
-                .unwrap_or_else(|| "n/a".into()),
-            property_summary(&trials),
-            latency.p50_ns as f64 / 1e6,
-            latency.p99_ns as f64 / 1e6,
-            latency.max_ns as f64 / 1e6,
-            started.elapsed().as_secs_f64()
-        ),
-    );
-    Ok(DemoReport {
-        trials,
-        frames: total_frames,
-        accuracy,
-        latency,
-        node: node_report,
-        seconds: started.elapsed().as_secs_f64(),
-    })
+    let before = outputs.count();
+    let sd = Shutdown::new();
+    let rdp = participant.clone();
+    let report = tokio::task::spawn_blocking(move || replay::replay_on(&rdp, &bag, &ropts, &sd))
+        .await
+        .map_err(|e| RosError::Failed(e.to_string()))??;
+    let mut last_len = usize::MAX;
+    let mut quiet_since = Instant::now();
+    loop {
+        let n = outputs.count();
+        if n != last_len {
+            last_len = n;
+            quiet_since = Instant::now();
+        } else if quiet_since.elapsed() > Duration::from_millis(300) {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let messages = report
+        .per_topic
+        .get("/xServTopic")
+        .copied()
+        .unwrap_or(report.messages);
+    Ok((outputs.since(before), messages))
+}
+
+/// `trial  1/6  true baseball  predicted baseball  confidence 0.93  ...`.
+fn trial_line(i: usize, n: usize, r: &TrialResult, messages: u64) -> String {
+    let properties = if r.properties.is_empty() {
+        String::new()
+    } else {
+        let p: Vec<String> = r.properties.iter().map(|p| p.to_string()).collect();
+        format!("{}  ", p.join(", "))
+    };
+    format!(
+        "trial {:>2}/{}  true {:<18} predicted {:<18} confidence {:.2}  {}({} frames of {} messages)",
+        i + 1,
+        n,
+        r.truth,
+        r.predicted,
+        r.confidence,
+        properties,
+        r.frames,
+        messages,
+    )
+}
+
+/// The demo's last line.
+fn summary_line(r: &DemoReport, took: Duration) -> String {
+    format!(
+        "summary: {} trials, {} frames, accuracy {}, {}receive-to-publish latency p50 {:.2} ms p99 {:.2} ms (max {:.2} ms), {:.1} s",
+        r.trials.len(),
+        r.frames,
+        r.accuracy
+            .map(|a| format!("{:.1} %", a * 100.0))
+            .unwrap_or_else(|| "n/a".into()),
+        property_summary(&r.trials),
+        r.latency.p50_ns as f64 / 1e6,
+        r.latency.p99_ns as f64 / 1e6,
+        r.latency.max_ns as f64 / 1e6,
+        took.as_secs_f64()
+    )
 }
 
 /// `properties: heaviness 81 %, softness 77 %, slipperiness 90 % mean confidence, ` over the

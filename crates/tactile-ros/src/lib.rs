@@ -9,7 +9,6 @@
 //!   drop-oldest queue, and the outputs of the design's contract (`/tactile/object`,
 //!   `/tactile/properties`, `/tactile/inference`, `/diagnostics` at 1 Hz, optionally
 //!   `/tactile/hand_frame`), and the `~/tare` service ([`tare`]).
-//! - [`properties`]: one level and confidence per object property from the nine outputs.
 //! - [`replay`]: a rosbag2 bag onto its recorded topics, raw CDR untouched, at recorded timing
 //!   from a monotonic clock.
 //! - [`echo`] and [`record`]: print or record any topic, raw CDR through RustDDS readers.
@@ -26,7 +25,6 @@ pub mod hand_map;
 pub mod health;
 pub mod node;
 pub mod params;
-pub mod properties;
 pub mod record;
 pub mod reload;
 pub mod replay;
@@ -71,6 +69,8 @@ pub enum RosError {
     Bag(#[from] tactile_bag::BagError),
     #[error(transparent)]
     Model(#[from] tactile_model::ModelError),
+    #[error(transparent)]
+    Models(#[from] tactile_model::ModelsError),
     #[error(transparent)]
     Dataset(#[from] tactile_dataset::DatasetError),
     #[error("timed out after {seconds} s: {what}")]

@@ -21,7 +21,7 @@ use tactile_layout::Layout;
 use tactile_msgs::diagnostic_msgs::msg::{DiagnosticArray, KeyValue};
 
 use crate::config::NodeConfig;
-use crate::node::Models;
+use tactile_model::Models;
 
 /// The parameters that name model files (changeable at run time).
 pub const MODEL_PARAMETERS: [&str; 2] = ["object_model", "properties_model"];
@@ -173,7 +173,9 @@ impl ModelReload {
             properties_model: properties,
             ..self.config.clone()
         };
-        let models = Models::load(&config, &self.layout).map_err(|e| e.to_string())?;
+        let models = config
+            .load_models(&self.layout)
+            .map_err(|e| e.to_string())?;
         // The driver keeps calibrating as it started: a model trained on other frames is
         // refused (a restart with the new models changes the calibration).
         if models.calibration().recorded() != self.calibration.recorded() {

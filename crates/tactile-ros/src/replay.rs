@@ -98,38 +98,8 @@ pub fn replay_on(
     // Read and decompressed ahead on a thread of its own, so file reads and zstd do not
     // delay the publishing schedule.
     let bag = std::sync::Arc::new(Bag::open(bag)?);
-    let qos = dds::writer_qos(opts.depth);
-    let mut writers: Vec<Option<RawWriter>> = Vec::new();
     let mut report = ReplayReport::default();
-    let mut selected = Vec::new();
-    for (i, t) in bag.topics().iter().enumerate() {
-        let wanted = opts.topics.is_empty() || opts.topics.contains(&t.name);
-        if !wanted {
-            writers.push(None);
-            continue;
-        }
-        let name = opts
-            .remap
-            .get(&t.name)
-            .cloned()
-            .unwrap_or_else(|| t.name.clone());
-        match RawWriter::new(dp, &name, &t.type_name, &qos) {
-            Ok(w) => {
-                writers.push(Some(w));
-                selected.push(i);
-            }
-            Err(e) => {
-                tracing::warn!("{}: not played: {e}", t.name);
-                report.skipped_topics.push(t.name.clone());
-                writers.push(None);
-            }
-        }
-    }
-    for t in &opts.topics {
-        if bag.topic_index(t).is_none() {
-            return Err(RosError::Config(format!("topic {t} is not in the bag")));
-        }
-    }
+    let (mut writers, selected) = open_writers(dp, &bag, opts, &mut report)?;
     let mut clock = if opts.clock {
         Some(RawWriter::new(
             dp,
@@ -140,33 +110,8 @@ pub fn replay_on(
     } else {
         None
     };
-
-    if opts.wait_for_subscribers > 0 {
-        let deadline = Instant::now()
-            .checked_add(opts.wait_timeout)
-            .ok_or_else(|| {
-                RosError::Config(format!("wait timeout {:?} is too long", opts.wait_timeout))
-            })?;
-        loop {
-            let matched: usize = writers.iter_mut().flatten().map(|w| w.matched()).sum();
-            if matched >= opts.wait_for_subscribers {
-                break;
-            }
-            if Instant::now() >= deadline {
-                return Err(RosError::Timeout {
-                    what: format!(
-                        "waiting for {} subscriber(s), {matched} matched",
-                        opts.wait_for_subscribers
-                    ),
-                    seconds: opts.wait_timeout.as_secs_f64(),
-                });
-            }
-            if shutdown.sleep_until(Instant::now() + Duration::from_millis(20)) {
-                return Ok(report);
-            }
-        }
-        // The peer may not have matched back yet (volatile durability): settle briefly.
-        shutdown.sleep_until(Instant::now() + Duration::from_millis(300));
+    if !wait_for_subscribers(&mut writers, opts, shutdown)? {
+        return Ok(report);
     }
 
     let first = bag.start_time_ns().unwrap_or(0);
@@ -226,6 +171,94 @@ pub fn replay_on(
         }
         loop_start = Instant::now();
     }
+    finish(&mut report, started, bag_ns_total, lateness);
+    // Reliable writers: give late acknowledgements a moment before the participant goes.
+    shutdown.sleep_until(Instant::now() + Duration::from_millis(200));
+    Ok(report)
+}
+
+/// A writer per played topic (`None` for the others, and for a topic whose writer could
+/// not be made: reported as skipped), and the indices of the played topics.
+fn open_writers(
+    dp: &DomainParticipant,
+    bag: &Bag,
+    opts: &ReplayOptions,
+    report: &mut ReplayReport,
+) -> Result<(Vec<Option<RawWriter>>, Vec<usize>)> {
+    for t in &opts.topics {
+        if bag.topic_index(t).is_none() {
+            return Err(RosError::Config(format!("topic {t} is not in the bag")));
+        }
+    }
+    let qos = dds::writer_qos(opts.depth);
+    let mut writers: Vec<Option<RawWriter>> = Vec::new();
+    let mut selected = Vec::new();
+    for (i, t) in bag.topics().iter().enumerate() {
+        let wanted = opts.topics.is_empty() || opts.topics.contains(&t.name);
+        if !wanted {
+            writers.push(None);
+            continue;
+        }
+        let name = opts
+            .remap
+            .get(&t.name)
+            .cloned()
+            .unwrap_or_else(|| t.name.clone());
+        match RawWriter::new(dp, &name, &t.type_name, &qos) {
+            Ok(w) => {
+                writers.push(Some(w));
+                selected.push(i);
+            }
+            Err(e) => {
+                tracing::warn!("{}: not played: {e}", t.name);
+                report.skipped_topics.push(t.name.clone());
+                writers.push(None);
+            }
+        }
+    }
+    Ok((writers, selected))
+}
+
+/// Until `opts.wait_for_subscribers` subscriptions (summed over the writers) have matched,
+/// then 300 ms to settle; false when `shutdown` came first.
+fn wait_for_subscribers(
+    writers: &mut [Option<RawWriter>],
+    opts: &ReplayOptions,
+    shutdown: &Shutdown,
+) -> Result<bool> {
+    if opts.wait_for_subscribers == 0 {
+        return Ok(true);
+    }
+    let deadline = Instant::now()
+        .checked_add(opts.wait_timeout)
+        .ok_or_else(|| {
+            RosError::Config(format!("wait timeout {:?} is too long", opts.wait_timeout))
+        })?;
+    loop {
+        let matched: usize = writers.iter_mut().flatten().map(|w| w.matched()).sum();
+        if matched >= opts.wait_for_subscribers {
+            break;
+        }
+        if Instant::now() >= deadline {
+            return Err(RosError::Timeout {
+                what: format!(
+                    "waiting for {} subscriber(s), {matched} matched",
+                    opts.wait_for_subscribers
+                ),
+                seconds: opts.wait_timeout.as_secs_f64(),
+            });
+        }
+        if shutdown.sleep_until(Instant::now() + Duration::from_millis(20)) {
+            return Ok(false);
+        }
+    }
+    // The peer may not have matched back yet (volatile durability): settle briefly.
+    shutdown.sleep_until(Instant::now() + Duration::from_millis(300));
+    Ok(true)
+}
+
+/// The report's rates and lateness from the playback's totals.
+fn finish(report: &mut ReplayReport, started: Instant, bag_ns_total: u64, mut lateness: Vec<u64>) {
     let wall = started.elapsed().as_secs_f64();
     report.bag_seconds = bag_ns_total as f64 / 1e9;
     report.wall_seconds = wall;
@@ -240,9 +273,6 @@ pub fn replay_on(
         (lateness.iter().map(|&v| v as u128).sum::<u128>() / lateness.len() as u128) as u64
     };
     report.lateness = Summary::of(&mut lateness);
-    // Reliable writers: give late acknowledgements a moment before the participant goes.
-    shutdown.sleep_until(Instant::now() + Duration::from_millis(200));
-    Ok(report)
 }
 
 /// The `/clock` time `el` bag nanoseconds after the (offset) start; log times come from the

@@ -81,7 +81,7 @@ pub async fn view(
                         state.inferences += 1;
                         state.objects = m.object_labels.into_iter().zip(m.object_probabilities).collect();
                         // One line per property: its level and confidence, as the daemon
-                        // computed them (crate::properties), e.g. `heaviness medium 81.0 %`.
+                        // computed them (tactile_model::properties), e.g. `heaviness medium 81.0 %`.
                         state.properties = m
                             .property_names
                             .iter()

@@ -24,7 +24,7 @@ use std::sync::{Arc, Mutex};
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use tactile_bag::{BagWriter, TopicSpec, WriteOptions};
+use tactile_bag::{BagWriter, TopicId, TopicSpec, WriteOptions};
 use tactile_dataset::{Manifest, Task, Trial, TrialLabel};
 use tactile_layout::{Layout, Preset};
 use tactile_msgs::builtin_interfaces::msg::Time;
@@ -37,7 +37,7 @@ use tactile_msgs::RosMessage;
 use hand::HandGeom;
 use objects::ObjectSpec;
 use sensor::{gauss, TaxelSensor, NOISE_COUNTS};
-use trial::{Motion, PatchField};
+use trial::{Motion, PatchField, TrialPlan};
 
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
@@ -55,6 +55,13 @@ pub enum SimError {
     Bag(#[from] tactile_bag::BagError),
     #[error("layout {layout}: {reason}")]
     Layout { layout: String, reason: String },
+    /// The bundled object table does not parse (a bug: the tests parse it).
+    #[error("{file}, line {line}: {reason}")]
+    ObjectTable {
+        file: &'static str,
+        line: usize,
+        reason: String,
+    },
 }
 
 pub type Result<T> = std::result::Result<T, SimError>;
@@ -114,8 +121,8 @@ struct Subject {
     label: TrialLabel,
 }
 
-fn subjects(task: Task) -> Vec<Subject> {
-    match task {
+fn subjects(task: Task) -> Result<Vec<Subject>> {
+    Ok(match task {
         Task::Object => objects::recognition_objects()
             .into_iter()
             .map(|spec| Subject {
@@ -123,19 +130,21 @@ fn subjects(task: Task) -> Vec<Subject> {
                 spec,
             })
             .collect(),
-        Task::Properties => objects::property_objects()
-            .into_iter()
+        Task::Properties => objects::property_objects()?
+            .iter()
             .map(|p| Subject {
                 label: TrialLabel::Properties(p.levels),
-                spec: p.spec,
+                spec: p.spec.clone(),
             })
             .collect(),
-    }
+    })
 }
 
-/// Names of the objects of a task, in catalogue order.
+/// Names of the objects of a task, in catalogue order. Empty if the bundled property table
+/// does not parse, which the tests rule out; [`simulate`] reports that as
+/// [`SimError::ObjectTable`].
 pub fn object_names(task: Task) -> Vec<&'static str> {
-    subjects(task).iter().map(|s| s.spec.name).collect()
+    subjects(task).map_or_else(|_| Vec::new(), |s| s.iter().map(|s| s.spec.name).collect())
 }
 
 /// Derives an independent stream seed.
@@ -155,6 +164,32 @@ pub fn simulate(
     opts: &SimOptions,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<SimReport> {
+    prepare_output(out)?;
+    let layout = &opts.layout;
+    if layout.channels().len() != 3 {
+        return Err(SimError::Layout {
+            layout: layout.name().into(),
+            reason: "the simulator makes 3-axis taxels".into(),
+        });
+    }
+    let subjects = chosen_subjects(opts)?;
+    let per_object = opts.trials_per_object.unwrap_or(match opts.task {
+        Task::Object => 30,
+        Task::Properties => 2,
+    });
+    let mut jobs: Vec<Job> = Vec::new();
+    for s in &subjects {
+        for k in 0..per_object {
+            jobs.push((jobs.len(), s, k));
+        }
+    }
+    let ctx = Ctx::new(opts);
+    let results = ctx.run(out, &jobs, progress);
+    finish(out, opts, &jobs, results)
+}
+
+/// Creates `out`, or checks that it is empty.
+fn prepare_output(out: &Path) -> Result<()> {
     let io = |source| SimError::Io {
         path: out.to_path_buf(),
         source,
@@ -166,14 +201,12 @@ pub fn simulate(
     } else {
         std::fs::create_dir_all(out).map_err(io)?;
     }
-    let layout = &opts.layout;
-    if layout.channels().len() != 3 {
-        return Err(SimError::Layout {
-            layout: layout.name().into(),
-            reason: "the simulator makes 3-axis taxels".into(),
-        });
-    }
-    let mut subjects = subjects(opts.task);
+    Ok(())
+}
+
+/// The task's objects, only those `opts.objects` names if it names any.
+fn chosen_subjects(opts: &SimOptions) -> Result<Vec<Subject>> {
+    let mut subjects = subjects(opts.task)?;
     if let Some(names) = &opts.objects {
         let known: Vec<&str> = subjects.iter().map(|s| s.spec.name).collect();
         for n in names {
@@ -186,68 +219,19 @@ pub fn simulate(
         }
         subjects.retain(|s| names.iter().any(|n| n == s.spec.name));
     }
-    let per_object = opts.trials_per_object.unwrap_or(match opts.task {
-        Task::Object => 30,
-        Task::Properties => 2,
-    });
-    let mut jobs: Vec<(usize, &Subject, usize)> = Vec::new();
-    for s in &subjects {
-        for k in 0..per_object {
-            jobs.push((jobs.len(), s, k));
-        }
-    }
+    Ok(subjects)
+}
 
-    let hand = HandGeom::new(layout);
-    let fields: Vec<PatchField> = hand.patches.iter().map(PatchField::new).collect();
-    // The same physical hand for every trial of a seed: fixed taxel characteristics.
-    let mut hand_rng = ChaCha8Rng::seed_from_u64(stream_seed(opts.hand_seed, 1, 0));
-    let sensors: Vec<Vec<TaxelSensor>> = hand
-        .patches
-        .iter()
-        .map(|p| {
-            p.taxels
-                .iter()
-                .map(|_| TaxelSensor::random(&mut hand_rng))
-                .collect()
-        })
-        .collect();
-    let limits: Vec<(f32, f32)> = layout
-        .joints()
-        .iter()
-        .map(|j| (j.lower as f32, j.upper as f32))
-        .collect();
+/// One trial to write: its index in the corpus, its object, and its number for the object.
+type Job<'s> = (usize, &'s Subject, usize);
+/// Per trial, once written: its (tactile, joint) message counts.
+type Slot = Mutex<Option<Result<(u64, u64)>>>;
 
-    let total = jobs.len();
-    let next = AtomicUsize::new(0);
-    let done = AtomicUsize::new(0);
-    // Per trial, once written: its (tactile, joint) message counts.
-    type Slot = Mutex<Option<Result<(u64, u64)>>>;
-    let results: Vec<Slot> = (0..total).map(|_| Mutex::new(None)).collect();
-    let ctx = Ctx {
-        opts,
-        hand: &hand,
-        fields: &fields,
-        sensors: &sensors,
-        limits: &limits,
-    };
-    std::thread::scope(|scope| {
-        for _ in 0..opts.threads.clamp(1, total.max(1)) {
-            scope.spawn(|| loop {
-                let i = next.fetch_add(1, Ordering::Relaxed);
-                if i >= total {
-                    break;
-                }
-                let (index, subject, k) = jobs[i];
-                let r = ctx.write_trial(out, index, subject, k);
-                if let Ok(mut slot) = results[i].lock() {
-                    *slot = Some(r);
-                }
-                progress(done.fetch_add(1, Ordering::Relaxed) + 1, total);
-            });
-        }
-    });
+/// Adds up the trials' message counts (or returns the first failed trial's error, in corpus
+/// order) and writes the manifest.
+fn finish(out: &Path, opts: &SimOptions, jobs: &[Job], results: Vec<Slot>) -> Result<SimReport> {
     let mut report = SimReport {
-        trials: total,
+        trials: jobs.len(),
         ..SimReport::default()
     };
     let mut trials = Vec::new();
@@ -285,15 +269,157 @@ fn bag_name(subject: &Subject, k: usize) -> String {
     format!("{}_{k:02}", subject.spec.name)
 }
 
+/// The simulated hand every trial of a corpus shares.
 struct Ctx<'a> {
     opts: &'a SimOptions,
-    hand: &'a HandGeom,
-    fields: &'a [PatchField],
-    sensors: &'a [Vec<TaxelSensor>],
-    limits: &'a [(f32, f32)],
+    hand: HandGeom,
+    fields: Vec<PatchField>,
+    sensors: Vec<Vec<TaxelSensor>>,
+    limits: Vec<(f32, f32)>,
 }
 
-impl Ctx<'_> {
+/// A trial's slow sensor errors: per taxel axis, a temperature offset and a drift rate.
+struct Drift {
+    offsets: Vec<Vec<[f32; 3]>>,
+    rates: Vec<Vec<[f32; 3]>>,
+}
+
+impl Drift {
+    /// Offset of taxel `kx` of patch `p` at `t`, counts.
+    fn at(&self, p: usize, kx: usize, t: f32) -> [f32; 3] {
+        let o = self.offsets[p][kx];
+        let d = self.rates[p][kx];
+        [o[0] + d[0] * t, o[1] + d[1] * t, o[2] + d[2] * t]
+    }
+}
+
+/// The joint states of a trial, written as they fall due.
+struct JointStream<'a> {
+    topic: TopicId,
+    names: &'a [String],
+    /// Stamp of the trial's start, ns.
+    t0_ns: u64,
+    /// No joint state at or after this, s.
+    duration: f32,
+    /// When the next joint state is due, and the period, s.
+    next: f32,
+    period: f32,
+    /// The last state written: its time and angles.
+    last_q: Option<(f32, Vec<f32>)>,
+    count: u64,
+}
+
+impl JointStream<'_> {
+    /// Writes the joint states due at or before `t`.
+    fn write_due(
+        &mut self,
+        writer: &mut BagWriter,
+        plan: &TrialPlan,
+        rng: &mut ChaCha8Rng,
+        t: f32,
+    ) -> Result<()> {
+        while self.next <= t && self.next < self.duration {
+            let tj = self.next + gauss(rng, 0.0004).clamp(-0.002, 0.002);
+            let q = plan.joints(tj, rng);
+            let velocity = match &self.last_q {
+                Some((tp, qp)) if tj > *tp => q
+                    .iter()
+                    .zip(qp)
+                    .map(|(a, b)| ((a - b) / (tj - tp)) as f64)
+                    .collect(),
+                _ => vec![0.0; q.len()],
+            };
+            let stamp_ns = self.t0_ns + (tj.max(0.0) as f64 * 1e9) as u64;
+            let msg = JointState {
+                header: Header {
+                    stamp: stamp(stamp_ns),
+                    frame_id: String::new(),
+                },
+                name: self.names.to_vec(),
+                position: q.iter().map(|&v| v as f64).collect(),
+                velocity,
+                effort: Vec::new(),
+            };
+            let latency = rng.random_range(200_000u64..900_000);
+            writer.write(
+                self.topic,
+                stamp_ns + latency,
+                &msg.encode_cdr(Endian::Little),
+            )?;
+            self.count += 1;
+            self.last_q = Some((tj, q));
+            self.next += self.period;
+        }
+        Ok(())
+    }
+}
+
+/// A ROS time from nanoseconds since the epoch.
+fn stamp(ns: u64) -> Time {
+    Time {
+        sec: (ns / 1_000_000_000) as i32,
+        nanosec: (ns % 1_000_000_000) as u32,
+    }
+}
+
+impl<'a> Ctx<'a> {
+    /// The hand of `opts`: its geometry, pressure grids, joint limits, and the taxel
+    /// characteristics its hand seed gives.
+    fn new(opts: &'a SimOptions) -> Ctx<'a> {
+        let layout = &opts.layout;
+        let hand = HandGeom::new(layout);
+        let fields: Vec<PatchField> = hand.patches.iter().map(PatchField::new).collect();
+        // The same physical hand for every trial of a seed: fixed taxel characteristics.
+        let mut hand_rng = ChaCha8Rng::seed_from_u64(stream_seed(opts.hand_seed, 1, 0));
+        let sensors: Vec<Vec<TaxelSensor>> = hand
+            .patches
+            .iter()
+            .map(|p| {
+                p.taxels
+                    .iter()
+                    .map(|_| TaxelSensor::random(&mut hand_rng))
+                    .collect()
+            })
+            .collect();
+        let limits: Vec<(f32, f32)> = layout
+            .joints()
+            .iter()
+            .map(|j| (j.lower as f32, j.upper as f32))
+            .collect();
+        Ctx {
+            opts,
+            hand,
+            fields,
+            sensors,
+            limits,
+        }
+    }
+
+    /// Writes the trials of `jobs` on `opts.threads` threads; returns each one's result.
+    fn run(&self, out: &Path, jobs: &[Job], progress: &(dyn Fn(usize, usize) + Sync)) -> Vec<Slot> {
+        let total = jobs.len();
+        let next = AtomicUsize::new(0);
+        let done = AtomicUsize::new(0);
+        let results: Vec<Slot> = (0..total).map(|_| Mutex::new(None)).collect();
+        std::thread::scope(|scope| {
+            for _ in 0..self.opts.threads.clamp(1, total.max(1)) {
+                scope.spawn(|| loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    if i >= total {
+                        break;
+                    }
+                    let (index, subject, k) = jobs[i];
+                    let r = self.write_trial(out, index, subject, k);
+                    if let Ok(mut slot) = results[i].lock() {
+                        *slot = Some(r);
+                    }
+                    progress(done.fetch_add(1, Ordering::Relaxed) + 1, total);
+                });
+            }
+        });
+        results
+    }
+
     /// Simulates and writes one trial; returns (tactile, joint) message counts.
     fn write_trial(
         &self,
@@ -308,7 +434,7 @@ impl Ctx<'_> {
             Task::Object => Motion::Squish,
             Task::Properties => Motion::PinchToPower,
         };
-        let mut plan = trial::plan(&subject.spec, motion, self.hand, self.limits, &mut rng);
+        let mut plan = trial::plan(&subject.spec, motion, &self.hand, &self.limits, &mut rng);
         let mut state = plan.initial_state();
         let rate_hz = match opts.task {
             Task::Object => 30.0,
@@ -322,7 +448,54 @@ impl Ctx<'_> {
             steps = steps.min(m);
         }
         let duration = steps as f32 / rate_hz;
+        let (mut writer, tactile, joints) = self.open_bag(out, subject, k)?;
+        // Per trial: a temperature offset and a drift rate per taxel axis.
+        let drift = Drift {
+            offsets: self.per_taxel_axis(&mut rng, [60.0, 60.0, 90.0]),
+            rates: self.per_taxel_axis(&mut rng, [8.0, 8.0, 15.0]),
+        };
 
+        // Deterministic wall-clock-like stamps: a fixed epoch plus the trial's index.
+        let t0_ns: u64 = 1_700_000_000_000_000_000 + index as u64 * 1_000_000_000_000;
+        let mut joint_states = JointStream {
+            topic: joints,
+            names: &opts.preset.joint_names,
+            t0_ns,
+            duration,
+            next: 0.0,
+            period: 0.01,
+            last_q: None,
+            count: 0,
+        };
+        let mut n_tactile = 0u64;
+        let mut t_prev = 0.0f32;
+        for step in 0..steps {
+            let jitter = gauss(&mut rng, 0.0008).clamp(-0.003, 0.003);
+            // The first tactile message comes just after the first joint state.
+            let t = 0.005 + step as f32 / rate_hz + jitter;
+            // Joint states due before this tactile message.
+            joint_states.write_due(&mut writer, &plan, &mut rng, t)?;
+            let dt = (t - t_prev).max(1e-4);
+            t_prev = t;
+            let forces = plan.forces(t, dt, &self.hand, &self.fields, &mut state);
+            let stamp_ns = t0_ns + (t as f64 * 1e9) as u64;
+            let msg = self.tactile_message(step, t, stamp_ns, &forces, &drift, &mut rng);
+            let latency = rng.random_range(300_000u64..1_500_000);
+            writer.write(tactile, stamp_ns + latency, &msg.encode_cdr(Endian::Little))?;
+            n_tactile += 1;
+        }
+        writer.finish()?;
+        Ok((n_tactile, joint_states.count))
+    }
+
+    /// Creates the trial's bag, with its metadata, and its tactile and joint topics.
+    fn open_bag(
+        &self,
+        out: &Path,
+        subject: &Subject,
+        k: usize,
+    ) -> Result<(BagWriter, TopicId, TopicId)> {
+        let opts = self.opts;
         let mut custom = BTreeMap::new();
         custom.insert("synthetic".to_string(), "true".to_string());
         custom.insert(
@@ -356,130 +529,74 @@ impl Ctx<'_> {
             JointState::DEFINITION,
             tactile_bag::default_qos_profile_yaml(true),
         ))?;
+        Ok((writer, tactile, joints))
+    }
 
-        // Per trial: a temperature offset and a drift rate per taxel axis.
-        let offsets: Vec<Vec<[f32; 3]>> = self
-            .sensors
+    /// One Gaussian draw per taxel axis, of standard deviation `sigma` (per axis).
+    fn per_taxel_axis(&self, rng: &mut ChaCha8Rng, sigma: [f32; 3]) -> Vec<Vec<[f32; 3]>> {
+        self.sensors
             .iter()
             .map(|p| {
                 p.iter()
                     .map(|_| {
                         [
-                            gauss(&mut rng, 60.0),
-                            gauss(&mut rng, 60.0),
-                            gauss(&mut rng, 90.0),
+                            gauss(rng, sigma[0]),
+                            gauss(rng, sigma[1]),
+                            gauss(rng, sigma[2]),
                         ]
                     })
                     .collect()
             })
-            .collect();
-        let drifts: Vec<Vec<[f32; 3]>> = self
-            .sensors
-            .iter()
-            .map(|p| {
-                p.iter()
-                    .map(|_| {
-                        [
-                            gauss(&mut rng, 8.0),
-                            gauss(&mut rng, 8.0),
-                            gauss(&mut rng, 15.0),
-                        ]
-                    })
-                    .collect()
-            })
-            .collect();
+            .collect()
+    }
 
-        // Deterministic wall-clock-like stamps: a fixed epoch plus the trial's index.
-        let t0_ns: u64 = 1_700_000_000_000_000_000 + index as u64 * 1_000_000_000_000;
-        let joint_period = 0.01f32;
-        let mut next_joint = 0.0f32;
-        let mut last_q: Option<(f32, Vec<f32>)> = None;
-        let (mut n_tactile, mut n_joint) = (0u64, 0u64);
-        let mut t_prev = 0.0f32;
-        for step in 0..steps {
-            let jitter = gauss(&mut rng, 0.0008).clamp(-0.003, 0.003);
-            // The first tactile message comes just after the first joint state.
-            let t = 0.005 + step as f32 / rate_hz + jitter;
-            // Joint states due before this tactile message.
-            while next_joint <= t && next_joint < duration {
-                let tj = next_joint + gauss(&mut rng, 0.0004).clamp(-0.002, 0.002);
-                let q = plan.joints(tj, &mut rng);
-                let velocity = match &last_q {
-                    Some((tp, qp)) if tj > *tp => q
-                        .iter()
-                        .zip(qp)
-                        .map(|(a, b)| ((a - b) / (tj - tp)) as f64)
-                        .collect(),
-                    _ => vec![0.0; q.len()],
-                };
-                let stamp_ns = t0_ns + (tj.max(0.0) as f64 * 1e9) as u64;
-                let msg = JointState {
-                    header: Header {
-                        stamp: Time {
-                            sec: (stamp_ns / 1_000_000_000) as i32,
-                            nanosec: (stamp_ns % 1_000_000_000) as u32,
-                        },
-                        frame_id: String::new(),
-                    },
-                    name: opts.preset.joint_names.clone(),
-                    position: q.iter().map(|&v| v as f64).collect(),
-                    velocity,
-                    effort: Vec::new(),
-                };
-                let latency = rng.random_range(200_000u64..900_000);
-                writer.write(joints, stamp_ns + latency, &msg.encode_cdr(Endian::Little))?;
-                n_joint += 1;
-                last_q = Some((tj, q));
-                next_joint += joint_period;
-            }
-            let dt = (t - t_prev).max(1e-4);
-            t_prev = t;
-            let forces = plan.forces(t, dt, self.hand, self.fields, &mut state);
-            let stamp_ns = t0_ns + (t as f64 * 1e9) as u64;
-            let sensors = self
-                .hand
-                .patches
-                .iter()
-                .enumerate()
-                .map(|(p, geom)| SensorFull {
-                    message: step as u32,
-                    time: stamp_ns as f64 * 1e-9,
-                    model: if geom.is_tip {
-                        "uSCu".into()
-                    } else {
-                        "uSPa44".into()
-                    },
-                    sensor_pos: geom.sensor_pos,
-                    taxels: forces[p]
-                        .iter()
-                        .enumerate()
-                        .map(|(kx, f)| {
-                            let o = offsets[p][kx];
-                            let d = drifts[p][kx];
-                            let offset = [o[0] + d[0] * t, o[1] + d[1] * t, o[2] + d[2] * t];
-                            let noise = [
-                                gauss(&mut rng, NOISE_COUNTS),
-                                gauss(&mut rng, NOISE_COUNTS),
-                                gauss(&mut rng, NOISE_COUNTS),
-                            ];
-                            let c = self.sensors[p][kx].counts(*f, offset, noise);
-                            Taxel {
-                                x: c[0],
-                                y: c[1],
-                                z: c[2],
-                            }
-                        })
-                        .collect(),
-                    forces: Vec::new(),
-                })
-                .collect();
-            let msg = SensStream { sensors };
-            let latency = rng.random_range(300_000u64..1_500_000);
-            writer.write(tactile, stamp_ns + latency, &msg.encode_cdr(Endian::Little))?;
-            n_tactile += 1;
-        }
-        writer.finish()?;
-        Ok((n_tactile, n_joint))
+    /// The tactile message of step `step` at `t`: the forces as raw counts, with the trial's
+    /// drift and fresh noise.
+    fn tactile_message(
+        &self,
+        step: usize,
+        t: f32,
+        stamp_ns: u64,
+        forces: &[Vec<[f32; 3]>],
+        drift: &Drift,
+        rng: &mut ChaCha8Rng,
+    ) -> SensStream {
+        let sensors = self
+            .hand
+            .patches
+            .iter()
+            .enumerate()
+            .map(|(p, geom)| SensorFull {
+                message: step as u32,
+                time: stamp_ns as f64 * 1e-9,
+                model: if geom.is_tip {
+                    "uSCu".into()
+                } else {
+                    "uSPa44".into()
+                },
+                sensor_pos: geom.sensor_pos,
+                taxels: forces[p]
+                    .iter()
+                    .enumerate()
+                    .map(|(kx, f)| {
+                        let offset = drift.at(p, kx, t);
+                        let noise = [
+                            gauss(rng, NOISE_COUNTS),
+                            gauss(rng, NOISE_COUNTS),
+                            gauss(rng, NOISE_COUNTS),
+                        ];
+                        let c = self.sensors[p][kx].counts(*f, offset, noise);
+                        Taxel {
+                            x: c[0],
+                            y: c[1],
+                            z: c[2],
+                        }
+                    })
+                    .collect(),
+                forces: Vec::new(),
+            })
+            .collect();
+        SensStream { sensors }
     }
 }
 

@@ -130,10 +130,7 @@ impl<'a> HandPicture<'a> {
         colour_of: &dyn Fn(usize) -> Rgb,
         bar: Option<&ColourBar>,
     ) -> Result<()> {
-        let layout = self.layout;
-        let cols = layout.cols();
-        let c = self.cell as i32;
-        let font_px = (self.cell as f64 * 0.62).max(8.0);
+        let font_px = self.font_px();
         root.draw(&Text::new(
             title.to_string(),
             (
@@ -143,51 +140,84 @@ impl<'a> HandPicture<'a> {
             (FONT, font_px).into_font().color(&rgb(TEXT)),
         ))
         .map_err(draw_err)?;
-        // Fingers: a rounded column from the finger's first patch row to the last.
-        for (fi, f) in layout.fingers().iter().enumerate() {
-            let rows: Vec<(u16, u16)> = layout
-                .patches()
-                .iter()
-                .filter(|p| p.finger == fi)
-                .map(|p| (p.row, p.row + p.rows))
-                .collect();
-            let (Some(top), Some(bottom)) = (
-                rows.iter().map(|r| r.0).min(),
-                rows.iter().map(|r| r.1).max(),
-            ) else {
-                continue;
-            };
-            let (x0, y0, _, _) = self.cell_rect(top, f.col);
-            let (_, _, x1, y1) = self.cell_rect(bottom - 1, f.col + f.width - 1);
-            let pad = (c / 5) as f64;
-            let (x0, x1) = (x0 as f64 - pad, x1 as f64 + pad);
-            let radius = (x1 - x0) / 2.0;
-            let (cx, cy) = ((x0 + x1) / 2.0, y0 as f64 - pad + radius);
-            let mut outline = vec![(x0 as i32, y1 as i32 + pad as i32)];
-            for k in 0..=24 {
-                let a = std::f64::consts::PI * (1.0 - k as f64 / 24.0);
-                outline.push((
-                    (cx + radius * a.cos()) as i32,
-                    (cy - radius * a.sin()) as i32,
-                ));
-            }
-            outline.push((x1 as i32, y1 as i32 + pad as i32));
-            root.draw(&Polygon::new(outline, rgb(FINGER).filled()))
-                .map_err(draw_err)?;
-            let label_font = (FONT, font_px * 0.9).into_font().color(&rgb(TEXT));
-            let (tw, _) = root
-                .estimate_text_size(&f.name, &label_font)
-                .map_err(draw_err)?;
-            root.draw(&Text::new(
-                f.name.clone(),
-                (cx as i32 - tw as i32 / 2, y1 as i32 + pad as i32 + 2),
-                label_font,
-            ))
-            .map_err(draw_err)?;
+        for (fi, f) in self.layout.fingers().iter().enumerate() {
+            self.draw_finger(root, fi, f)?;
         }
-        // Taxels.
-        let inset = (c / 12).max(1);
-        for p in layout.patches() {
+        self.draw_taxels(root, colour_of)?;
+        for p in self.layout.patches() {
+            self.draw_patch_border(root, p)?;
+        }
+        if let Some(bar) = bar {
+            self.draw_bar(root, bar)?;
+        }
+        Ok(())
+    }
+
+    /// The title's font size, pixels; labels are drawn smaller.
+    fn font_px(&self) -> f64 {
+        (self.cell as f64 * 0.62).max(8.0)
+    }
+
+    /// Finger `fi`: a rounded column from its first patch row to the last, its name below.
+    fn draw_finger<DB: DrawingBackend>(
+        &self,
+        root: &DrawingArea<DB, plotters::coord::Shift>,
+        fi: usize,
+        f: &tactile_layout::Finger,
+    ) -> Result<()> {
+        let c = self.cell as i32;
+        let rows: Vec<(u16, u16)> = self
+            .layout
+            .patches()
+            .iter()
+            .filter(|p| p.finger == fi)
+            .map(|p| (p.row, p.row + p.rows))
+            .collect();
+        let (Some(top), Some(bottom)) = (
+            rows.iter().map(|r| r.0).min(),
+            rows.iter().map(|r| r.1).max(),
+        ) else {
+            return Ok(());
+        };
+        let (x0, y0, _, _) = self.cell_rect(top, f.col);
+        let (_, _, x1, y1) = self.cell_rect(bottom - 1, f.col + f.width - 1);
+        let pad = (c / 5) as f64;
+        let (x0, x1) = (x0 as f64 - pad, x1 as f64 + pad);
+        let radius = (x1 - x0) / 2.0;
+        let (cx, cy) = ((x0 + x1) / 2.0, y0 as f64 - pad + radius);
+        let mut outline = vec![(x0 as i32, y1 as i32 + pad as i32)];
+        for k in 0..=24 {
+            let a = std::f64::consts::PI * (1.0 - k as f64 / 24.0);
+            outline.push((
+                (cx + radius * a.cos()) as i32,
+                (cy - radius * a.sin()) as i32,
+            ));
+        }
+        outline.push((x1 as i32, y1 as i32 + pad as i32));
+        root.draw(&Polygon::new(outline, rgb(FINGER).filled()))
+            .map_err(draw_err)?;
+        let label_font = (FONT, self.font_px() * 0.9).into_font().color(&rgb(TEXT));
+        let (tw, _) = root
+            .estimate_text_size(&f.name, &label_font)
+            .map_err(draw_err)?;
+        root.draw(&Text::new(
+            f.name.clone(),
+            (cx as i32 - tw as i32 / 2, y1 as i32 + pad as i32 + 2),
+            label_font,
+        ))
+        .map_err(draw_err)?;
+        Ok(())
+    }
+
+    /// Every taxel a square coloured `colour_of(cell)`.
+    fn draw_taxels<DB: DrawingBackend>(
+        &self,
+        root: &DrawingArea<DB, plotters::coord::Shift>,
+        colour_of: &dyn Fn(usize) -> Rgb,
+    ) -> Result<()> {
+        let cols = self.layout.cols();
+        let inset = (self.cell as i32 / 12).max(1);
+        for p in self.layout.patches() {
             for &cell in &p.taxel_cells {
                 let (row, col) = (cell as usize / cols, cell as usize % cols);
                 let (x0, y0, x1, y1) = self.cell_rect(row as u16, col as u16);
@@ -201,70 +231,86 @@ impl<'a> HandPicture<'a> {
                 .map_err(draw_err)?;
             }
         }
-        // Patch borders along the active cells: per row the span of active columns, down
-        // the left side and back up the right.
-        for p in layout.patches() {
-            let mut spans: Vec<(u16, u16, u16)> = Vec::new();
-            for r in 0..p.rows {
-                let row = p.row + r;
-                let active: Vec<u16> = p
-                    .taxel_cells
-                    .iter()
-                    .map(|&cell| (cell as usize / cols, cell as usize % cols))
-                    .filter(|&(rr, _)| rr == row as usize)
-                    .map(|(_, cc)| cc as u16)
-                    .collect();
-                if let (Some(&a), Some(&b)) = (active.iter().min(), active.iter().max()) {
-                    spans.push((row, a, b));
-                }
-            }
-            let mut pts: Vec<(i32, i32)> = Vec::new();
-            for &(row, a, _) in &spans {
-                let (x0, y0, _, y1) = self.cell_rect(row, a);
-                pts.push((x0 as i32, y0 as i32));
-                pts.push((x0 as i32, y1 as i32));
-            }
-            for &(row, _, b) in spans.iter().rev() {
-                let (_, y0, x1, y1) = self.cell_rect(row, b);
-                pts.push((x1 as i32, y1 as i32));
-                pts.push((x1 as i32, y0 as i32));
-            }
-            if let Some(&first) = pts.first() {
-                pts.push(first);
-                let style = ShapeStyle::from(&rgb(BORDER)).stroke_width((c as u32 / 11).max(1));
-                root.draw(&PathElement::new(pts, style)).map_err(draw_err)?;
+        Ok(())
+    }
+
+    /// The border of patch `p` along its active cells: per row the span of active columns,
+    /// down the left side and back up the right.
+    fn draw_patch_border<DB: DrawingBackend>(
+        &self,
+        root: &DrawingArea<DB, plotters::coord::Shift>,
+        p: &tactile_layout::Patch,
+    ) -> Result<()> {
+        let cols = self.layout.cols();
+        let c = self.cell as i32;
+        let mut spans: Vec<(u16, u16, u16)> = Vec::new();
+        for r in 0..p.rows {
+            let row = p.row + r;
+            let active: Vec<u16> = p
+                .taxel_cells
+                .iter()
+                .map(|&cell| (cell as usize / cols, cell as usize % cols))
+                .filter(|&(rr, _)| rr == row as usize)
+                .map(|(_, cc)| cc as u16)
+                .collect();
+            if let (Some(&a), Some(&b)) = (active.iter().min(), active.iter().max()) {
+                spans.push((row, a, b));
             }
         }
-        if let Some(bar) = bar {
-            let (w, _) = self.size(true);
-            let x0 = w as i32 - self.bar_w as i32 + c / 2;
-            let x1 = x0 + c / 2 + 2;
-            let y_top = self.title_h as i32 + c;
-            let y_bot = self.title_h as i32 + layout.rows() as i32 * c - c;
-            let steps = (y_bot - y_top).max(1);
-            for k in 0..steps {
-                let t = 1.0 - k as f32 / (steps - 1).max(1) as f32;
-                root.draw(&Rectangle::new(
-                    [(x0, y_top + k), (x1, y_top + k + 1)],
-                    rgb((bar.map)(t)).filled(),
-                ))
-                .map_err(draw_err)?;
-            }
+        let mut pts: Vec<(i32, i32)> = Vec::new();
+        for &(row, a, _) in &spans {
+            let (x0, y0, _, y1) = self.cell_rect(row, a);
+            pts.push((x0 as i32, y0 as i32));
+            pts.push((x0 as i32, y1 as i32));
+        }
+        for &(row, _, b) in spans.iter().rev() {
+            let (_, y0, x1, y1) = self.cell_rect(row, b);
+            pts.push((x1 as i32, y1 as i32));
+            pts.push((x1 as i32, y0 as i32));
+        }
+        if let Some(&first) = pts.first() {
+            pts.push(first);
+            let style = ShapeStyle::from(&rgb(BORDER)).stroke_width((c as u32 / 11).max(1));
+            root.draw(&PathElement::new(pts, style)).map_err(draw_err)?;
+        }
+        Ok(())
+    }
+
+    /// The colour bar at the right, its ends labelled.
+    fn draw_bar<DB: DrawingBackend>(
+        &self,
+        root: &DrawingArea<DB, plotters::coord::Shift>,
+        bar: &ColourBar,
+    ) -> Result<()> {
+        let c = self.cell as i32;
+        let (w, _) = self.size(true);
+        let x0 = w as i32 - self.bar_w as i32 + c / 2;
+        let x1 = x0 + c / 2 + 2;
+        let y_top = self.title_h as i32 + c;
+        let y_bot = self.title_h as i32 + self.layout.rows() as i32 * c - c;
+        let steps = (y_bot - y_top).max(1);
+        for k in 0..steps {
+            let t = 1.0 - k as f32 / (steps - 1).max(1) as f32;
             root.draw(&Rectangle::new(
-                [(x0, y_top), (x1, y_bot)],
-                ShapeStyle::from(&rgb(BORDER)),
+                [(x0, y_top + k), (x1, y_top + k + 1)],
+                rgb((bar.map)(t)).filled(),
             ))
             .map_err(draw_err)?;
-            let f = (FONT, font_px * 0.8).into_font().color(&rgb(TEXT));
-            root.draw(&Text::new(
-                bar.high.clone(),
-                (x0 - 4, y_top - c * 3 / 4),
-                f.clone(),
-            ))
-            .map_err(draw_err)?;
-            root.draw(&Text::new(bar.low.clone(), (x0 - 4, y_bot + 4), f))
-                .map_err(draw_err)?;
         }
+        root.draw(&Rectangle::new(
+            [(x0, y_top), (x1, y_bot)],
+            ShapeStyle::from(&rgb(BORDER)),
+        ))
+        .map_err(draw_err)?;
+        let f = (FONT, self.font_px() * 0.8).into_font().color(&rgb(TEXT));
+        root.draw(&Text::new(
+            bar.high.clone(),
+            (x0 - 4, y_top - c * 3 / 4),
+            f.clone(),
+        ))
+        .map_err(draw_err)?;
+        root.draw(&Text::new(bar.low.clone(), (x0 - 4, y_bot + 4), f))
+            .map_err(draw_err)?;
         Ok(())
     }
 }

@@ -397,110 +397,127 @@ pub fn training_curves(title: &str, epochs: &[EpochRecord]) -> Result<Image> {
         .map_err(draw_err)?;
         let body = root.margin(30, 0, 0, 0);
         let (left, right) = body.split_horizontally(490);
-        let last = epochs.iter().map(|e| e.epoch).max().unwrap_or(1).max(2) as f64;
-        let best = epochs.iter().rev().find(|e| e.best).map(|e| e.epoch as f64);
-        let finite = |v: f64| if v.is_finite() { v } else { 0.0 };
         let max_loss = epochs
             .iter()
             .flat_map(|e| [finite(e.train_loss), finite(e.heldout_loss)])
             .fold(0f64, f64::max)
             .max(1e-6)
             * 1.05;
-        type Pick = fn(&EpochRecord) -> f64;
-        type Panel<'p, 'b> = (
-            &'p DrawingArea<BitMapBackend<'b>, Shift>,
-            &'static str,
-            f64,
-            [(&'static str, Pick); 2],
-        );
-        let panels: [Panel; 2] = [
-            (
-                &left,
-                "loss",
-                max_loss,
-                [
-                    ("training", |e| e.train_loss),
-                    ("held-out", |e| e.heldout_loss),
-                ],
-            ),
-            (
-                &right,
-                "accuracy (%)",
-                100.0,
-                [
-                    ("training", |e| 100.0 * e.train_accuracy),
-                    ("held-out", |e| 100.0 * e.heldout_accuracy),
-                ],
-            ),
-        ];
-        for (area, name, ymax, series) in panels {
-            let mut chart = ChartBuilder::on(area)
-                .margin(10)
-                .x_label_area_size(40)
-                .y_label_area_size(54)
-                .build_cartesian_2d(1f64..last, 0f64..ymax)
-                .map_err(draw_err)?;
-            let int_label = |v: &f64| format!("{v:.0}");
-            chart
-                .configure_mesh()
-                .x_desc("epoch")
-                .y_desc(name)
-                .x_label_formatter(&int_label)
-                .label_style((FONT, 13))
-                .axis_desc_style((FONT, 14))
-                .bold_line_style(RGBColor(222, 222, 222))
-                .light_line_style(RGBColor(246, 246, 246))
-                .draw()
-                .map_err(draw_err)?;
-            if let Some(b) = best {
-                chart
-                    .draw_series(LineSeries::new(
-                        [(b, 0.0), (b, ymax)],
-                        ShapeStyle::from(&RGBColor(90, 90, 90)).stroke_width(2),
-                    ))
-                    .map_err(draw_err)?
-                    .label(format!("kept epoch {b}"))
-                    .legend(|(x, y)| {
-                        PathElement::new(
-                            [(x, y), (x + 18, y)],
-                            ShapeStyle::from(&RGBColor(90, 90, 90)).stroke_width(2),
-                        )
-                    });
-            }
-            for (i, (label, pick)) in series.iter().enumerate() {
-                let pts: Vec<(f64, f64)> = epochs
-                    .iter()
-                    .map(|e| (e.epoch as f64, finite(pick(e))))
-                    .collect();
-                chart
-                    .draw_series(LineSeries::new(
-                        pts,
-                        ShapeStyle::from(&colour(i)).stroke_width(2),
-                    ))
-                    .map_err(draw_err)?
-                    .label(*label)
-                    .legend(move |(x, y)| {
-                        PathElement::new(
-                            [(x, y), (x + 18, y)],
-                            ShapeStyle::from(&colour(i)).stroke_width(3),
-                        )
-                    });
-            }
-            chart
-                .configure_series_labels()
-                .position(if name == "loss" {
-                    SeriesLabelPosition::UpperRight
-                } else {
-                    SeriesLabelPosition::LowerRight
-                })
-                .label_font((FONT, 13))
-                .background_style(WHITE.mix(0.9))
-                .border_style(RGBColor(200, 200, 200))
-                .draw()
-                .map_err(draw_err)?;
-        }
-        Ok(())
+        let loss = CurvePanel {
+            name: "loss",
+            ymax: max_loss,
+            series: [
+                ("training", |e| e.train_loss),
+                ("held-out", |e| e.heldout_loss),
+            ],
+        };
+        let accuracy = CurvePanel {
+            name: "accuracy (%)",
+            ymax: 100.0,
+            series: [
+                ("training", |e| 100.0 * e.train_accuracy),
+                ("held-out", |e| 100.0 * e.heldout_accuracy),
+            ],
+        };
+        training_panel(&left, &loss, epochs)?;
+        training_panel(&right, &accuracy, epochs)
     })
+}
+
+/// A value, or 0 when it is not finite.
+fn finite(v: f64) -> f64 {
+    if v.is_finite() {
+        v
+    } else {
+        0.0
+    }
+}
+
+/// A named series of [`training_curves`]: its legend and the value it reads off an epoch.
+type Series = (&'static str, fn(&EpochRecord) -> f64);
+
+/// One panel of [`training_curves`]: what its y axis shows, its top, and the training and
+/// held-out series.
+struct CurvePanel {
+    name: &'static str,
+    ymax: f64,
+    series: [Series; 2],
+}
+
+/// Draws `panel`'s two series over the epochs on `area`, with the kept epoch's line.
+fn training_panel(
+    area: &DrawingArea<BitMapBackend<'_>, Shift>,
+    panel: &CurvePanel,
+    epochs: &[EpochRecord],
+) -> Result<()> {
+    let (name, ymax) = (panel.name, panel.ymax);
+    let last = epochs.iter().map(|e| e.epoch).max().unwrap_or(1).max(2) as f64;
+    let best = epochs.iter().rev().find(|e| e.best).map(|e| e.epoch as f64);
+    let mut chart = ChartBuilder::on(area)
+        .margin(10)
+        .x_label_area_size(40)
+        .y_label_area_size(54)
+        .build_cartesian_2d(1f64..last, 0f64..ymax)
+        .map_err(draw_err)?;
+    let int_label = |v: &f64| format!("{v:.0}");
+    chart
+        .configure_mesh()
+        .x_desc("epoch")
+        .y_desc(name)
+        .x_label_formatter(&int_label)
+        .label_style((FONT, 13))
+        .axis_desc_style((FONT, 14))
+        .bold_line_style(RGBColor(222, 222, 222))
+        .light_line_style(RGBColor(246, 246, 246))
+        .draw()
+        .map_err(draw_err)?;
+    if let Some(b) = best {
+        chart
+            .draw_series(LineSeries::new(
+                [(b, 0.0), (b, ymax)],
+                ShapeStyle::from(&RGBColor(90, 90, 90)).stroke_width(2),
+            ))
+            .map_err(draw_err)?
+            .label(format!("kept epoch {b}"))
+            .legend(|(x, y)| {
+                PathElement::new(
+                    [(x, y), (x + 18, y)],
+                    ShapeStyle::from(&RGBColor(90, 90, 90)).stroke_width(2),
+                )
+            });
+    }
+    for (i, (label, pick)) in panel.series.iter().enumerate() {
+        let pts: Vec<(f64, f64)> = epochs
+            .iter()
+            .map(|e| (e.epoch as f64, finite(pick(e))))
+            .collect();
+        chart
+            .draw_series(LineSeries::new(
+                pts,
+                ShapeStyle::from(&colour(i)).stroke_width(2),
+            ))
+            .map_err(draw_err)?
+            .label(*label)
+            .legend(move |(x, y)| {
+                PathElement::new(
+                    [(x, y), (x + 18, y)],
+                    ShapeStyle::from(&colour(i)).stroke_width(3),
+                )
+            });
+    }
+    chart
+        .configure_series_labels()
+        .position(if name == "loss" {
+            SeriesLabelPosition::UpperRight
+        } else {
+            SeriesLabelPosition::LowerRight
+        })
+        .label_font((FONT, 13))
+        .background_style(WHITE.mix(0.9))
+        .border_style(RGBColor(200, 200, 200))
+        .draw()
+        .map_err(draw_err)?;
+    Ok(())
 }
 
 /// One bar: a name, the mean accuracy (percent) and its variance (percent²).

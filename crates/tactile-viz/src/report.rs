@@ -64,7 +64,6 @@ fn shape(s: (usize, usize, usize)) -> String {
 impl Report<'_> {
     /// The page.
     pub fn to_html(&self) -> Result<String> {
-        let info = self.info;
         let mut h = String::new();
         h.push_str("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">\n");
         h.push_str(&format!(
@@ -83,7 +82,33 @@ impl Report<'_> {
             "<h1>Model report: <code>{}</code></h1>\n",
             escape(&self.model_name)
         ));
-        // The model.
+        self.model_section(&mut h);
+        self.architecture_section(&mut h);
+        self.evaluation_section(&mut h);
+        h.push_str("</section>\n<section id=\"plots\"><h2>Plots</h2>\n");
+        for f in &self.plots {
+            h.push_str(&figure_html(f, "plot")?);
+        }
+        h.push_str("</section>\n<section id=\"saliency\"><h2>Saliency (Grad-CAM++, last convolution layer)</h2>\n\
+                     <p>Left: the frame's taxel force magnitudes. Middle: Grad-CAM++, blue (low) to red (high). \
+                     Right: guided Grad-CAM++, grey where the network does not look, colour (x, y, z as red, green, blue) where it does.</p>\n");
+        for f in &self.saliency {
+            h.push_str(&figure_html(f, "saliency")?);
+        }
+        h.push_str("</section>\n<p id=\"render-check\">figures not checked (scripts off)</p>\n");
+        h.push_str(
+            "<script>window.addEventListener('load',function(){var im=document.images,n=0;\
+             for(var i=0;i<im.length;i++){if(im[i].complete&&im[i].naturalWidth>0)n++;}\
+             document.body.dataset.figuresShown=n;document.body.dataset.figures=im.length;\
+             document.getElementById('render-check').textContent=n+' of '+im.length+' figures shown';});</script>\n",
+        );
+        h.push_str("</body></html>\n");
+        Ok(h)
+    }
+
+    /// The model's facts.
+    fn model_section(&self, h: &mut String) {
+        let info = self.info;
         h.push_str("<section id=\"model\"><h2>Model</h2><table>\n");
         let rows: Vec<(&str, String)> = vec![
             ("architecture", info.arch.to_string()),
@@ -106,7 +131,10 @@ impl Report<'_> {
             h.push_str(&format!("<tr><th>{k}</th><td>{}</td></tr>\n", escape(&v)));
         }
         h.push_str("</table></section>\n");
-        // The architecture.
+    }
+
+    /// The architecture table.
+    fn architecture_section(&self, h: &mut String) {
         let l = self.table.levels;
         h.push_str(&format!(
             "<section id=\"architecture\"><h2>Architecture {}</h2><p>input {}, conv1 {}, conv2 {}, conv3 {}</p>\n<table>\
@@ -127,7 +155,10 @@ impl Report<'_> {
             ));
         }
         h.push_str("</table></section>\n");
-        // The evaluation.
+    }
+
+    /// The evaluation: accuracy and the per-class or per-label table.
+    fn evaluation_section(&self, h: &mut String) {
         h.push_str(&format!(
             "<section id=\"metrics\"><h2>Evaluation</h2><p>On <code>{}</code>, split <code>{}</code>.</p>\n",
             escape(&self.data_name),
@@ -170,25 +201,6 @@ impl Report<'_> {
                 h.push_str("</table>\n");
             }
         }
-        h.push_str("</section>\n<section id=\"plots\"><h2>Plots</h2>\n");
-        for f in &self.plots {
-            h.push_str(&figure_html(f, "plot")?);
-        }
-        h.push_str("</section>\n<section id=\"saliency\"><h2>Saliency (Grad-CAM++, last convolution layer)</h2>\n\
-                     <p>Left: the frame's taxel force magnitudes. Middle: Grad-CAM++, blue (low) to red (high). \
-                     Right: guided Grad-CAM++, grey where the network does not look, colour (x, y, z as red, green, blue) where it does.</p>\n");
-        for f in &self.saliency {
-            h.push_str(&figure_html(f, "saliency")?);
-        }
-        h.push_str("</section>\n<p id=\"render-check\">figures not checked (scripts off)</p>\n");
-        h.push_str(
-            "<script>window.addEventListener('load',function(){var im=document.images,n=0;\
-             for(var i=0;i<im.length;i++){if(im[i].complete&&im[i].naturalWidth>0)n++;}\
-             document.body.dataset.figuresShown=n;document.body.dataset.figures=im.length;\
-             document.getElementById('render-check').textContent=n+' of '+im.length+' figures shown';});</script>\n",
-        );
-        h.push_str("</body></html>\n");
-        Ok(h)
     }
 }
 

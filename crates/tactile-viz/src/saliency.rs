@@ -23,7 +23,7 @@
 //! positive) times the Grad-CAM++ map, per taxel and axis, scaled to -1..1.
 
 use candle_core::{CpuStorage, CustomOp1, DType, Layout as TensorLayout, Shape, Tensor, Var};
-use tactile_model::{Level, Model, Plan, Task};
+use tactile_model::{Level, Model, MsCnn, Plan, Task};
 
 use crate::{Result, VizError};
 
@@ -151,49 +151,15 @@ pub fn receptive_fields(plan: &Plan) -> Vec<Vec<Vec<u32>>> {
 /// explain (the model's top output when `None`).
 pub fn grad_cam_pp(model: &Model, frame: &[f32], class: Option<usize>) -> Result<Saliency> {
     let plan = model.plan();
-    let outputs = model.labels().len();
-    if frame.len() != model.frame_len() {
-        return Err(VizError::Input {
-            what: "frame".into(),
-            reason: format!(
-                "{} values, the model takes {}",
-                frame.len(),
-                model.frame_len()
-            ),
-        });
-    }
-    if let Some(c) = class {
-        if c >= outputs {
-            return Err(VizError::Input {
-                what: "class".into(),
-                reason: format!("{c} is out of range: the model has {outputs} outputs"),
-            });
-        }
-    }
+    check_inputs(model, frame, class)?;
     let net = model.net();
-    let device = model.device();
-    let x = Tensor::from_slice(frame, (1, frame.len()), device)?;
+    let x = Tensor::from_slice(frame, (1, frame.len()), model.device())?;
 
     // Grad-CAM++: gradients of the class score at the last conv layer's activations.
     let acts = net.last_conv_activations(&x, &relu)?.detach();
     let a = Var::from_tensor(&acts)?;
     let logits = net.logits_from_last_conv(a.as_tensor(), &x, &relu)?;
-    let logit_values = logits.flatten_all()?.to_vec1::<f32>()?;
-    let probs: Vec<f32> = match model.task() {
-        Task::Object => {
-            let m = logit_values
-                .iter()
-                .copied()
-                .fold(f32::NEG_INFINITY, f32::max);
-            let e: Vec<f32> = logit_values.iter().map(|v| (v - m).exp()).collect();
-            let s: f32 = e.iter().sum();
-            e.iter().map(|v| v / s).collect()
-        }
-        Task::Properties => logit_values
-            .iter()
-            .map(|v| 1.0 / (1.0 + (-v).exp()))
-            .collect(),
-    };
+    let probs = probabilities(model.task(), &logits.flatten_all()?.to_vec1::<f32>()?);
     let predicted = probs
         .iter()
         .enumerate()
@@ -210,89 +176,9 @@ pub fn grad_cam_pp(model: &Model, frame: &[f32], class: Option<usize>) -> Result
         what: "model".into(),
         reason: "the network has no convolution layer".into(),
     })?;
-    let (regions, cells, channels) = acts.dims3()?;
-    let av = acts.flatten_all()?.to_vec1::<f32>()?;
-    let gv = g.flatten_all()?.to_vec1::<f32>()?;
-    let at = |r: usize, i: usize, k: usize| (r * cells + i) * channels + k;
-    let mut map = vec![0f32; regions * cells];
-    for r in 0..regions {
-        let mut weights = vec![0f32; channels];
-        for (k, w) in weights.iter_mut().enumerate() {
-            let sum_a: f32 = (0..cells).map(|i| av[at(r, i, k)]).sum();
-            for i in 0..cells {
-                let gi = gv[at(r, i, k)];
-                let g2 = gi * gi;
-                let denom = 2.0 * g2 + sum_a * g2 * gi;
-                let alpha = if denom != 0.0 { g2 / denom } else { 0.0 };
-                *w += alpha * gi.max(0.0);
-            }
-        }
-        for i in 0..cells {
-            let l: f32 = (0..channels).map(|k| weights[k] * av[at(r, i, k)]).sum();
-            map[r * cells + i] = l.max(0.0);
-        }
-    }
-
-    // Back onto the hand map.
-    let fields = receptive_fields(plan);
-    let plane = plan.plane_len;
-    let mut sum = vec![0f32; plane];
-    let mut count = vec![0u32; plane];
-    for (r, region) in fields.iter().enumerate() {
-        for (i, field) in region.iter().enumerate() {
-            let v = map.get(r * cells + i).copied().unwrap_or(0.0);
-            for &p in field {
-                sum[p as usize] += v;
-                count[p as usize] += 1;
-            }
-        }
-    }
-    let mut cam: Vec<f32> = sum
-        .iter()
-        .zip(&count)
-        .map(|(&s, &n)| if n > 0 { s / n as f32 } else { 0.0 })
-        .collect();
-    let peak = cam.iter().copied().fold(0f32, f32::max);
-    if peak > 0.0 {
-        cam.iter_mut().for_each(|v| *v /= peak);
-    }
-
-    // Guided backpropagation to the input, times the map.
-    let xv = Var::from_tensor(&x)?;
-    let gacts = net.last_conv_activations(xv.as_tensor(), &guided_relu)?;
-    let glogits = net.logits_from_last_conv(&gacts, xv.as_tensor(), &guided_relu)?;
-    let ggrads = glogits.narrow(1, class, 1)?.sum_all()?.backward()?;
-    let gx = match ggrads.get(xv.as_tensor()) {
-        Some(g) => g.flatten_all()?.to_vec1::<f32>()?,
-        None => vec![0.0; frame.len()],
-    };
-    let axes = plan.map_channels.min(3);
-    let mut guided = vec![[0f32; 3]; plane];
-    for (cell, out) in guided.iter_mut().enumerate() {
-        for (ch, o) in out.iter_mut().enumerate().take(axes) {
-            *o = gx[ch * plane + cell] * cam[cell];
-        }
-    }
-    // Scaled by the 98th percentile of |value| (clamped above), so one extreme taxel does
-    // not leave the rest grey.
-    let mut mags: Vec<f32> = guided
-        .iter()
-        .flat_map(|v| v.iter())
-        .map(|v| v.abs())
-        .collect();
-    mags.sort_by(f32::total_cmp);
-    let gpeak = mags
-        .get(mags.len().saturating_sub(1) * 98 / 100)
-        .copied()
-        .filter(|&p| p > 0.0)
-        .or_else(|| mags.last().copied())
-        .unwrap_or(0.0);
-    if gpeak > 0.0 {
-        guided.iter_mut().for_each(|v| {
-            v.iter_mut()
-                .for_each(|x| *x = (*x / gpeak).clamp(-1.0, 1.0))
-        });
-    }
+    let (map, cells) = region_map(&acts, &g)?;
+    let cam = onto_hand_map(plan, &map, cells);
+    let guided = guided_map(net, &x, class, plan, &cam)?;
 
     let last_layer = last
         .regions
@@ -319,6 +205,153 @@ pub fn grad_cam_pp(model: &Model, frame: &[f32], class: Option<usize>) -> Result
         layer_level: last.level,
         layer_index: last.index,
     })
+}
+
+/// A frame of the model's length and a class among its outputs.
+fn check_inputs(model: &Model, frame: &[f32], class: Option<usize>) -> Result<()> {
+    let outputs = model.labels().len();
+    if frame.len() != model.frame_len() {
+        return Err(VizError::Input {
+            what: "frame".into(),
+            reason: format!(
+                "{} values, the model takes {}",
+                frame.len(),
+                model.frame_len()
+            ),
+        });
+    }
+    if let Some(c) = class {
+        if c >= outputs {
+            return Err(VizError::Input {
+                what: "class".into(),
+                reason: format!("{c} is out of range: the model has {outputs} outputs"),
+            });
+        }
+    }
+    Ok(())
+}
+
+/// The output probabilities of `logits`: softmax for objects, sigmoid for properties.
+fn probabilities(task: Task, logits: &[f32]) -> Vec<f32> {
+    match task {
+        Task::Object => {
+            let m = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            let e: Vec<f32> = logits.iter().map(|v| (v - m).exp()).collect();
+            let s: f32 = e.iter().sum();
+            e.iter().map(|v| v / s).collect()
+        }
+        Task::Properties => logits.iter().map(|v| 1.0 / (1.0 + (-v).exp())).collect(),
+    }
+}
+
+/// The Grad-CAM++ map `L` on the last layer's regions from its activations `acts` and their
+/// gradients `g` (both regions x cells x channels), `region * cells + cell`; and the cells
+/// per region.
+fn region_map(acts: &Tensor, g: &Tensor) -> Result<(Vec<f32>, usize)> {
+    let (regions, cells, channels) = acts.dims3()?;
+    let av = acts.flatten_all()?.to_vec1::<f32>()?;
+    let gv = g.flatten_all()?.to_vec1::<f32>()?;
+    let at = |r: usize, i: usize, k: usize| (r * cells + i) * channels + k;
+    let mut map = vec![0f32; regions * cells];
+    for r in 0..regions {
+        let mut weights = vec![0f32; channels];
+        for (k, w) in weights.iter_mut().enumerate() {
+            let sum_a: f32 = (0..cells).map(|i| av[at(r, i, k)]).sum();
+            for i in 0..cells {
+                let gi = gv[at(r, i, k)];
+                let g2 = gi * gi;
+                let denom = 2.0 * g2 + sum_a * g2 * gi;
+                let alpha = if denom != 0.0 { g2 / denom } else { 0.0 };
+                *w += alpha * gi.max(0.0);
+            }
+        }
+        for i in 0..cells {
+            let l: f32 = (0..channels).map(|k| weights[k] * av[at(r, i, k)]).sum();
+            map[r * cells + i] = l.max(0.0);
+        }
+    }
+    Ok((map, cells))
+}
+
+/// `map` (on the last layer's regions, `cells` each) put onto the hand map through the
+/// receptive fields: each plane cell gets the mean over the output cells covering it,
+/// scaled to 0..1.
+fn onto_hand_map(plan: &Plan, map: &[f32], cells: usize) -> Vec<f32> {
+    let fields = receptive_fields(plan);
+    let plane = plan.plane_len;
+    let mut sum = vec![0f32; plane];
+    let mut count = vec![0u32; plane];
+    for (r, region) in fields.iter().enumerate() {
+        for (i, field) in region.iter().enumerate() {
+            let v = map.get(r * cells + i).copied().unwrap_or(0.0);
+            for &p in field {
+                sum[p as usize] += v;
+                count[p as usize] += 1;
+            }
+        }
+    }
+    let mut cam: Vec<f32> = sum
+        .iter()
+        .zip(&count)
+        .map(|(&s, &n)| if n > 0 { s / n as f32 } else { 0.0 })
+        .collect();
+    let peak = cam.iter().copied().fold(0f32, f32::max);
+    if peak > 0.0 {
+        cam.iter_mut().for_each(|v| *v /= peak);
+    }
+    cam
+}
+
+/// Guided backpropagation of `class`'s score to the input `x`, times the map `cam`, per
+/// plane cell and axis, scaled to -1..1.
+fn guided_map(
+    net: &MsCnn,
+    x: &Tensor,
+    class: usize,
+    plan: &Plan,
+    cam: &[f32],
+) -> Result<Vec<[f32; 3]>> {
+    let xv = Var::from_tensor(x)?;
+    let gacts = net.last_conv_activations(xv.as_tensor(), &guided_relu)?;
+    let glogits = net.logits_from_last_conv(&gacts, xv.as_tensor(), &guided_relu)?;
+    let ggrads = glogits.narrow(1, class, 1)?.sum_all()?.backward()?;
+    let gx = match ggrads.get(xv.as_tensor()) {
+        Some(g) => g.flatten_all()?.to_vec1::<f32>()?,
+        None => vec![0.0; x.elem_count()],
+    };
+    let plane = plan.plane_len;
+    let axes = plan.map_channels.min(3);
+    let mut guided = vec![[0f32; 3]; plane];
+    for (cell, out) in guided.iter_mut().enumerate() {
+        for (ch, o) in out.iter_mut().enumerate().take(axes) {
+            *o = gx[ch * plane + cell] * cam[cell];
+        }
+    }
+    scale_guided(&mut guided);
+    Ok(guided)
+}
+
+/// Scales `guided` by the 98th percentile of |value| (clamped above), so one extreme taxel
+/// does not leave the rest grey.
+fn scale_guided(guided: &mut [[f32; 3]]) {
+    let mut mags: Vec<f32> = guided
+        .iter()
+        .flat_map(|v| v.iter())
+        .map(|v| v.abs())
+        .collect();
+    mags.sort_by(f32::total_cmp);
+    let gpeak = mags
+        .get(mags.len().saturating_sub(1) * 98 / 100)
+        .copied()
+        .filter(|&p| p > 0.0)
+        .or_else(|| mags.last().copied())
+        .unwrap_or(0.0);
+    if gpeak > 0.0 {
+        guided.iter_mut().for_each(|v| {
+            v.iter_mut()
+                .for_each(|x| *x = (*x / gpeak).clamp(-1.0, 1.0))
+        });
+    }
 }
 
 #[cfg(test)]

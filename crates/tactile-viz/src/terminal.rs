@@ -56,40 +56,74 @@ pub fn render(
 ) -> String {
     let rows = layout.rows();
     let cols = layout.cols();
+    let level = match frame {
+        Some(f) => levels(layout, f, baseline),
+        None => vec![None; layout.plane_len()],
+    };
+    let hand = hand_lines(layout, &level, colour);
+    let info = info_lines(state, frame.is_none());
+
+    let hand_width = cols * 2 + layout.fingers().len().saturating_sub(1);
+    let lines = hand.len().max(info.len());
+    let mut out = String::new();
+    for i in 0..lines {
+        let left = hand.get(i).map(String::as_str).unwrap_or("");
+        // Pad by visible width (the colour codes take no columns).
+        let visible = if i < rows {
+            hand_width
+        } else {
+            left.chars().count()
+        };
+        out.push_str(left);
+        out.push_str(&" ".repeat((hand_width + 3).saturating_sub(visible)));
+        out.push_str(info.get(i).map(String::as_str).unwrap_or(""));
+        out.push('\n');
+    }
+    out
+}
+
+/// Taxel magnitudes of `frame` against `baseline`, spread over the frame's own range (0..1)
+/// per hand-map plane cell; `None` for padding.
+fn levels(layout: &Layout, f: &[f32], baseline: Option<&[f32]>) -> Vec<Option<f32>> {
     let plane = layout.plane_len();
-    // Taxel magnitudes against the baseline, spread over the frame's own range.
     let mut level: Vec<Option<f32>> = vec![None; plane];
-    if let Some(f) = frame {
-        let mut m = vec![0f32; plane];
-        let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
-        for p in layout.patches() {
-            for &cell in &p.taxel_cells {
-                let cell = cell as usize;
-                let v = (0..layout.channels().len())
-                    .map(|ch| {
-                        let i = ch * plane + cell;
-                        let b = baseline.and_then(|b| b.get(i)).copied().unwrap_or(0.0);
-                        let d = f.get(i).copied().unwrap_or(0.0) - b;
-                        if d.is_finite() {
-                            d * d
-                        } else {
-                            0.0
-                        }
-                    })
-                    .sum::<f32>()
-                    .sqrt();
-                m[cell] = v;
-                lo = lo.min(v);
-                hi = hi.max(v);
-            }
-        }
-        let span = (hi - lo).max(f32::EPSILON);
-        for p in layout.patches() {
-            for &cell in &p.taxel_cells {
-                level[cell as usize] = Some((m[cell as usize] - lo) / span);
-            }
+    let mut m = vec![0f32; plane];
+    let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
+    for p in layout.patches() {
+        for &cell in &p.taxel_cells {
+            let cell = cell as usize;
+            let v = (0..layout.channels().len())
+                .map(|ch| {
+                    let i = ch * plane + cell;
+                    let b = baseline.and_then(|b| b.get(i)).copied().unwrap_or(0.0);
+                    let d = f.get(i).copied().unwrap_or(0.0) - b;
+                    if d.is_finite() {
+                        d * d
+                    } else {
+                        0.0
+                    }
+                })
+                .sum::<f32>()
+                .sqrt();
+            m[cell] = v;
+            lo = lo.min(v);
+            hi = hi.max(v);
         }
     }
+    let span = (hi - lo).max(f32::EPSILON);
+    for p in layout.patches() {
+        for &cell in &p.taxel_cells {
+            level[cell as usize] = Some((m[cell as usize] - lo) / span);
+        }
+    }
+    level
+}
+
+/// The hand map's rows, two characters a cell and a space between fingers, then the
+/// finger names.
+fn hand_lines(layout: &Layout, level: &[Option<f32>], colour: bool) -> Vec<String> {
+    let rows = layout.rows();
+    let cols = layout.cols();
     let taxel_cells: Vec<usize> = layout
         .patches()
         .iter()
@@ -131,7 +165,11 @@ pub fn render(
         hand.push(line);
     }
     hand.push(names);
+    hand
+}
 
+/// The numbers beside the hand: source, counts, latency, top classes and properties.
+fn info_lines(state: &ViewState, no_frame: bool) -> Vec<String> {
     let mut info: Vec<String> = Vec::new();
     info.push(format!("tactile view  {}", state.source));
     info.push(format!(
@@ -166,28 +204,11 @@ pub fn render(
             info.push(format!("  {:<22} {:>5.1} % {}", l, 100.0 * p, bar(*p, 20)));
         }
     }
-    if frame.is_none() {
+    if no_frame {
         info.push(String::new());
         info.push("no hand frame yet (run the daemon with publish_hand_frame:=true)".into());
     }
-
-    let hand_width = cols * 2 + layout.fingers().len().saturating_sub(1);
-    let lines = hand.len().max(info.len());
-    let mut out = String::new();
-    for i in 0..lines {
-        let left = hand.get(i).map(String::as_str).unwrap_or("");
-        // Pad by visible width (the colour codes take no columns).
-        let visible = if i < rows {
-            hand_width
-        } else {
-            left.chars().count()
-        };
-        out.push_str(left);
-        out.push_str(&" ".repeat((hand_width + 3).saturating_sub(visible)));
-        out.push_str(info.get(i).map(String::as_str).unwrap_or(""));
-        out.push('\n');
-    }
-    out
+    info
 }
 
 #[cfg(test)]

@@ -1,14 +1,13 @@
 //! `tactile`: the command-line entry point. It parses arguments and wires the pure crates
 //! (layout, driver, bag, ...) together; the work happens in those crates.
 
-mod alloc_count;
 mod cmd;
 
 /// candle allocates per operation; mimalloc about doubles training and inference speed. The
 /// counting wrapper lets `tactile bench` report allocations per frame.
 #[global_allocator]
-static GLOBAL: alloc_count::Counting<mimalloc::MiMalloc> =
-    alloc_count::Counting::new(mimalloc::MiMalloc);
+static GLOBAL: tactile_bench::Counting<mimalloc::MiMalloc> =
+    tactile_bench::Counting::new(mimalloc::MiMalloc);
 
 use std::process::ExitCode;
 

@@ -87,7 +87,17 @@ fn bench_predict_plan_and_latency() {
     assert!(out.status.success());
     let lat: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(lat["allocations_per_call"], 0.0, "{lat}");
-    assert!(lat["p50_us"].as_f64().unwrap() > 0.0);
+    assert_eq!(lat["backend"], "fast", "{lat}");
+    assert_eq!(lat["calls"], 200, "every asked iteration is timed: {lat}");
+    let figure = |key: &str| {
+        let v = lat[key].as_f64().unwrap_or(f64::NAN);
+        assert!(v.is_finite() && v > 0.0, "{key}: {lat}");
+        v
+    };
+    let (p50, p99, mean) = (figure("p50_us"), figure("p99_us"), figure("mean_us"));
+    assert!(p50 <= p99, "p50 above p99: {lat}");
+    // More than half of the calls took at least p50, so the mean is over half of it.
+    assert!(mean > p50 / 2.0, "mean {mean} against p50 {p50}: {lat}");
 
     // Frames that are not whole frames are refused, not a panic.
     std::fs::write(&frames_path, [0u8; 10]).unwrap();

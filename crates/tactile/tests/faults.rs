@@ -75,7 +75,7 @@ fn expected_predictions(
         properties_model: Some(properties.to_path_buf()),
         ..Default::default()
     };
-    let models = tactile_ros::node::Models::load(&config, &layout).unwrap();
+    let models = config.load_models(&layout).unwrap();
     let labels = models.object.as_ref().unwrap().model.labels().to_vec();
     driver.on_joint_state(1, &joint_state_cdr()).unwrap();
     valid
@@ -344,7 +344,7 @@ fn object_model(path: &Path, seed: u64) {
 /// The id the daemon gives a model file (`<stem>@<sha256 prefix>`).
 fn model_id(path: &Path) -> String {
     let layout = tactile_layout::Layout::default_layout().unwrap();
-    tactile_ros::node::LoadedModel::load(path, &layout, tactile_dataset::Task::Object)
+    tactile_model::LoadedModel::load(path, &layout, tactile_dataset::Task::Object)
         .unwrap()
         .id
 }

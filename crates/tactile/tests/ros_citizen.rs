@@ -228,7 +228,10 @@ cat citizen.json
     assert_eq!(start["name"], "left.hand", "{start}");
     assert_eq!(start["level"], 20);
     assert!(
-        start["file"].as_str().unwrap().ends_with("node.rs"),
+        start["file"]
+            .as_str()
+            .unwrap()
+            .ends_with("tactile-ros/src/node/setup.rs"),
         "{start}"
     );
     assert!(start["line"].as_u64().unwrap() > 0);

@@ -76,8 +76,8 @@ fn recognition_corpus_to_dataset_counts_and_splits() {
         tactile_layout::Layout::default_layout().unwrap().hash()
     );
     // One sixth of each object's trials (1 of 6) is the test split, whole trials at a time.
-    let test = ds.split("test");
-    let train = ds.split("train");
+    let test = ds.split("test").unwrap();
+    let train = ds.split("train").unwrap();
     assert_eq!((train.len(), test.len()), (375, 75));
     // The held-out trial split is the same; one hand: no hand split; objects are the labels.
     assert_eq!(ds.splits["trial_test"], ds.splits["test"]);
@@ -161,12 +161,18 @@ fn property_corpus_to_dataset_counts_and_splits() {
     assert_eq!(ds.task, Task::Properties);
     assert_eq!(ds.len(), 4 * 291);
     assert_eq!(
-        ds.split("test").len(),
+        ds.split("test").unwrap().len(),
         (4.0f64 * 291.0 * 0.1).round() as usize
     );
-    assert_eq!(ds.split("train").len() + ds.split("test").len(), ds.len());
-    assert_eq!(ds.split("transfer_train").len(), ds.len() - ds.len() / 2);
-    assert_eq!(ds.split("transfer_test").len(), ds.len() / 2);
+    assert_eq!(
+        ds.split("train").unwrap().len() + ds.split("test").unwrap().len(),
+        ds.len()
+    );
+    assert_eq!(
+        ds.split("transfer_train").unwrap().len(),
+        ds.len() - ds.len() / 2
+    );
+    assert_eq!(ds.split("transfer_test").unwrap().len(), ds.len() / 2);
     let sponge = (0..ds.len())
         .find(|&i| ds.trials[ds.trial[i] as usize].starts_with("sponge"))
         .unwrap();

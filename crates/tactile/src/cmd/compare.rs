@@ -2,13 +2,13 @@
 //! on one dataset, through the same evaluation, as a table and optionally a bar chart.
 
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use tactile_baselines::{evaluate_baseline, Baseline, BaselineOptions, MapShape};
-use tactile_dataset::{Dataset, Protocol, Split};
+use tactile_dataset::{Dataset, Protocol, Split, SPLITS};
 use tactile_model::{evaluate, Evaluation, Model};
 use tactile_viz::plots::{arch_comparison, Bar};
 
@@ -82,18 +82,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
             );
         }
     }
-    let baselines = args
-        .baselines
-        .iter()
-        .filter(|n| !n.is_empty())
-        .map(|n| {
-            Baseline::from_name(n).ok_or_else(|| {
-                anyhow::anyhow!(
-                    "--baselines: unknown baseline {n:?} (known: linear, svm, resnet18)"
-                )
-            })
-        })
-        .collect::<Result<Vec<_>>>()?;
+    let baselines = parse_baselines(&args.baselines)?;
     let data = Dataset::load(&args.data)?;
     if data.frame_len != layout.len() {
         bail!(
@@ -115,30 +104,97 @@ pub fn run(args: Args) -> Result<ExitCode> {
         .map(|p| Model::load(p, &layout).map(|m| (p, m)))
         .collect::<std::result::Result<Vec<_>, _>>()?;
     let transfer = models.iter().any(|(_, m)| m.info.transfer_from.is_some());
-    let (split, test) = super::heldout_split(
-        &data,
-        &args.data,
-        args.split.as_deref(),
-        args.protocol,
-        transfer,
-    )?;
-    let train_split = Split::parse(&split).map_or_else(
-        || split.replace("test", "train"),
-        |s| s.partner().name().into(),
-    );
-    let train = data
-        .split_checked(&train_split)
-        .with_context(|| args.data.display().to_string())?;
-    if test.is_empty() || train.is_empty() {
-        bail!(
-            "{}: split {split:?} or {train_split:?} is empty",
-            args.data.display()
-        );
+    let splits = Splits::choose(&args, &data, transfer)?;
+    let mut rows = score_models(&models, &data, &splits.test, args.seed)?;
+    let opts = BaselineOptions {
+        epochs: args.epochs,
+        svm_max_train: args.svm_max_train,
+        resnet_epochs: args.resnet_epochs,
+        resnet_max_train: args.resnet_max_train,
+        seed: args.seed,
+        ..BaselineOptions::default()
+    };
+    for b in baselines {
+        rows.push(score_baseline(b, &data, map, &splits, &opts)?);
     }
+    write_rows(&args, &data, &splits, &rows)?;
+    if let Some(path) = &args.out {
+        draw_chart(path, &args.data, &rows)?;
+        eprintln!("compare: wrote {}", path.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `--baselines`: the names, empty ones skipped.
+fn parse_baselines(names: &[String]) -> Result<Vec<Baseline>> {
+    names
+        .iter()
+        .filter(|n| !n.is_empty())
+        .map(|n| {
+            Baseline::from_name(n).ok_or_else(|| {
+                anyhow::anyhow!(
+                    "--baselines: unknown baseline {n:?} (known: linear, svm, resnet18)"
+                )
+            })
+        })
+        .collect()
+}
+
+/// The held-out split every row is scored on and its partner, the baselines' training split.
+struct Splits {
+    /// The held-out split's name.
+    heldout: String,
+    train_split: Split,
+    train: Vec<usize>,
+    test: Vec<usize>,
+}
+
+impl Splits {
+    /// `--split` (one of the builder's splits, which has a partner) or `--protocol`'s.
+    fn choose(args: &Args, data: &Dataset, transfer: bool) -> Result<Splits> {
+        let path = args.data.display();
+        let (heldout, test) = super::heldout_split(
+            data,
+            &args.data,
+            args.split.as_deref(),
+            args.protocol,
+            transfer,
+        )?;
+        let Some(train_split) = Split::parse(&heldout).map(Split::partner) else {
+            bail!(
+                "{path}: split {heldout:?} has no training partner: --split takes one of the builder's splits ({})",
+                SPLITS.join(", ")
+            );
+        };
+        let train = data
+            .split(train_split.name())
+            .with_context(|| path.to_string())?;
+        if test.is_empty() || train.is_empty() {
+            bail!(
+                "{path}: split {heldout:?} or {:?} is empty",
+                train_split.name()
+            );
+        }
+        Ok(Splits {
+            heldout,
+            train_split,
+            train,
+            test,
+        })
+    }
+}
+
+/// The MS-CNN models' rows.
+fn score_models(
+    models: &[(&PathBuf, Model)],
+    data: &Dataset,
+    test: &[usize],
+    seed: u64,
+) -> Result<Vec<Row>> {
     let mut rows = Vec::new();
-    for (path, m) in &models {
+    for (path, m) in models {
         let t = Instant::now();
-        let eval = evaluate(m, &data, &test, args.seed)?;
+        let eval = evaluate(m, data, test, seed)?;
         rows.push(Row {
             name: format!(
                 "MS-CNN {} ({})",
@@ -151,39 +207,46 @@ pub fn run(args: Args) -> Result<ExitCode> {
             seconds: t.elapsed().as_secs_f64(),
         });
     }
-    let opts = BaselineOptions {
-        epochs: args.epochs,
-        svm_max_train: args.svm_max_train,
-        resnet_epochs: args.resnet_epochs,
-        resnet_max_train: args.resnet_max_train,
-        seed: args.seed,
-        ..BaselineOptions::default()
+    Ok(rows)
+}
+
+/// Trains baseline `b` on the training split and scores it on the held-out split.
+fn score_baseline(
+    b: Baseline,
+    data: &Dataset,
+    map: MapShape,
+    splits: &Splits,
+    opts: &BaselineOptions,
+) -> Result<Row> {
+    let t = Instant::now();
+    let train = &splits.train;
+    let used = match b {
+        Baseline::Linear => train.len(),
+        Baseline::Svm => train.len().min(opts.svm_max_train),
+        Baseline::ResNet18 => train.len().min(opts.resnet_max_train),
     };
-    for b in baselines {
-        let t = Instant::now();
-        let used = match b {
-            Baseline::Linear => train.len(),
-            Baseline::Svm => train.len().min(opts.svm_max_train),
-            Baseline::ResNet18 => train.len().min(opts.resnet_max_train),
-        };
-        eprintln!(
-            "compare: training the {} baseline on {used} of {} training samples",
-            b.name(),
-            train.len()
-        );
-        let eval = evaluate_baseline(b, &data, map, &train, &test, &opts, &mut |line| {
-            eprintln!("compare: {line}")
-        })?;
-        rows.push(Row {
-            name: b.name().to_string(),
-            kind: "baseline",
-            eval,
-            seconds: t.elapsed().as_secs_f64(),
-        });
-    }
+    eprintln!(
+        "compare: training the {} baseline on {used} of {} training samples",
+        b.name(),
+        train.len()
+    );
+    let eval = evaluate_baseline(b, data, map, train, &splits.test, opts, &mut |line| {
+        eprintln!("compare: {line}")
+    })?;
+    Ok(Row {
+        name: b.name().to_string(),
+        kind: "baseline",
+        eval,
+        seconds: t.elapsed().as_secs_f64(),
+    })
+}
+
+/// The rows on stdout: JSON lines (`--json`) or the table.
+fn write_rows(args: &Args, data: &Dataset, splits: &Splits, rows: &[Row]) -> Result<()> {
+    let split = &splits.heldout;
     let mut out = std::io::stdout().lock();
     if args.json {
-        for r in &rows {
+        for r in rows {
             let (mean, var) = draws(&r.eval);
             writeln!(
                 out,
@@ -195,56 +258,59 @@ pub fn run(args: Args) -> Result<ExitCode> {
                 })
             )?;
         }
-    } else {
+        return Ok(());
+    }
+    writeln!(
+        out,
+        "{} ({}: {} {} / {} {split} samples, {}; {} draws)",
+        args.data.display(),
+        data.task,
+        splits.train.len(),
+        splits.train_split,
+        splits.test.len(),
+        data.describe_split(split),
+        tactile_model::eval::DRAWS
+    )?;
+    writeln!(
+        out,
+        "  {:<40} {:>11} {:>9} {:>9}",
+        "model", "accuracy %", "variance", "seconds"
+    )?;
+    for r in rows {
+        let (mean, var) = draws(&r.eval);
         writeln!(
             out,
-            "{} ({}: {} {train_split} / {} {split} samples, {}; {} draws)",
-            args.data.display(),
-            data.task,
-            train.len(),
-            test.len(),
-            data.describe_split(&split),
-            tactile_model::eval::DRAWS
+            "  {:<40} {:>11.2} {:>9.2} {:>9.1}",
+            r.name, mean, var, r.seconds
         )?;
-        writeln!(
-            out,
-            "  {:<40} {:>11} {:>9} {:>9}",
-            "model", "accuracy %", "variance", "seconds"
-        )?;
-        for r in &rows {
+    }
+    Ok(())
+}
+
+/// The rows as a bar chart, a PNG file at `path`.
+fn draw_chart(path: &Path, data_path: &Path, rows: &[Row]) -> Result<()> {
+    let bars: Vec<Bar> = rows
+        .iter()
+        .map(|r| {
             let (mean, var) = draws(&r.eval);
-            writeln!(
-                out,
-                "  {:<40} {:>11.2} {:>9.2} {:>9.1}",
-                r.name, mean, var, r.seconds
-            )?;
-        }
-    }
-    if let Some(path) = &args.out {
-        let bars: Vec<Bar> = rows
-            .iter()
-            .map(|r| {
-                let (mean, var) = draws(&r.eval);
-                Bar {
-                    name: r.name.split(" (").next().unwrap_or(&r.name).to_string(),
-                    mean_percent: mean,
-                    variance_percent2: var,
-                }
-            })
-            .collect();
-        arch_comparison(
-            &format!(
-                "MS-CNN and baselines on {}",
-                args.data.file_name().map_or_else(
-                    || args.data.display().to_string(),
-                    |n| n.to_string_lossy().into_owned()
-                )
-            ),
-            "accuracy (%)",
-            &bars,
-        )?
-        .save_png(path)?;
-        eprintln!("compare: wrote {}", path.display());
-    }
-    Ok(ExitCode::SUCCESS)
+            Bar {
+                name: r.name.split(" (").next().unwrap_or(&r.name).to_string(),
+                mean_percent: mean,
+                variance_percent2: var,
+            }
+        })
+        .collect();
+    arch_comparison(
+        &format!(
+            "MS-CNN and baselines on {}",
+            data_path.file_name().map_or_else(
+                || data_path.display().to_string(),
+                |n| n.to_string_lossy().into_owned()
+            )
+        ),
+        "accuracy (%)",
+        &bars,
+    )?
+    .save_png(path)?;
+    Ok(())
 }

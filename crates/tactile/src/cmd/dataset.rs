@@ -121,11 +121,8 @@ pub fn baselines(args: BaselineArgs) -> Result<ExitCode> {
     let test = args
         .test
         .unwrap_or_else(|| choice.heldout.name().to_string());
-    for name in [&train, &test] {
-        ds.split_checked(name)
-            .with_context(|| args.data.display().to_string())?;
-    }
-    let s = tactile_dataset::baseline::baselines_on(&ds, &train, &test, args.epochs, args.seed);
+    let s = tactile_dataset::baseline::baselines_on(&ds, &train, &test, args.epochs, args.seed)
+        .with_context(|| args.data.display().to_string())?;
     if s.train_samples == 0 || s.test_samples == 0 {
         anyhow::bail!(
             "dataset {} has no samples in split {train:?} or {test:?}",

@@ -1,4 +1,5 @@
 use std::io::{BufWriter, Write};
+use std::ops::ControlFlow;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -6,6 +7,7 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use tactile_bag::Bag;
+use tactile_dataset::frames::{Event, HandMessages, HandTopics};
 use tactile_driver::{
     Driver, DriverConfig, DriverStats, HandFrame, Input, MissingPatchPolicy, UnknownJointPolicy,
 };
@@ -107,36 +109,30 @@ pub fn run(args: Args) -> Result<ExitCode> {
     };
     let mut driver = Driver::new(layout.clone(), &preset, config)?;
 
-    let wanted: Vec<usize> = std::iter::once(tactile).chain(joints).collect();
     let started = Instant::now();
     let mut out = BufWriter::with_capacity(1 << 16, std::io::stdout().lock());
     let mut frame = HandFrame::zeros(&layout);
     let mut line = Vec::with_capacity(16 * 1024);
-    let mut read_error = None;
-    let mut messages = bag.read_ahead(Some(&wanted))?;
-    while let Some(msg) = messages.next_message() {
-        let msg = match msg {
-            Ok(m) => m,
-            Err(e) => {
-                read_error = Some(e);
-                break;
+    let messages = HandMessages::ahead(&bag, HandTopics { tactile, joints })?;
+    let read = messages.drive(&mut driver, &mut frame, |event| match event {
+        Event::Frame(_) if args.count_only => ControlFlow::Continue(()),
+        Event::Frame(frame) => {
+            write_frame_json(&mut line, frame);
+            match out.write_all(&line) {
+                Ok(()) => ControlFlow::Continue(()),
+                Err(e) => ControlFlow::Break(e),
             }
-        };
-        if msg.topic == tactile {
-            match driver.on_tactile_into(msg.log_time_ns, msg.data, &mut frame) {
-                Ok(()) if !args.count_only => {
-                    write_frame_json(&mut line, &frame);
-                    if let Err(e) = out.write_all(&line) {
-                        return broken_pipe_or(e);
-                    }
-                }
-                Ok(()) => {}
-                Err(e) => tracing::debug!(stamp_ns = msg.log_time_ns, "{e}"),
-            }
-        } else if let Err(e) = driver.on_joint_state(msg.log_time_ns, msg.data) {
-            tracing::debug!(stamp_ns = msg.log_time_ns, "{e}");
         }
-    }
+        Event::Refused { stamp_ns, error } => {
+            tracing::debug!(stamp_ns, "{error}");
+            ControlFlow::Continue(())
+        }
+    });
+    let read_error = match read {
+        Ok(Some(e)) => return broken_pipe_or(e),
+        Ok(None) => None,
+        Err(e) => Some(e),
+    };
     if let Err(e) = out.flush() {
         return broken_pipe_or(e);
     }

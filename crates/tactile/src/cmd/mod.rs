@@ -81,7 +81,7 @@ pub fn heldout_split(
             .to_string(),
     };
     let idx = data
-        .split_checked(&name)
+        .split(&name)
         .with_context(|| path.display().to_string())?;
     if idx.is_empty() {
         bail!("{}: no samples in split {name:?}", path.display());

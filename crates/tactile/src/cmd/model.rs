@@ -1,19 +1,19 @@
 //! `tactile arch`, `train`, `eval` and `infer`: the MS-CNN family of crates/tactile-model.
 
 use std::io::Write;
+use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
+use tactile_dataset::frames::{Event, HandMessages, HandTopics};
 use tactile_dataset::{Dataset, Protocol, Task, PROPERTY_LABELS};
-use tactile_driver::{Driver, DriverConfig};
+use tactile_driver::{Driver, DriverConfig, HandFrame};
 use tactile_model::model::log_path_for;
 use tactile_model::{
-    arch_table, evaluate, train, Arch, Expect, Model, Standardize, TrainBackend, TrainOptions,
-    TrainSpec,
+    arch_table, argmax, evaluate, train, Arch, EpochReport, Expect, Model, Models, Standardize,
+    TrainBackend, TrainOptions, TrainSpec,
 };
-use tactile_ros::node::{argmax, Models};
-use tactile_ros::NodeConfig;
 
 use super::sim::parse_task;
 use super::{parse_protocol, LayoutArgs};
@@ -147,32 +147,7 @@ pub fn train_cmd(args: TrainArgs) -> Result<ExitCode> {
         )?),
         None => None,
     };
-    let (train_split, heldout_split) = match (&args.split_train, &args.split_heldout) {
-        (Some(t), Some(h)) => (t.clone(), h.clone()),
-        _ => {
-            let c = super::default_splits(&data, args.protocol, source.is_some());
-            (c.train.name().to_string(), c.heldout.name().to_string())
-        }
-    };
-    let checked = |name: &str| {
-        data.split_checked(name)
-            .with_context(|| args.data.display().to_string())
-    };
-    let (tr, te) = (checked(&train_split)?, checked(&heldout_split)?);
-    if tr.is_empty() || te.is_empty() {
-        bail!(
-            "{}: an empty train or held-out split ({train_split} {}, {heldout_split} {})",
-            args.data.display(),
-            tr.len(),
-            te.len()
-        );
-    }
-    if let Some(t) = te.iter().find(|&&i| data.splits[&train_split][i]) {
-        bail!(
-            "{}: sample {t} is in both {train_split} and {heldout_split}",
-            args.data.display()
-        );
-    }
+    let (train_split, heldout_split, tr, te) = train_splits(&args, &data, source.is_some())?;
     let opts = TrainOptions {
         max_epochs: args.epochs,
         patience: args.patience,
@@ -206,25 +181,7 @@ pub fn train_cmd(args: TrainArgs) -> Result<ExitCode> {
     let log_path = log_path_for(&args.out);
     let mut log = std::fs::File::create(&log_path)
         .with_context(|| format!("creating {}", log_path.display()))?;
-    let trained = train(
-        &layout,
-        &spec,
-        &opts,
-        &mut |r| {
-            eprintln!(
-                "epoch {:>4}  loss {:.4}  acc {:6.2} %  | held-out loss {:.4}  acc {:6.2} %  | {:>5.0} samples/s  {:>6.0} s{}",
-                r.epoch,
-                r.train_loss,
-                r.train_accuracy * 100.0,
-                r.heldout_loss,
-                r.heldout_accuracy * 100.0,
-                r.samples_per_s,
-                r.elapsed_s,
-                if r.best { "  best" } else { "" }
-            )
-        },
-        Some(&mut log),
-    )?;
+    let trained = train(&layout, &spec, &opts, &mut print_epoch, Some(&mut log))?;
     let mut model = trained.model;
     let eval = evaluate(&model, &data, &te, opts.seed)?;
     // The metrics say which samples they were measured on.
@@ -244,6 +201,57 @@ pub fn train_cmd(args: TrainArgs) -> Result<ExitCode> {
         log_path.display()
     );
     Ok(ExitCode::SUCCESS)
+}
+
+/// `--split-train` / `--split-heldout`, or `--protocol`'s pair: their names and samples,
+/// both non-empty and disjoint.
+fn train_splits(
+    args: &TrainArgs,
+    data: &Dataset,
+    transfer: bool,
+) -> Result<(String, String, Vec<usize>, Vec<usize>)> {
+    let (train_split, heldout_split) = match (&args.split_train, &args.split_heldout) {
+        (Some(t), Some(h)) => (t.clone(), h.clone()),
+        _ => {
+            let c = super::default_splits(data, args.protocol, transfer);
+            (c.train.name().to_string(), c.heldout.name().to_string())
+        }
+    };
+    let checked = |name: &str| {
+        data.split(name)
+            .with_context(|| args.data.display().to_string())
+    };
+    let (tr, te) = (checked(&train_split)?, checked(&heldout_split)?);
+    if tr.is_empty() || te.is_empty() {
+        bail!(
+            "{}: an empty train or held-out split ({train_split} {}, {heldout_split} {})",
+            args.data.display(),
+            tr.len(),
+            te.len()
+        );
+    }
+    if let Some(t) = te.iter().find(|&&i| data.splits[&train_split][i]) {
+        bail!(
+            "{}: sample {t} is in both {train_split} and {heldout_split}",
+            args.data.display()
+        );
+    }
+    Ok((train_split, heldout_split, tr, te))
+}
+
+/// The line `tactile train` prints per epoch.
+fn print_epoch(r: &EpochReport) {
+    eprintln!(
+        "epoch {:>4}  loss {:.4}  acc {:6.2} %  | held-out loss {:.4}  acc {:6.2} %  | {:>5.0} samples/s  {:>6.0} s{}",
+        r.epoch,
+        r.train_loss,
+        r.train_accuracy * 100.0,
+        r.heldout_loss,
+        r.heldout_accuracy * 100.0,
+        r.samples_per_s,
+        r.elapsed_s,
+        if r.best { "  best" } else { "" }
+    )
 }
 
 /// An evaluation as JSON, with the split it was measured on (`split`, `split_description`).
@@ -351,15 +359,29 @@ pub struct InferArgs {
 
 pub fn infer(args: InferArgs) -> Result<ExitCode> {
     let (layout, preset) = args.layout.load()?;
-    let mut config = NodeConfig::default();
+    let (mut object, mut properties) = (None, None);
     for path in &args.models {
         let m = Model::load(path, &layout)?;
         match m.task() {
-            Task::Object => config.object_model = Some(path.clone()),
-            Task::Properties => config.properties_model = Some(path.clone()),
+            Task::Object => object = Some(path.clone()),
+            Task::Properties => properties = Some(path.clone()),
         }
     }
-    let models = Models::load(&config, &layout)?;
+    if args.models.is_empty() {
+        (object, properties) = tactile_model::models::bundled();
+        if object.is_none() && properties.is_none() {
+            anyhow::bail!(
+                "no model: none given (--model) and none in {}",
+                tactile_model::models::bundled_dir().display()
+            );
+        }
+    }
+    let models = Models::load(
+        object.as_deref(),
+        properties.as_deref(),
+        &layout,
+        tactile_model::Backend::Fast,
+    )?;
     let bag =
         tactile_bag::Bag::open(&args.bag).with_context(|| format!("bag {}", args.bag.display()))?;
     let bag = std::sync::Arc::new(bag);
@@ -377,7 +399,6 @@ pub fn infer(args: InferArgs) -> Result<ExitCode> {
         ..DriverConfig::default()
     };
     let mut driver = Driver::new(layout.clone(), &preset, driver_config)?;
-    let wanted: Vec<usize> = std::iter::once(tactile).chain(joints).collect();
     let mut out = std::io::BufWriter::new(std::io::stdout().lock());
     let object_labels: Vec<String> = models
         .object
@@ -385,63 +406,77 @@ pub fn infer(args: InferArgs) -> Result<ExitCode> {
         .map(|m| m.model.labels().to_vec())
         .unwrap_or_default();
     let mut frames = 0u64;
-    let mut messages = bag.read_ahead(Some(&wanted))?;
-    while let Some(m) = messages.next_message() {
-        let m = m?;
-        if m.topic != tactile {
-            let _ = driver.on_joint_state(m.log_time_ns, m.data);
-            continue;
-        }
-        let Ok(frame) = driver.on_tactile(m.log_time_ns, m.data) else {
-            continue;
+    let messages = HandMessages::ahead(&bag, HandTopics { tactile, joints })?;
+    let mut frame = HandFrame::zeros(&layout);
+    let stopped = messages.drive(&mut driver, &mut frame, |event| {
+        let Event::Frame(frame) = event else {
+            return ControlFlow::Continue(());
         };
-        let (obj, props) = models.predict(&frame.data).map_err(anyhow::Error::msg)?;
         frames += 1;
-        let best = obj.as_ref().map(|p| argmax(p));
-        if args.jsonl {
-            let line = serde_json::json!({
-                "stamp_ns": frame.stamp_ns,
-                "object": best.map(|(i, _)| object_labels.get(i).cloned().unwrap_or_default()),
-                "confidence": best.map(|(_, c)| c),
-                "object_probabilities": obj,
-                "object_labels": object_labels,
-                "properties": props,
-                "property_labels": PROPERTY_LABELS,
-                "property_answers": props
-                    .as_deref()
-                    .and_then(tactile_ros::properties::property_answer)
-                    .map(|a| {
-                        (0..3)
-                            .map(|g| serde_json::json!({
-                                "property": tactile_ros::properties::PROPERTY_GROUPS[g],
-                                "level": a.level_name(g),
-                                "confidence": a.confidences[g],
-                            }))
-                            .collect::<Vec<_>>()
-                    }),
-            });
-            writeln!(out, "{line}")?;
-        } else {
-            let mut line = format!("{}", frame.stamp_ns);
-            if let Some((i, c)) = best {
-                line.push_str(&format!(
-                    "  {} {:.3}",
-                    object_labels.get(i).map_or("?", String::as_str),
-                    c
-                ));
-            }
-            // One level and confidence per property, as the daemon publishes them.
-            if let Some(a) = props
-                .as_deref()
-                .and_then(tactile_ros::properties::property_answer)
-            {
-                line.push_str(&format!("  {}", a.describe_all()));
-            }
-            writeln!(out, "{line}")?;
+        match write_prediction(&mut out, &models, &object_labels, args.jsonl, frame) {
+            Ok(()) => ControlFlow::Continue(()),
+            Err(e) => ControlFlow::Break(e),
         }
+    })?;
+    if let Some(e) = stopped {
+        return Err(e);
     }
     out.flush()?;
     eprint!("{}", super::frames::summary(driver.stats(), None));
     eprintln!("infer: {frames} frames predicted");
     Ok(ExitCode::SUCCESS)
+}
+
+/// The models' predictions for `frame`: a JSON object (`jsonl`) or a line of text.
+fn write_prediction(
+    out: &mut impl Write,
+    models: &Models,
+    object_labels: &[String],
+    jsonl: bool,
+    frame: &HandFrame,
+) -> Result<()> {
+    let (obj, props) = models.predict(&frame.data)?;
+    let best = obj.as_ref().map(|p| argmax(p));
+    if jsonl {
+        let line = serde_json::json!({
+            "stamp_ns": frame.stamp_ns,
+            "object": best.map(|(i, _)| object_labels.get(i).cloned().unwrap_or_default()),
+            "confidence": best.map(|(_, c)| c),
+            "object_probabilities": obj,
+            "object_labels": object_labels,
+            "properties": props,
+            "property_labels": PROPERTY_LABELS,
+            "property_answers": props
+                .as_deref()
+                .and_then(tactile_model::properties::property_answer)
+                .map(|a| {
+                    (0..3)
+                        .map(|g| serde_json::json!({
+                            "property": tactile_model::properties::PROPERTY_GROUPS[g],
+                            "level": a.level_name(g),
+                            "confidence": a.confidences[g],
+                        }))
+                        .collect::<Vec<_>>()
+                }),
+        });
+        writeln!(out, "{line}")?;
+    } else {
+        let mut line = format!("{}", frame.stamp_ns);
+        if let Some((i, c)) = best {
+            line.push_str(&format!(
+                "  {} {:.3}",
+                object_labels.get(i).map_or("?", String::as_str),
+                c
+            ));
+        }
+        // One level and confidence per property, as the daemon publishes them.
+        if let Some(a) = props
+            .as_deref()
+            .and_then(tactile_model::properties::property_answer)
+        {
+            line.push_str(&format!("  {}", a.describe_all()));
+        }
+        writeln!(out, "{line}")?;
+    }
+    Ok(())
 }

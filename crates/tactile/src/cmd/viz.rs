@@ -1,13 +1,15 @@
 //! `tactile saliency`, `tactile plot ...`, `tactile report` and `tactile eval --plots`: the
 //! pictures of crates/tactile-viz.
 
+use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Arc;
 
 use anyhow::{bail, Context, Result};
+use tactile_dataset::frames::{Event, HandMessages, HandTopics};
 use tactile_dataset::Dataset;
-use tactile_driver::{Driver, DriverConfig};
+use tactile_driver::{Driver, DriverConfig, HandFrame};
 use tactile_layout::{Layout, Preset};
 use tactile_model::model::log_path_for;
 use tactile_model::{evaluate, Evaluation, Model};
@@ -140,29 +142,29 @@ fn bag_frames(
                 preset.tactile_topic
             )
         })?;
-        let joints = bag.topic_index(&preset.joint_topic);
+        let topics = HandTopics {
+            tactile,
+            joints: bag.topic_index(&preset.joint_topic),
+        };
         let config = DriverConfig {
             calibration,
             ..DriverConfig::default()
         };
         let mut driver = Driver::new(layout.clone(), preset, config)?;
-        let wanted: Vec<usize> = std::iter::once(tactile).chain(joints).collect();
+        let mut frame = HandFrame::zeros(layout);
         let mut count = 0usize;
         let mut kept = Vec::new();
-        for m in bag.messages_filtered(&wanted)? {
-            let m = m.with_context(|| format!("bag {}", bag_path.display()))?;
-            if m.topic != tactile {
-                let _ = driver.on_joint_state(m.log_time_ns, &m.data);
-                continue;
-            }
-            let Ok(frame) = driver.on_tactile(m.log_time_ns, &m.data) else {
-                continue;
-            };
-            if keep(count) {
-                kept.push((frame.stamp_ns, frame.data.to_vec()));
-            }
-            count += 1;
-        }
+        HandMessages::here(&bag, topics)?
+            .drive(&mut driver, &mut frame, |event| {
+                if let Event::Frame(frame) = event {
+                    if keep(count) {
+                        kept.push((frame.stamp_ns, frame.data.to_vec()));
+                    }
+                    count += 1;
+                }
+                ControlFlow::<()>::Continue(())
+            })
+            .with_context(|| format!("bag {}", bag_path.display()))?;
         Ok((count, kept))
     };
     let (total, first) = pass(&|i| i == 0)?;

@@ -17,10 +17,18 @@ pub const OBJECTS: [&str; 3] = ["powder_can", "baseball", "bowl"];
 pub fn netns_available() -> bool {
     static OK: OnceLock<bool> = OnceLock::new();
     *OK.get_or_init(|| {
-        Command::new("unshare")
+        let ok = Command::new("unshare")
             .args(["-n", "sh", "-c", "ip link set lo up"])
             .status()
-            .is_ok_and(|s| s.success())
+            .is_ok_and(|s| s.success());
+        if !ok {
+            eprintln!(
+                "warning: no private network namespace (unshare -n failed): the DDS tests run on \
+                 loopback in domains of their own, where other DDS traffic on this machine can \
+                 reach them"
+            );
+        }
+        ok
     })
 }
 

@@ -1,6 +1,6 @@
 //! Split names, what each means, and which pair a command uses by default.
 //!
-//! The builder ([`crate::build`]) writes these masks; training and evaluation choose among
+//! The builder (`tactile_dataset::build`) writes these masks; training and evaluation choose among
 //! them through [`Protocol`] and [`Dataset::default_splits`]. Held-out whole trials
 //! ([`Protocol::Trial`]) is the default everywhere; the paper's per-sample splits
 //! ([`Protocol::Paper`]) remain for reproducing its tables, but samples of one trial share its
@@ -8,7 +8,8 @@
 
 use std::fmt;
 
-use crate::{Dataset, DatasetError, Result, Task};
+use crate::dataset::{DatasetFileError, Result};
+use crate::{Dataset, Task};
 
 /// A split the builder writes. Each `*_train` / `*_test` pair is disjoint and covers the
 /// dataset.
@@ -167,6 +168,17 @@ pub struct SplitChoice {
     pub fallback: Option<String>,
 }
 
+impl SplitChoice {
+    /// The samples of the training and of the held-out split in `data`; an error when `data`
+    /// lacks either.
+    pub fn samples(&self, data: &Dataset) -> Result<(Vec<usize>, Vec<usize>)> {
+        Ok((
+            data.split(self.train.name())?,
+            data.split(self.heldout.name())?,
+        ))
+    }
+}
+
 impl Dataset {
     /// The train / held-out pair of `protocol` for this dataset; `transfer`: for a model
     /// fine-tuned by transfer. When the protocol is [`Protocol::Trial`] and the dataset has
@@ -205,14 +217,14 @@ impl Dataset {
 
     /// Indices of the samples in split `name`; an error listing the dataset's splits when it
     /// has no such split.
-    pub fn split_checked(&self, name: &str) -> Result<Vec<usize>> {
-        if !self.splits.contains_key(name) {
-            return Err(DatasetError::UnknownSplit {
+    pub fn split(&self, name: &str) -> Result<Vec<usize>> {
+        let Some(m) = self.splits.get(name) else {
+            return Err(DatasetFileError::UnknownSplit {
                 name: name.to_string(),
                 known: self.split_names().join(", "),
             });
-        }
-        Ok(self.split(name))
+        };
+        Ok((0..m.len()).filter(|&i| m[i]).collect())
     }
 
     /// What split `name` holds, in words (a few words for the builder's splits; "a split of

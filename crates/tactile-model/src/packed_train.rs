@@ -5,7 +5,7 @@
 //! sum allocates a tensor (fresh pages for the large ones), and the elementwise ops
 //! (`broadcast_add` of the biases, the gradient sums, ReLU) each make one more pass over
 //! memory. On this network that overhead was about three quarters of candle's training
-//! time; only a quarter was the matrix products. [`FastTrainer`] does the same arithmetic
+//! time; only a quarter was the matrix products. [`PackedTrainer`] does the same arithmetic
 //! with the matrix products in [`gemm`] (the kernel candle calls) and everything else fused
 //! into the passes that need it.
 //!
@@ -13,8 +13,8 @@
 //! - the input is standardised with the same shift and scale;
 //! - a convolution region gathers, for each sample and output cell, its receptive field into
 //!   a column of `fh * fw * in` values (taps `(ky, kx)` outermost, then input channels;
-//!   padding reads 0) and multiplies it by the region's weights, kept packed as a
-//!   `(fh * fw * in, out)` matrix;
+//!   padding reads 0; the plan's [`Plan::gather`] table) and multiplies it by the region's
+//!   weights, kept packed as a `(fh * fw * in, out)` matrix ([`pack_conv_weight`]);
 //! - activations are region-major, `(region, sample, cell, channel)`;
 //! - FC1 reads the last layer's activations sample-major, then the standardised joints.
 //!
@@ -27,11 +27,9 @@ use std::collections::HashMap;
 use candle_core::{Device, Tensor};
 use gemm::{gemm, Parallelism};
 
-use crate::arch::Plan;
+use crate::arch::ParamKind::{Bias, Weight};
+use crate::arch::{pack_conv_weight, unpack_conv_weight, ParamId, ParamSpec, Plan, PAD};
 use crate::Result;
-
-/// Gather sentinel: the cell is zero padding.
-const PAD: u32 = u32::MAX;
 
 /// The targets of a mini-batch.
 #[derive(Debug, Clone, Copy)]
@@ -53,7 +51,7 @@ pub struct AdamSettings {
 
 /// One parameter tensor: its values in the trainer's layout, its gradient and Adam moments.
 struct Param {
-    name: String,
+    id: ParamId,
     /// The file's shape.
     shape: Vec<usize>,
     value: Vec<f32>,
@@ -61,22 +59,25 @@ struct Param {
     m: Vec<f32>,
     v: Vec<f32>,
     trainable: bool,
-    /// For a convolution weight `(out, in, fh, fw)`: kept packed as `(fh * fw * in, out)`.
-    packed_conv: bool,
+    /// For a convolution weight `(out, in, fh, fw)`: kept packed as `(fh * fw * in, out)`
+    /// ([`pack_conv_weight`]).
+    packed_conv: Option<[usize; 4]>,
 }
 
 impl Param {
-    fn new(name: String, shape: Vec<usize>, file: &[f32], trainable: bool) -> Param {
-        let packed_conv = name.starts_with("conv") && shape.len() == 4;
-        let value = if packed_conv {
-            pack_conv(file, &shape)
-        } else {
-            file.to_vec()
+    fn new(spec: ParamSpec, file: &[f32], trainable: bool) -> Param {
+        let packed_conv = match spec.shape[..] {
+            [o, i, fh, fw] if spec.id.is_conv_weight() => Some([o, i, fh, fw]),
+            _ => None,
+        };
+        let value = match packed_conv {
+            Some(shape) => pack_conv_weight(file, shape),
+            None => file.to_vec(),
         };
         let n = if trainable { value.len() } else { 0 };
         Param {
-            name,
-            shape,
+            id: spec.id,
+            shape: spec.shape,
             value,
             grad: vec![0.0; n],
             m: vec![0.0; n],
@@ -87,46 +88,44 @@ impl Param {
     }
 
     fn to_file(&self, values: &[f32]) -> Vec<f32> {
-        if self.packed_conv {
-            unpack_conv(values, &self.shape)
-        } else {
-            values.to_vec()
+        match self.packed_conv {
+            Some(shape) => unpack_conv_weight(values, shape),
+            None => values.to_vec(),
         }
     }
 }
 
-/// `(out, in, fh, fw)` -> `(fh * fw * in, out)`, rows `(ky, kx, c)`.
-fn pack_conv(w: &[f32], shape: &[usize]) -> Vec<f32> {
-    let (o, i, fh, fw) = (shape[0], shape[1], shape[2], shape[3]);
-    let mut p = vec![0.0; w.len()];
-    for oc in 0..o {
-        for c in 0..i {
-            for ky in 0..fh {
-                for kx in 0..fw {
-                    let row = (ky * fw + kx) * i + c;
-                    p[row * o + oc] = w[((oc * i + c) * fh + ky) * fw + kx];
-                }
-            }
+/// The parameters of `plan` from `tensors` (file layout, checked against the plan's shapes),
+/// with the index of each; `trainable` as for [`PackedTrainer::new`].
+fn load_params(
+    plan: &Plan,
+    tensors: &HashMap<String, Tensor>,
+    trainable: &dyn Fn(&ParamId) -> bool,
+) -> Result<(Vec<Param>, HashMap<ParamId, usize>)> {
+    let mut params = Vec::new();
+    let mut index = HashMap::new();
+    for p in plan.params() {
+        let t = tensors
+            .get(&p.name)
+            .ok_or_else(|| bad(format!("no tensor {}", p.name)))?;
+        if t.dims() != p.shape.as_slice() {
+            return Err(bad(format!(
+                "{} has shape {:?}, expected {:?}",
+                p.name,
+                t.dims(),
+                p.shape
+            )));
         }
+        let values = t.flatten_all()?.to_vec1::<f32>()?;
+        let train = p.id.is_trainable() && trainable(&p.id);
+        index.insert(p.id.clone(), params.len());
+        params.push(Param::new(p, &values, train));
     }
-    p
+    Ok((params, index))
 }
 
-/// The inverse of [`pack_conv`].
-fn unpack_conv(p: &[f32], shape: &[usize]) -> Vec<f32> {
-    let (o, i, fh, fw) = (shape[0], shape[1], shape[2], shape[3]);
-    let mut w = vec![0.0; p.len()];
-    for oc in 0..o {
-        for c in 0..i {
-            for ky in 0..fh {
-                for kx in 0..fw {
-                    let row = (ky * fw + kx) * i + c;
-                    w[((oc * i + c) * fh + ky) * fw + kx] = p[row * o + oc];
-                }
-            }
-        }
-    }
-    w
+fn bad(reason: String) -> crate::ModelError {
+    crate::ModelError::Train { reason }
 }
 
 /// One region of a convolution layer.
@@ -135,8 +134,8 @@ struct Region {
     bias: usize,
     /// Column length `fh * fw * in`.
     k: usize,
-    /// Per output cell and tap: the source cell (first layer: the cell of the hand-map plane;
-    /// later: `source region * source cells + cell`), or [`PAD`].
+    /// Per output cell and tap: the source cell ([`Plan::gather`]; first layer: the cell of
+    /// the hand-map plane; later: `source region * source cells + cell`), or [`PAD`].
     src: Vec<u32>,
     /// Where the region's columns start in the layer's column buffer, per sample of a batch:
     /// the sum of `out_cells * k` over the regions before it.
@@ -156,13 +155,48 @@ struct Conv {
 }
 
 impl Conv {
+    /// Layer `l` (0-based) of `plan`; `id` gives a parameter's index.
+    fn new(plan: &Plan, l: usize, id: &dyn Fn(ParamId) -> Result<usize>) -> Result<Conv> {
+        let c = &plan.convs[l];
+        let first = l == 0;
+        let out_cells = c.out_cells();
+        let src_cells = if first {
+            plan.plane_len
+        } else {
+            plan.convs[l - 1].out_cells()
+        };
+        let mut regions = Vec::new();
+        let mut col_offset = 0;
+        for (ri, r) in c.regions.iter().enumerate() {
+            let taps = r.fh * r.fw;
+            let k = taps * c.in_channels;
+            regions.push(Region {
+                weight: id(c.param_id(r, Weight))?,
+                bias: id(c.param_id(r, Bias))?,
+                k,
+                src: plan.gather(l, ri, taps)?,
+                col_offset,
+            });
+            col_offset += out_cells * k;
+        }
+        Ok(Conv {
+            regions,
+            in_ch: c.in_channels,
+            out_ch: c.out_channels,
+            out_cells,
+            first,
+            src_cells,
+            cols_per_sample: col_offset,
+        })
+    }
+
     fn out_per_sample(&self) -> usize {
         self.regions.len() * self.out_cells * self.out_ch
     }
 }
 
 /// Forward, backward and Adam for one network; see the module docs.
-pub struct FastTrainer {
+pub struct PackedTrainer {
     params: Vec<Param>,
     convs: Vec<Conv>,
     shift: Option<(usize, usize)>,
@@ -206,7 +240,7 @@ pub struct BatchResult {
     pub correct: f64,
 }
 
-impl FastTrainer {
+impl PackedTrainer {
     /// A trainer for `plan` starting from `tensors` (every parameter of the plan, file
     /// layout). Parameters `trainable` selects get gradients and Adam updates; the input
     /// standardisation never does. Batches hold at most `max_batch` samples. `threads` > 1
@@ -214,97 +248,26 @@ impl FastTrainer {
     pub fn new(
         plan: &Plan,
         tensors: &HashMap<String, Tensor>,
-        trainable: impl Fn(&str) -> bool,
+        trainable: impl Fn(&ParamId) -> bool,
         max_batch: usize,
         adam: AdamSettings,
         threads: usize,
-    ) -> Result<FastTrainer> {
-        let bad = |reason: String| crate::ModelError::Train { reason };
-        let mut params = Vec::new();
-        let mut index = HashMap::new();
-        for p in plan.params() {
-            let t = tensors
-                .get(&p.name)
-                .ok_or_else(|| bad(format!("no tensor {}", p.name)))?;
-            if t.dims() != p.shape.as_slice() {
-                return Err(bad(format!(
-                    "{} has shape {:?}, expected {:?}",
-                    p.name,
-                    t.dims(),
-                    p.shape
-                )));
-            }
-            let values = t.flatten_all()?.to_vec1::<f32>()?;
-            let train = Plan::is_trainable(&p.name) && trainable(&p.name);
-            index.insert(p.name.clone(), params.len());
-            params.push(Param::new(p.name, p.shape, &values, train));
-        }
-        let id = |name: &str| {
+    ) -> Result<PackedTrainer> {
+        let (params, index) = load_params(plan, tensors, &trainable)?;
+        let id = |p: ParamId| {
             index
-                .get(name)
+                .get(&p)
                 .copied()
-                .ok_or_else(|| bad(format!("no parameter {name}")))
+                .ok_or_else(|| bad(format!("no parameter {p}")))
         };
         let shift = if plan.config.standardize {
-            Some((id("input.shift")?, id("input.scale")?))
+            Some((id(ParamId::InputShift)?, id(ParamId::InputScale)?))
         } else {
             None
         };
-        let mut convs = Vec::new();
-        for (l, c) in plan.convs.iter().enumerate() {
-            let first = l == 0;
-            let out_cells = c.out_cells();
-            let src_cells = if first {
-                plan.plane_len
-            } else {
-                plan.convs[l - 1].out_cells()
-            };
-            let mut regions = Vec::new();
-            let mut col_offset = 0;
-            for r in &c.regions {
-                let taps = r.fh * r.fw;
-                let mut src = Vec::with_capacity(out_cells * taps);
-                for oy in 0..r.out_h {
-                    for ox in 0..r.out_w {
-                        for t in 0..taps {
-                            let (ky, kx) = (t / r.fw, t % r.fw);
-                            src.push(match r.cells[(oy + ky) * r.in_w + ox + kx] {
-                                None => PAD,
-                                Some((s, y, x)) => {
-                                    let (s, y, x) = (s as usize, y as usize, x as usize);
-                                    if first {
-                                        let p = &plan.input[s];
-                                        ((p.row + y) * plan.map_cols + p.col + x) as u32
-                                    } else {
-                                        let w = plan.convs[l - 1].regions[s].out_w;
-                                        (s * src_cells + y * w + x) as u32
-                                    }
-                                }
-                            });
-                        }
-                    }
-                }
-                let prefix = format!("{}.{}", c.prefix(), r.name);
-                let k = taps * c.in_channels;
-                regions.push(Region {
-                    weight: id(&format!("{prefix}.weight"))?,
-                    bias: id(&format!("{prefix}.bias"))?,
-                    k,
-                    src,
-                    col_offset,
-                });
-                col_offset += out_cells * k;
-            }
-            convs.push(Conv {
-                regions,
-                in_ch: c.in_channels,
-                out_ch: c.out_channels,
-                out_cells,
-                first,
-                src_cells,
-                cols_per_sample: col_offset,
-            });
-        }
+        let convs = (0..plan.convs.len())
+            .map(|l| Conv::new(plan, l, &id))
+            .collect::<Result<Vec<_>>>()?;
         let train_convs = convs
             .iter()
             .flat_map(|c| &c.regions)
@@ -333,11 +296,11 @@ impl FastTrainer {
         } else {
             0
         };
-        Ok(FastTrainer {
-            fc1_w: id("fc1.weight")?,
-            fc1_b: id("fc1.bias")?,
-            out_w: id("out.weight")?,
-            out_b: id("out.bias")?,
+        Ok(PackedTrainer {
+            fc1_w: id(ParamId::Fc1(Weight))?,
+            fc1_b: id(ParamId::Fc1(Bias))?,
+            out_w: id(ParamId::Out(Weight))?,
+            out_b: id(ParamId::Out(Bias))?,
             params,
             convs,
             shift,
@@ -371,7 +334,7 @@ impl FastTrainer {
         })
     }
 
-    /// Largest batch [`FastTrainer::step`] and [`FastTrainer::evaluate`] take.
+    /// Largest batch [`PackedTrainer::step`] and [`PackedTrainer::evaluate`] take.
     pub fn max_batch(&self) -> usize {
         self.max_batch
     }
@@ -397,7 +360,7 @@ impl FastTrainer {
     }
 
     /// Forward, loss and the gradient of every trainable parameter, without updating them
-    /// (see [`FastTrainer::gradient`]).
+    /// (see [`PackedTrainer::gradient`]).
     pub fn gradients(&mut self, xs: &[f32], targets: Targets) -> Result<BatchResult> {
         let batch = self.batch_of(xs)?;
         self.forward(xs, batch);
@@ -406,10 +369,10 @@ impl FastTrainer {
         Ok(r)
     }
 
-    /// The last computed gradient of parameter `name`, in the file's layout; `None` for an
+    /// The last computed gradient of parameter `id`, in the file's layout; `None` for an
     /// unknown or untrained parameter.
-    pub fn gradient(&self, name: &str) -> Option<Vec<f32>> {
-        let p = self.params.iter().find(|p| p.name == name)?;
+    pub fn gradient(&self, id: &ParamId) -> Option<Vec<f32>> {
+        let p = self.params.iter().find(|p| &p.id == id)?;
         p.trainable.then(|| p.to_file(&p.grad))
     }
 
@@ -418,7 +381,7 @@ impl FastTrainer {
         let mut m = HashMap::new();
         for p in &self.params {
             let t = Tensor::from_vec(p.to_file(&p.value), p.shape.as_slice(), device)?;
-            m.insert(p.name.clone(), t);
+            m.insert(p.id.to_string(), t);
         }
         Ok(m)
     }
@@ -597,29 +560,44 @@ impl FastTrainer {
         Ok(BatchResult { loss, correct })
     }
 
+    /// The gradients of the last forward pass from the logits' gradient in `dlogits`.
     fn backward(&mut self, batch: usize) {
+        self.backward_head(batch);
+        if !self.train_convs {
+            return;
+        }
+        self.backward_to_last_conv(batch);
+        for l in (0..self.convs.len()).rev() {
+            self.backward_conv(l, batch);
+            if l > 0 {
+                self.scatter_columns(l, batch);
+            }
+        }
+    }
+
+    /// The output layer and FC1: their weight gradients, and the gradient of FC1's output
+    /// (masked by its ReLU) into `dhidden`.
+    fn backward_head(&mut self, batch: usize) {
         let (k, fc1, fin) = (self.outputs, self.fc1, self.fc1_in);
         let par = self.parallelism;
         let dl = &self.dlogits[..batch * k];
         let hidden = &self.hidden[..batch * fc1];
         // Output layer: dWo = dZᵀ · H, dbo = Σ dZ, dH = dZ · Wo masked by ReLU.
-        {
-            let (w, b) = (self.out_w, self.out_b);
-            weight_grads(
-                &mut self.params,
-                (w, b),
-                Rows::Out,
-                (dl, k),
-                (hidden, fc1),
-                par,
-            );
-            let dh = &mut self.dhidden[..batch * fc1];
-            let wo = &self.params[w].value;
-            matmul(dh, (batch, fc1, k), (dl, k, 1), (wo, fc1, 1), par);
-            for (d, &h) in dh.iter_mut().zip(hidden) {
-                if h <= 0.0 {
-                    *d = 0.0;
-                }
+        let (w, b) = (self.out_w, self.out_b);
+        weight_grads(
+            &mut self.params,
+            (w, b),
+            Rows::Out,
+            (dl, k),
+            (hidden, fc1),
+            par,
+        );
+        let dh = &mut self.dhidden[..batch * fc1];
+        let wo = &self.params[w].value;
+        matmul(dh, (batch, fc1, k), (dl, k, 1), (wo, fc1, 1), par);
+        for (d, &h) in dh.iter_mut().zip(hidden) {
+            if h <= 0.0 {
+                *d = 0.0;
             }
         }
         let dh = &self.dhidden[..batch * fc1];
@@ -633,91 +611,97 @@ impl FastTrainer {
             (feats, fin),
             par,
         );
-        if !self.train_convs {
-            return;
-        }
-        // dF = dH · W1, conv part only, scattered back region-major.
+    }
+
+    /// `dF = dH · W1`, the conv part only, scattered back region-major onto the last conv
+    /// layer's output gradient.
+    fn backward_to_last_conv(&mut self, batch: usize) {
+        let (fc1, fin) = (self.fc1, self.fc1_in);
         let conv_len = fin - self.joints;
+        let dh = &self.dhidden[..batch * fc1];
         let df = &mut self.dfeatures[..batch * conv_len];
         matmul(
             df,
             (batch, conv_len, fc1),
             (dh, fc1, 1),
             (&self.params[self.fc1_w].value, fin, 1),
-            par,
+            self.parallelism,
         );
         let nl = self.convs.len();
-        {
-            let last = &self.convs[nl - 1];
-            let per = last.out_cells * last.out_ch;
-            let dact = &mut self.dacts[nl - 1];
-            for b in 0..batch {
-                for r in 0..last.regions.len() {
-                    let dst = (r * batch + b) * per;
-                    dact[dst..dst + per]
-                        .copy_from_slice(&df[b * conv_len + r * per..b * conv_len + (r + 1) * per]);
-                }
+        let last = &self.convs[nl - 1];
+        let per = last.out_cells * last.out_ch;
+        let dact = &mut self.dacts[nl - 1];
+        for b in 0..batch {
+            for r in 0..last.regions.len() {
+                let dst = (r * batch + b) * per;
+                dact[dst..dst + per]
+                    .copy_from_slice(&df[b * conv_len + r * per..b * conv_len + (r + 1) * per]);
             }
         }
-        for l in (0..nl).rev() {
-            let conv = &self.convs[l];
-            let (oc, out) = (conv.out_cells, conv.out_ch);
-            let rows = batch * oc;
-            let n = batch * conv.out_per_sample();
-            // ReLU: no gradient where the output was clipped.
-            {
-                let (dact, act) = (&mut self.dacts[l][..n], &self.acts[l][..n]);
-                for (d, &a) in dact.iter_mut().zip(act) {
-                    if a <= 0.0 {
-                        *d = 0.0;
-                    }
-                }
+    }
+
+    /// Conv layer `l` from its output gradient in `dacts[l]`: ReLU mask, weight gradients,
+    /// and (not for the first layer) the column gradients into `dcols`.
+    fn backward_conv(&mut self, l: usize, batch: usize) {
+        let par = self.parallelism;
+        let conv = &self.convs[l];
+        let (oc, out) = (conv.out_cells, conv.out_ch);
+        let rows = batch * oc;
+        let n = batch * conv.out_per_sample();
+        // ReLU: no gradient where the output was clipped.
+        let (dact, act) = (&mut self.dacts[l][..n], &self.acts[l][..n]);
+        for (d, &a) in dact.iter_mut().zip(act) {
+            if a <= 0.0 {
+                *d = 0.0;
             }
-            for (r, region) in conv.regions.iter().enumerate() {
-                let dy = &self.dacts[l][r * rows * out..(r + 1) * rows * out];
-                let cols = &self.cols[l][batch * region.col_offset..][..rows * region.k];
-                let (w, b) = (region.weight, region.bias);
-                weight_grads(
-                    &mut self.params,
-                    (w, b),
-                    Rows::In,
-                    (dy, out),
-                    (cols, region.k),
+        }
+        for (r, region) in conv.regions.iter().enumerate() {
+            let dy = &self.dacts[l][r * rows * out..(r + 1) * rows * out];
+            let cols = &self.cols[l][batch * region.col_offset..][..rows * region.k];
+            let (w, b) = (region.weight, region.bias);
+            weight_grads(
+                &mut self.params,
+                (w, b),
+                Rows::In,
+                (dy, out),
+                (cols, region.k),
+                par,
+            );
+            let w = &self.params[w];
+            if l > 0 {
+                let dc = &mut self.dcols[batch * region.col_offset..][..rows * region.k];
+                matmul(
+                    dc,
+                    (rows, region.k, out),
+                    (dy, out, 1),
+                    (&w.value, 1, out),
                     par,
                 );
-                let w = &self.params[w];
-                if l > 0 {
-                    let dc = &mut self.dcols[batch * region.col_offset..][..rows * region.k];
-                    matmul(
-                        dc,
-                        (rows, region.k, out),
-                        (dy, out, 1),
-                        (&w.value, 1, out),
-                        par,
-                    );
-                }
             }
-            if l == 0 {
-                break;
-            }
-            // Scatter the column gradients onto the previous layer's cells.
-            let (head, _) = self.dacts.split_at_mut(l);
-            let prev = &mut head[l - 1][..batch * self.convs[l - 1].out_per_sample()];
-            prev.fill(0.0);
-            let ch = conv.in_ch;
-            for region in &conv.regions {
-                let base = batch * region.col_offset;
-                for b in 0..batch {
-                    let dc = &self.dcols[base + b * oc * region.k..base + (b + 1) * oc * region.k];
-                    for (cell, &s) in dc.chunks_exact(ch).zip(&region.src) {
-                        if s == PAD {
-                            continue;
-                        }
-                        let (sr, sc) = (s as usize / conv.src_cells, s as usize % conv.src_cells);
-                        let at = ((sr * batch + b) * conv.src_cells + sc) * ch;
-                        for (d, &g) in prev[at..at + ch].iter_mut().zip(cell) {
-                            *d += g;
-                        }
+        }
+    }
+
+    /// Scatters conv layer `l`'s column gradients onto the output gradient of layer `l - 1`,
+    /// each onto the cell [`PackedTrainer::gather`] read it from.
+    fn scatter_columns(&mut self, l: usize, batch: usize) {
+        let conv = &self.convs[l];
+        let oc = conv.out_cells;
+        let (head, _) = self.dacts.split_at_mut(l);
+        let prev = &mut head[l - 1][..batch * self.convs[l - 1].out_per_sample()];
+        prev.fill(0.0);
+        let ch = conv.in_ch;
+        for region in &conv.regions {
+            let base = batch * region.col_offset;
+            for b in 0..batch {
+                let dc = &self.dcols[base + b * oc * region.k..base + (b + 1) * oc * region.k];
+                for (cell, &s) in dc.chunks_exact(ch).zip(&region.src) {
+                    if s == PAD {
+                        continue;
+                    }
+                    let (sr, sc) = (s as usize / conv.src_cells, s as usize % conv.src_cells);
+                    let at = ((sr * batch + b) * conv.src_cells + sc) * ch;
+                    for (d, &g) in prev[at..at + ch].iter_mut().zip(cell) {
+                        *d += g;
                     }
                 }
             }
@@ -871,8 +855,8 @@ fn matmul(
 mod tests {
     use super::*;
     use crate::arch::{Arch, NetConfig};
-    use crate::fast::tests::values;
     use crate::net::{const_builder, init_varmap, MsCnn};
+    use crate::packed::tests::values;
     use crate::train::loss;
     use crate::Task;
     use candle_core::{DType, Module};
@@ -954,14 +938,17 @@ mod tests {
     fn candle_gradients(
         c: &Case,
         task: Task,
-        trainable: impl Fn(&str) -> bool,
+        trainable: impl Fn(&ParamId) -> bool,
     ) -> (f32, HashMap<String, Vec<f32>>) {
         let dev = Device::Cpu;
         let (vars, consts): (HashMap<_, _>, HashMap<_, _>) = c
             .tensors
             .iter()
             .map(|(k, v)| (k.clone(), v.clone()))
-            .partition(|(k, _)| Plan::is_trainable(k) && trainable(k));
+            .partition(|(k, _)| {
+                let id = ParamId::parse(k).expect("a parameter key");
+                id.is_trainable() && trainable(&id)
+            });
         let varmap = candle_nn::VarMap::new();
         {
             let mut data = varmap.data().lock().expect("varmap");
@@ -1030,9 +1017,10 @@ mod tests {
     fn check(arch: Arch, task: Task, transfer: bool) {
         let outputs = if task == Task::Object { 20 } else { 9 };
         let c = case(arch, outputs, 13, arch as u32 + 5);
-        let trainable = |n: &str| !(transfer && Plan::is_conv_param(n));
+        let trainable = |id: &ParamId| !(transfer && id.is_feature());
         let (want_loss, want) = candle_gradients(&c, task, trainable);
-        let mut t = FastTrainer::new(&c.plan, &c.tensors, trainable, 16, ADAM, 1).expect("trainer");
+        let mut t =
+            PackedTrainer::new(&c.plan, &c.tensors, trainable, 16, ADAM, 1).expect("trainer");
         let got = t
             .gradients(&c.frames, targets(&c, task))
             .expect("gradients");
@@ -1043,7 +1031,7 @@ mod tests {
         );
         let mut checked = 0;
         for p in c.plan.params() {
-            match (t.gradient(&p.name), want.get(&p.name)) {
+            match (t.gradient(&p.id), want.get(&p.name)) {
                 (Some(g), Some(w)) => {
                     assert_close(&format!("{arch} {task:?} {}", p.name), &g, w, 1e-4);
                     checked += 1;
@@ -1061,7 +1049,7 @@ mod tests {
             .plan
             .params()
             .iter()
-            .filter(|p| Plan::is_trainable(&p.name) && trainable(&p.name))
+            .filter(|p| p.id.is_trainable() && trainable(&p.id))
             .count();
         assert_eq!(checked, expected, "{arch}: gradients compared");
     }
@@ -1093,7 +1081,7 @@ mod tests {
     #[test]
     fn logits_and_tensors_round_trip() {
         let c = case(Arch::V, 20, 5, 3);
-        let mut t = FastTrainer::new(&c.plan, &c.tensors, |_| true, 8, ADAM, 1).expect("trainer");
+        let mut t = PackedTrainer::new(&c.plan, &c.tensors, |_| true, 8, ADAM, 1).expect("trainer");
         t.evaluate(&c.frames, targets(&c, Task::Object))
             .expect("evaluate");
         let net = MsCnn::new(&c.plan, const_builder(c.tensors.clone(), &Device::Cpu)).expect("net");
@@ -1127,15 +1115,15 @@ mod tests {
     #[test]
     fn one_adam_step_moves_against_the_gradient() {
         let c = case(Arch::IV, 9, 10, 8);
-        let frozen = |n: &str| !Plan::is_conv_param(n);
-        let mut t = FastTrainer::new(&c.plan, &c.tensors, frozen, 10, ADAM, 1).expect("trainer");
+        let frozen = |id: &ParamId| !id.is_feature();
+        let mut t = PackedTrainer::new(&c.plan, &c.tensors, frozen, 10, ADAM, 1).expect("trainer");
         t.gradients(&c.frames, targets(&c, Task::Properties))
             .expect("gradients");
         let grads: HashMap<String, Vec<f32>> = c
             .plan
             .params()
             .iter()
-            .filter_map(|p| Some((p.name.clone(), t.gradient(&p.name)?)))
+            .filter_map(|p| Some((p.name.clone(), t.gradient(&p.id)?)))
             .collect();
         t.step(&c.frames, targets(&c, Task::Properties))
             .expect("step");
@@ -1171,7 +1159,7 @@ mod tests {
     #[test]
     fn a_batch_of_the_wrong_size_is_an_error() {
         let c = case(Arch::I, 20, 4, 1);
-        let mut t = FastTrainer::new(&c.plan, &c.tensors, |_| true, 4, ADAM, 1).expect("trainer");
+        let mut t = PackedTrainer::new(&c.plan, &c.tensors, |_| true, 4, ADAM, 1).expect("trainer");
         assert!(t.step(&c.frames[1..], targets(&c, Task::Object)).is_err());
         assert!(t.step(&[], targets(&c, Task::Object)).is_err());
         let bad = [0u32, 1, 2, 99];

@@ -3,10 +3,10 @@
 //!
 //! Candle pays per operation: a tensor allocation, a dispatch, and for the matmuls a split
 //! over every thread, for maps of 9 to 80 cells. At batch 1 that overhead is most of the
-//! time. [`FastNet`] is built once from the model's tensors: every layer's weights are packed
-//! into the order the kernel reads them, the gather tables of every convolution are
-//! precomputed, and a [`FastScratch`] holds every intermediate, so a forward pass allocates
-//! nothing.
+//! time. [`PackedNet`] is built once from the model's tensors: every layer's weights are
+//! packed into the order the kernel reads them, the gather tables of every convolution
+//! ([`Plan::gather`]) are precomputed, and a [`PackedScratch`] holds every intermediate, so a
+//! forward pass allocates nothing.
 //!
 //! Every layer (each convolution region, FC1, the output layer) is one affine map
 //! `y = b + W x` followed by ReLU (not the output layer). The convolutions gather one output
@@ -28,7 +28,8 @@
 //! run time with `is_x86_feature_detected!`) and a portable one; tests compare each, and
 //! the whole net, against the candle path.
 
-use crate::arch::{Arch, Plan};
+use crate::arch::ParamKind::{Bias, Weight};
+use crate::arch::{pack_conv_weight, Arch, ParamId, Plan, PAD};
 use crate::{ModelError, Result};
 
 /// Most outputs one panel holds: 8 AVX2 registers of accumulators.
@@ -37,16 +38,15 @@ pub const PANEL: usize = 64;
 const LANES: usize = 8;
 /// Panel widths are padded to this: a whole number of AVX-512 (and AVX2) registers.
 const ALIGN: usize = 16;
-/// Gather sentinel: the cell is zero padding.
-const PAD: u32 = u32::MAX;
 
-/// Which forward pass a [`Model`](crate::Model) runs for `predict`.
+/// Which forward pass a [`Model`](crate::Model) runs for `predict`. The variants keep the
+/// names of the values they parse from (`--backend fast`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Backend {
-    /// [`FastNet`] with f32 weights: the same numbers as candle within rounding.
+    /// [`PackedNet`] with f32 weights: the same numbers as candle within rounding.
     #[default]
     Fast,
-    /// [`FastNet`] with bf16 weights (see [`WeightFormat::Bf16`]).
+    /// [`PackedNet`] with bf16 weights (see [`WeightFormat::Bf16`]).
     FastBf16,
     /// The candle graph ([`MsCnn`](crate::net::MsCnn)), as in training.
     Candle,
@@ -68,7 +68,7 @@ impl Backend {
         Backend::ALL.into_iter().find(|b| b.as_str() == s)
     }
 
-    /// The weight format of the fast path, `None` for candle.
+    /// The weight format of the packed path, `None` for candle.
     pub fn weight_format(self) -> Option<WeightFormat> {
         match self {
             Backend::Fast => Some(WeightFormat::F32),
@@ -309,35 +309,49 @@ pub enum Kernel {
 impl Kernel {
     /// The fastest kernel this CPU runs.
     pub fn detect() -> Kernel {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                return Kernel::Avx512;
+        // `ALL` lists them slowest first.
+        Kernel::ALL
+            .into_iter()
+            .rev()
+            .find(|k| k.is_supported())
+            .unwrap_or(Kernel::Portable)
+    }
+
+    /// Every kernel built for this target, whether or not this CPU runs it.
+    #[cfg(target_arch = "x86_64")]
+    pub const ALL: [Kernel; 3] = [Kernel::Portable, Kernel::Avx2Fma, Kernel::Avx512];
+    /// Every kernel built for this target, whether or not this CPU runs it.
+    #[cfg(not(target_arch = "x86_64"))]
+    pub const ALL: [Kernel; 1] = [Kernel::Portable];
+
+    /// Whether this CPU has the instructions the kernel needs.
+    pub fn is_supported(self) -> bool {
+        match self {
+            Kernel::Portable => true,
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx2Fma => {
+                std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma")
             }
-            if std::arch::is_x86_feature_detected!("avx2")
-                && std::arch::is_x86_feature_detected!("fma")
-            {
-                return Kernel::Avx2Fma;
-            }
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx512 => std::arch::is_x86_feature_detected!("avx512f"),
         }
-        Kernel::Portable
     }
 
     /// Every kernel this CPU runs (for tests).
     pub fn available() -> Vec<Kernel> {
-        let mut v = vec![Kernel::Portable];
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx2")
-                && std::arch::is_x86_feature_detected!("fma")
-            {
-                v.push(Kernel::Avx2Fma);
-            }
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                v.push(Kernel::Avx512);
-            }
-        }
-        v
+        Kernel::ALL
+            .into_iter()
+            .filter(|k| k.is_supported())
+            .collect()
+    }
+
+    /// The kernels this CPU lacks (tests say which they skip).
+    pub fn unavailable() -> Vec<Kernel> {
+        Kernel::ALL
+            .into_iter()
+            .filter(|k| !k.is_supported())
+            .collect()
     }
 
     pub fn as_str(self) -> &'static str {
@@ -662,7 +676,7 @@ mod avx512 {
 
 /// One convolution layer: per region an [`Affine`] over the gathered column.
 #[derive(Debug, Clone)]
-struct FastConv {
+struct PackedConv {
     /// Per region: its filters (`k = taps * in_channels` inputs, `out_channels` outputs).
     regions: Vec<Affine>,
     /// Output cells per region.
@@ -676,7 +690,64 @@ struct FastConv {
     taps: Vec<u32>,
 }
 
-impl FastConv {
+impl PackedConv {
+    /// Layer `layer` (0-based) of `plan`, its filters from `sized(id, len)` (a parameter's
+    /// values, checked to be `len`).
+    fn new(
+        plan: &Plan,
+        layer: usize,
+        sized: &dyn Fn(ParamId, usize) -> Result<Vec<f32>>,
+        format: WeightFormat,
+    ) -> Result<PackedConv> {
+        let bad = |reason: String| ModelError::Architecture {
+            arch: plan.config.arch,
+            reason,
+        };
+        let c = &plan.convs[layer];
+        let ic = c.in_channels;
+        // Channels in, so that a tap of an input cell stays inside the layer's input.
+        let given = match layer.checked_sub(1) {
+            None => ("the hand map", plan.map_channels),
+            Some(prev) => ("the layer before", plan.convs[prev].out_channels),
+        };
+        if ic != given.1 {
+            return Err(bad(format!(
+                "conv{} takes {ic} channels, {} has {}",
+                layer + 1,
+                given.0,
+                given.1
+            )));
+        }
+        let mut regions = Vec::with_capacity(c.regions.len());
+        let mut taps = Vec::new();
+        for (ri, r) in c.regions.iter().enumerate() {
+            let shape = c.weight_shape(r);
+            let w = sized(c.param_id(r, Weight), shape.iter().product())?;
+            let b = sized(c.param_id(r, Bias), c.out_channels)?;
+            // Candle's (out, in, fh, fw) -> the im2col matrix, rows (tap, in).
+            let m = pack_conv_weight(&w, shape);
+            let (n, k) = (c.out_channels, r.fh * r.fw * ic);
+            regions.push(Affine::build(n, k, format, |o, kk| m[kk * n + o], &b));
+            // Each tap reads the `ic` channel-last values of its input cell.
+            for cell in plan.gather(layer, ri, r.fh * r.fw)? {
+                taps.push(match cell {
+                    PAD => PAD,
+                    cell => u32::try_from(cell as usize * ic)
+                        .ok()
+                        .filter(|&s| s != PAD)
+                        .ok_or_else(|| bad("an input offset does not fit 32 bits".into()))?,
+                });
+            }
+        }
+        Ok(PackedConv {
+            regions,
+            out_cells: c.out_cells(),
+            out_channels: c.out_channels,
+            in_channels: ic,
+            taps,
+        })
+    }
+
     fn out_len(&self) -> usize {
         self.regions.len() * self.out_cells * self.out_channels
     }
@@ -684,11 +755,11 @@ impl FastConv {
 
 /// The whole network, packed for batch-1 inference.
 #[derive(Debug, Clone)]
-pub struct FastNet {
+pub struct PackedNet {
     arch: Arch,
     /// Per-value shift and scale when the network standardises its input.
     standardize: Option<(Vec<f32>, Vec<f32>)>,
-    convs: Vec<FastConv>,
+    convs: Vec<PackedConv>,
     fc1: Affine,
     out: Affine,
     frame_len: usize,
@@ -702,9 +773,9 @@ pub struct FastNet {
     features_id: u64,
 }
 
-/// Every intermediate of one forward pass, allocated once per [`FastNet`] shape.
+/// Every intermediate of one forward pass, allocated once per [`PackedNet`] shape.
 #[derive(Debug, Clone)]
-pub struct FastScratch {
+pub struct PackedScratch {
     /// The (standardised) frame.
     input: Vec<f32>,
     /// Its hand map channel-last, `(cell, channel)`: conv1's input.
@@ -718,151 +789,54 @@ pub struct FastScratch {
     nonzero: Vec<u32>,
 }
 
-impl FastNet {
-    /// Packs the network of `plan` from its parameters; `param(name)` gives a parameter's
+impl PackedNet {
+    /// Packs the network of `plan` from its parameters; `param(id)` gives a parameter's
     /// values flattened row-major (the shapes of [`Plan::params`]). `softmax` picks the
     /// output function (object task) over sigmoid (properties).
     pub fn new(
         plan: &Plan,
-        param: impl Fn(&str) -> Result<Vec<f32>>,
+        param: impl Fn(&ParamId) -> Result<Vec<f32>>,
         softmax: bool,
         format: WeightFormat,
-    ) -> Result<FastNet> {
-        let bad = |reason: String| ModelError::Architecture {
-            arch: plan.config.arch,
-            reason,
-        };
-        let sized = |name: &str, len: usize| -> Result<Vec<f32>> {
-            let v = param(name)?;
+    ) -> Result<PackedNet> {
+        let sized = |id: ParamId, len: usize| -> Result<Vec<f32>> {
+            let v = param(&id)?;
             if v.len() != len {
-                return Err(bad(format!(
-                    "{name} has {} values, expected {len}",
-                    v.len()
-                )));
+                return Err(ModelError::Architecture {
+                    arch: plan.config.arch,
+                    reason: format!("{id} has {} values, expected {len}", v.len()),
+                });
             }
             Ok(v)
         };
         let standardize = if plan.config.standardize {
             Some((
-                sized("input.shift", plan.frame_len)?,
-                sized("input.scale", plan.frame_len)?,
+                sized(ParamId::InputShift, plan.frame_len)?,
+                sized(ParamId::InputScale, plan.frame_len)?,
             ))
         } else {
             None
         };
-        let mut convs = Vec::with_capacity(plan.convs.len());
-        for (li, c) in plan.convs.iter().enumerate() {
-            let mut regions = Vec::with_capacity(c.regions.len());
-            let mut tap_starts = Vec::new();
-            let ic = c.in_channels;
-            // Values of the layer's channel-last input.
-            let in_len = if li == 0 {
-                plan.plane_len * plan.map_channels
-            } else {
-                plan.convs[li - 1].out_len()
-            };
-            if li == 0 && ic != plan.map_channels {
-                return Err(bad(format!(
-                    "conv1 takes {ic} channels, the hand map has {}",
-                    plan.map_channels
-                )));
-            }
-            for r in &c.regions {
-                let name = format!("{}.{}", c.prefix(), r.name);
-                let taps = r.fh * r.fw;
-                let w = sized(&format!("{name}.weight"), c.out_channels * ic * taps)?;
-                let b = sized(&format!("{name}.bias"), c.out_channels)?;
-                // Candle's (out, in, fh, fw) -> column index (tap, in).
-                let k = taps * ic;
-                regions.push(Affine::build(
-                    c.out_channels,
-                    k,
-                    format,
-                    |o, kk| {
-                        let (t, i) = (kk / ic, kk % ic);
-                        w[(o * ic + i) * taps + t]
-                    },
-                    &b,
-                ));
-                for oy in 0..r.out_h {
-                    for ox in 0..r.out_w {
-                        for t in 0..taps {
-                            let (ky, kx) = (t / r.fw, t % r.fw);
-                            let cell = r.cells[(oy + ky) * r.in_w + ox + kx];
-                            tap_starts.push(match cell {
-                                None => PAD,
-                                Some((src, y, x)) => {
-                                    let (src, y, x) = (src as usize, y as usize, x as usize);
-                                    // The input cell, channel-last.
-                                    let cell = if li == 0 {
-                                        let p = &plan.input[src];
-                                        (p.row + y) * plan.map_cols + p.col + x
-                                    } else {
-                                        let prev = &plan.convs[li - 1];
-                                        src * prev.out_cells() + y * prev.regions[src].out_w + x
-                                    };
-                                    let start = cell * ic;
-                                    if start + ic > in_len {
-                                        return Err(bad(format!(
-                                            "conv{} {}: a tap reads past the input",
-                                            li + 1,
-                                            r.name
-                                        )));
-                                    }
-                                    u32::try_from(start).ok().filter(|&s| s != PAD).ok_or_else(
-                                        || bad("an input offset does not fit 32 bits".into()),
-                                    )?
-                                }
-                            });
-                        }
-                    }
-                }
-            }
-            convs.push(FastConv {
-                regions,
-                out_cells: c.out_cells(),
-                out_channels: c.out_channels,
-                in_channels: ic,
-                taps: tap_starts,
-            });
-        }
+        let convs = (0..plan.convs.len())
+            .map(|layer| PackedConv::new(plan, layer, &sized, format))
+            .collect::<Result<Vec<_>>>()?;
         let (fc1_n, outputs, fin) = (plan.config.fc1, plan.config.outputs, plan.fc1_in());
         let fc1 = Affine::from_rows(
-            &sized("fc1.weight", fc1_n * fin)?,
-            &sized("fc1.bias", fc1_n)?,
+            &sized(ParamId::Fc1(Weight), fc1_n * fin)?,
+            &sized(ParamId::Fc1(Bias), fc1_n)?,
             fc1_n,
             fin,
             format,
         );
         let out = Affine::from_rows(
-            &sized("out.weight", outputs * fc1_n)?,
-            &sized("out.bias", outputs)?,
+            &sized(ParamId::Out(Weight), outputs * fc1_n)?,
+            &sized(ParamId::Out(Bias), outputs)?,
             outputs,
             fc1_n,
             format,
         );
-        let mut id = Fingerprint::new();
-        id.word(plan.frame_len as u32);
-        id.word(plan.map_len as u32);
-        match &standardize {
-            Some((shift, scale)) => {
-                id.floats(shift);
-                id.floats(scale);
-            }
-            None => id.word(0),
-        }
-        for c in &convs {
-            id.word(c.in_channels as u32);
-            id.word(c.out_cells as u32);
-            for r in &c.regions {
-                id.affine(r);
-            }
-            for &t in &c.taps {
-                id.word(t);
-            }
-        }
-        Ok(FastNet {
-            features_id: id.0,
+        Ok(PackedNet {
+            features_id: Fingerprint::features(plan, &standardize, &convs),
             arch: plan.config.arch,
             standardize,
             convs,
@@ -879,7 +853,7 @@ impl FastNet {
     }
 
     /// The same network with another kernel (tests compare them).
-    pub fn with_kernel(mut self, kernel: Kernel) -> FastNet {
+    pub fn with_kernel(mut self, kernel: Kernel) -> PackedNet {
         self.kernel = kernel;
         self
     }
@@ -907,10 +881,10 @@ impl FastNet {
             + self.out.weight_bytes()
     }
 
-    /// Buffers for [`FastNet::forward`].
-    pub fn scratch(&self) -> FastScratch {
-        let act = |i: usize| vec![0.0; self.convs.get(i).map_or(0, FastConv::out_len)];
-        FastScratch {
+    /// Buffers for [`PackedNet::forward`].
+    pub fn scratch(&self) -> PackedScratch {
+        let act = |i: usize| vec![0.0; self.convs.get(i).map_or(0, PackedConv::out_len)];
+        PackedScratch {
             input: vec![0.0; self.frame_len],
             acts: [act(0), act(1)],
             map: vec![0.0; self.plane_len * self.map_channels],
@@ -921,11 +895,11 @@ impl FastNet {
     }
 
     /// Probabilities of one frame into `probs` (`outputs()` values): softmax or sigmoid.
-    /// Allocates nothing. `scratch` must come from [`FastNet::scratch`] of this network.
+    /// Allocates nothing. `scratch` must come from [`PackedNet::scratch`] of this network.
     pub fn forward(
         &self,
         frame: &[f32],
-        scratch: &mut FastScratch,
+        scratch: &mut PackedScratch,
         probs: &mut [f32],
     ) -> Result<()> {
         if frame.len() != self.frame_len {
@@ -948,7 +922,7 @@ impl FastNet {
         }
         let _span = tracing::trace_span!("forward_fast").entered();
         self.features(frame, scratch);
-        let FastScratch {
+        let PackedScratch {
             features,
             hidden,
             nonzero,
@@ -961,25 +935,25 @@ impl FastNet {
     /// Whether `other` has the same input standardisation and convolution layers (same
     /// plan, same weights, same weight format), as a properties model made by transfer from
     /// a recognition model has: then one convolution pass serves both
-    /// ([`FastNet::forward_shared`]). Compares a 64-bit FNV-1a fingerprint of those
+    /// ([`PackedNet::forward_shared`]). Compares a 64-bit FNV-1a fingerprint of those
     /// parameters taken at packing, and their sizes.
-    pub fn shares_features(&self, other: &FastNet) -> bool {
+    pub fn shares_features(&self, other: &PackedNet) -> bool {
         self.features_id == other.features_id
             && self.frame_len == other.frame_len
             && self.fc1.inputs() == other.fc1.inputs()
             && self.convs.len() == other.convs.len()
     }
 
-    /// [`FastNet::forward`] of `self` into `probs` and of `other` into `other_probs`,
+    /// [`PackedNet::forward`] of `self` into `probs` and of `other` into `other_probs`,
     /// computing the convolution layers once when the two share them
-    /// ([`FastNet::shares_features`]), twice otherwise. Allocates nothing.
+    /// ([`PackedNet::shares_features`]), twice otherwise. Allocates nothing.
     pub fn forward_shared(
         &self,
-        other: &FastNet,
+        other: &PackedNet,
         frame: &[f32],
-        scratch: &mut FastScratch,
+        scratch: &mut PackedScratch,
         probs: &mut [f32],
-        other_scratch: &mut FastScratch,
+        other_scratch: &mut PackedScratch,
         other_probs: &mut [f32],
     ) -> Result<()> {
         if !self.shares_features(other) {
@@ -1013,8 +987,8 @@ impl FastNet {
     }
 
     /// Standardisation and the convolution layers: FC1's input into `scratch.features`.
-    fn features(&self, frame: &[f32], scratch: &mut FastScratch) {
-        let FastScratch {
+    fn features(&self, frame: &[f32], scratch: &mut PackedScratch) {
+        let PackedScratch {
             input,
             map,
             acts,
@@ -1052,7 +1026,7 @@ impl FastNet {
             };
             conv_layer(conv, src, dst, self.kernel);
         }
-        let conv_len = self.convs.last().map_or(0, FastConv::out_len);
+        let conv_len = self.convs.last().map_or(0, PackedConv::out_len);
         features[conv_len..].copy_from_slice(&input[self.map_len..]);
     }
 
@@ -1098,6 +1072,35 @@ impl Fingerprint {
             self.word(x.to_bits());
         }
     }
+    /// Of the standardisation and the convolution layers of a packed net.
+    fn features(
+        plan: &Plan,
+        standardize: &Option<(Vec<f32>, Vec<f32>)>,
+        convs: &[PackedConv],
+    ) -> u64 {
+        let mut id = Fingerprint::new();
+        id.word(plan.frame_len as u32);
+        id.word(plan.map_len as u32);
+        match standardize {
+            Some((shift, scale)) => {
+                id.floats(shift);
+                id.floats(scale);
+            }
+            None => id.word(0),
+        }
+        for c in convs {
+            id.word(c.in_channels as u32);
+            id.word(c.out_cells as u32);
+            for r in &c.regions {
+                id.affine(r);
+            }
+            for &t in &c.taps {
+                id.word(t);
+            }
+        }
+        id.0
+    }
+
     fn affine(&mut self, a: &Affine) {
         self.word(a.k as u32);
         self.word(a.n as u32);
@@ -1116,7 +1119,7 @@ impl Fingerprint {
 
 /// One convolution layer: `src` is the previous layer's output (or the frame), `dst` this
 /// layer's `(region, cell, channel)` output.
-fn conv_layer(conv: &FastConv, src: &[f32], dst: &mut [f32], kernel: Kernel) {
+fn conv_layer(conv: &PackedConv, src: &[f32], dst: &mut [f32], kernel: Kernel) {
     let oc = conv.out_channels;
     let ic = conv.in_channels;
     let mut at = 0;
@@ -1150,6 +1153,11 @@ pub(crate) mod tests {
     /// Every kernel against the plain definition, on sizes around the panel and lane edges.
     #[test]
     fn affine_kernels_match_the_definition_on_odd_sizes() {
+        eprintln!(
+            "kernels tested: {:?}; skipped, this CPU lacks them: {:?}",
+            Kernel::available(),
+            Kernel::unavailable()
+        );
         for &(n, k) in &[
             (1, 1),
             (7, 3),

@@ -12,7 +12,7 @@
 //! three of a property are 0 its scores are 1/3 each and the level is `low`.
 //! [`property_answer`] is the one place this is computed (node, demo, view).
 
-pub use tactile_dataset::{PROPERTY_GROUPS, PROPERTY_LEVELS};
+pub use tactile_core::{PROPERTY_GROUPS, PROPERTY_LEVELS};
 
 /// The answer for one frame (or a trial's mean).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]

@@ -1,0 +1,110 @@
+//! Bag -> driver -> frames: the one loop that feeds a bag's tactile and joint messages,
+//! in log-time order at their log times, through a [`Driver`] (the dataset builder, `tactile
+//! frames`, `tactile infer` and `tactile saliency --bag` all read bags through it).
+
+use std::ops::ControlFlow;
+use std::sync::Arc;
+
+use tactile_bag::{Bag, BagError, Messages, ReadAhead};
+use tactile_driver::{Driver, DriverError, HandFrame};
+
+/// The bag topics (indexes into [`Bag::topics`]) that carry the hand's messages.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct HandTopics {
+    /// `xela_server_ros2/msg/SensStream`.
+    pub tactile: usize,
+    /// `sensor_msgs/msg/JointState`; `None`: the bag has none (every frame is dropped for want
+    /// of a joint state).
+    pub joints: Option<usize>,
+}
+
+impl HandTopics {
+    /// The topics to read, tactile first.
+    fn wanted(&self) -> Vec<usize> {
+        std::iter::once(self.tactile).chain(self.joints).collect()
+    }
+}
+
+/// What the driver made of one message.
+#[derive(Debug)]
+pub enum Event<'a> {
+    /// A tactile message became this frame.
+    Frame(&'a HandFrame),
+    /// The driver refused a tactile or joint message logged at `stamp_ns` (its stats count
+    /// it too).
+    Refused { stamp_ns: u64, error: DriverError },
+}
+
+/// A bag's hand messages, opened for [`HandMessages::drive`].
+pub struct HandMessages<'a> {
+    topics: HandTopics,
+    source: Source<'a>,
+}
+
+enum Source<'a> {
+    Here(Messages<'a>),
+    Ahead(ReadAhead),
+}
+
+impl<'a> HandMessages<'a> {
+    /// The messages of `topics`, read on this thread ([`Bag::messages_filtered`]).
+    pub fn here(bag: &'a Bag, topics: HandTopics) -> Result<HandMessages<'a>, BagError> {
+        Ok(HandMessages {
+            topics,
+            source: Source::Here(bag.messages_filtered(&topics.wanted())?),
+        })
+    }
+
+    /// The messages of `topics`, read and decompressed ahead on threads of their own
+    /// ([`Bag::read_ahead`]).
+    pub fn ahead(bag: &Arc<Bag>, topics: HandTopics) -> Result<HandMessages<'a>, BagError> {
+        Ok(HandMessages {
+            topics,
+            source: Source::Ahead(bag.read_ahead(Some(&topics.wanted()))?),
+        })
+    }
+
+    /// Feeds every message to `driver`, tactile ones into `frame` (reused: no frame is
+    /// allocated), and tells `on` what each made. Stops at the first read error (`Err`) or
+    /// when `on` breaks (`Ok(Some(..))`, what it broke with); `Ok(None)`: the bag was read to
+    /// its end.
+    pub fn drive<B>(
+        self,
+        driver: &mut Driver,
+        frame: &mut HandFrame,
+        mut on: impl FnMut(Event<'_>) -> ControlFlow<B>,
+    ) -> Result<Option<B>, BagError> {
+        let tactile = self.topics.tactile;
+        let mut feed = |topic: usize, stamp_ns: u64, data: &[u8]| {
+            let fed = if topic == tactile {
+                driver.on_tactile_into(stamp_ns, data, frame).map(|()| true)
+            } else {
+                driver.on_joint_state(stamp_ns, data).map(|()| false)
+            };
+            match fed {
+                Ok(true) => on(Event::Frame(frame)),
+                Ok(false) => ControlFlow::Continue(()),
+                Err(error) => on(Event::Refused { stamp_ns, error }),
+            }
+        };
+        match self.source {
+            Source::Here(messages) => {
+                for m in messages {
+                    let m = m?;
+                    if let ControlFlow::Break(b) = feed(m.topic, m.log_time_ns, &m.data) {
+                        return Ok(Some(b));
+                    }
+                }
+            }
+            Source::Ahead(mut messages) => {
+                while let Some(m) = messages.next_message() {
+                    let m = m?;
+                    if let ControlFlow::Break(b) = feed(m.topic, m.log_time_ns, m.data) {
+                        return Ok(Some(b));
+                    }
+                }
+            }
+        }
+        Ok(None)
+    }
+}

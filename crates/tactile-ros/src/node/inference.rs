@@ -1,0 +1,169 @@
+//! The inference thread: frames from the queue through the models, then every output
+//! published; counters and latencies shared with the receive task's diagnostics.
+
+use std::sync::atomic::Ordering;
+use std::sync::{Arc, Mutex, MutexGuard};
+
+use ros2_client::Publisher;
+use tactile_model::{Models, ModelsError, Predictions};
+use tactile_msgs::tactile_msgs::msg::{HandFrame as HandFrameMsg, TactileInference};
+use tactile_msgs::vision_msgs::msg::Classification;
+
+use super::messages::{MessageRef, OutMessages, HAND_FRAME_ROOM};
+use super::queue::{FrameQueue, Job};
+use super::{NodeStatus, HAND_FRAME_TOPIC, INFERENCE_TOPIC, OBJECT_TOPIC, PROPERTIES_TOPIC};
+use crate::stats::Latencies;
+use crate::{Result, RosError};
+
+/// The node's publishers of a frame's outputs (those of a model not loaded are absent).
+pub(crate) struct Outputs {
+    pub(crate) object: Option<Publisher<MessageRef<Classification>>>,
+    pub(crate) properties: Option<Publisher<MessageRef<Classification>>>,
+    pub(crate) inference: Publisher<MessageRef<TactileInference>>,
+    pub(crate) hand_frame: Option<Publisher<MessageRef<HandFrameMsg, HAND_FRAME_ROOM>>>,
+    pub(crate) hand_map: Option<crate::hand_map::HandMap>,
+}
+
+/// What the inference thread counts, read by the diagnostics on the receive task.
+#[derive(Default)]
+pub(crate) struct InferenceStats {
+    pub(crate) latencies: Latencies,
+    pub(crate) inference_errors: u64,
+    pub(crate) publish_errors: u64,
+    /// How the inference thread is scheduled ([`crate::sched::Scheduling`] as text).
+    pub(crate) scheduling: String,
+}
+
+/// The inference thread's state.
+pub(crate) struct Inference {
+    pub(crate) models: Models,
+    /// Models loaded by a hot reload, swapped in between two frames.
+    pub(crate) reload: Arc<crate::reload::ModelReload>,
+    pub(crate) outputs: Outputs,
+    pub(crate) messages: OutMessages,
+    pub(crate) predictions: Predictions,
+    pub(crate) layout_name: String,
+    pub(crate) layout_hash: String,
+    pub(crate) frame_id: String,
+    pub(crate) stats: Arc<Mutex<InferenceStats>>,
+    pub(crate) status: Arc<NodeStatus>,
+}
+
+pub(crate) fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// Starts the inference thread on `queue`, scheduled at `priority` (SCHED_FIFO; 0: the
+/// normal scheduler).
+pub(crate) fn spawn(
+    inference: Inference,
+    queue: Arc<FrameQueue>,
+    priority: u8,
+) -> Result<std::thread::JoinHandle<()>> {
+    if priority > crate::sched::MAX_PRIORITY {
+        return Err(RosError::Config(format!(
+            "inference_priority {priority}: SCHED_FIFO priorities go from 1 to {} (0: the normal scheduler)",
+            crate::sched::MAX_PRIORITY
+        )));
+    }
+    std::thread::Builder::new()
+        .name("tactile-inference".into())
+        .spawn(move || {
+            let scheduling = crate::sched::set_current_thread(priority);
+            match &scheduling {
+                crate::sched::Scheduling::Refused { .. } => {
+                    tracing::warn!("inference thread: {scheduling}")
+                }
+                _ => tracing::info!("inference thread: {scheduling} scheduling"),
+            }
+            lock(&inference.stats).scheduling = scheduling.to_string();
+            inference.run(queue)
+        })
+        .map_err(|e| RosError::io("inference thread", e))
+}
+
+impl Inference {
+    fn run(mut self, queue: Arc<FrameQueue>) {
+        while let Some(job) = queue.pop() {
+            if let Some(models) = self.reload.take() {
+                self.models = models;
+                self.messages = OutMessages::new(
+                    &self.models,
+                    &self.frame_id,
+                    &self.layout_name,
+                    &self.layout_hash,
+                );
+            }
+            let _span = tracing::debug_span!("frame", stamp_ns = job.frame.stamp_ns).entered();
+            match self.infer(&job) {
+                Ok(latency_ns) => {
+                    lock(&self.stats).latencies.push(latency_ns);
+                    self.status.published.fetch_add(1, Ordering::SeqCst);
+                }
+                Err(InferFail::Model(e)) => {
+                    tracing::warn!("inference failed: {e}");
+                    lock(&self.stats).inference_errors += 1;
+                }
+                Err(InferFail::Publish { topic, reason }) => {
+                    tracing::warn!("publish failed: {topic}: {reason}");
+                    lock(&self.stats).publish_errors += 1;
+                }
+            }
+            queue.recycle(job.frame);
+        }
+    }
+
+    fn infer(&mut self, job: &Job) -> std::result::Result<u64, InferFail> {
+        self.models
+            .predict_into(&job.frame.data, &mut self.predictions)
+            .map_err(InferFail::Model)?;
+        let _s = tracing::debug_span!("publish").entered();
+        let m = &mut self.messages;
+        let hand_frame = self
+            .outputs
+            .hand_frame
+            .as_ref()
+            .map(|_| &job.frame.data[..]);
+        m.update(job.frame.stamp_ns, &self.predictions, hand_frame);
+        if let Some(publisher) = &self.outputs.object {
+            publisher
+                .publish(MessageRef::new(&m.object))
+                .map_err(|e| InferFail::publish(OBJECT_TOPIC, e))?;
+        }
+        if let Some(publisher) = &self.outputs.properties {
+            publisher
+                .publish(MessageRef::new(&m.properties))
+                .map_err(|e| InferFail::publish(PROPERTIES_TOPIC, e))?;
+        }
+        let latency_ns = job.received.elapsed().as_nanos() as u64;
+        Arc::make_mut(&mut m.inference).receive_to_publish_ns = latency_ns;
+        self.outputs
+            .inference
+            .publish(MessageRef::new(&m.inference))
+            .map_err(|e| InferFail::publish(INFERENCE_TOPIC, e))?;
+        if let Some(hand_map) = &self.outputs.hand_map {
+            hand_map.offer(job.frame.stamp_ns, &m.inference.header, &job.frame.data);
+        }
+        if let Some(publisher) = &self.outputs.hand_frame {
+            publisher
+                .publish(MessageRef::new(&m.hand_frame))
+                .map_err(|e| InferFail::publish(HAND_FRAME_TOPIC, e))?;
+        }
+        Ok(latency_ns)
+    }
+}
+
+/// Why a frame's outputs were not all published.
+enum InferFail {
+    Model(ModelsError),
+    Publish { topic: &'static str, reason: String },
+}
+
+impl InferFail {
+    fn publish(topic: &'static str, e: impl std::fmt::Debug) -> InferFail {
+        InferFail::Publish {
+            topic,
+            reason: format!("{e:?}"),
+        }
+    }
+}
