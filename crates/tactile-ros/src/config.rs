@@ -165,8 +165,10 @@ impl NodeConfig {
     /// Reads a TOML config file (every key optional).
     pub fn from_toml_file(path: &Path) -> Result<NodeConfig> {
         let text = std::fs::read_to_string(path).map_err(|e| RosError::io(path, e))?;
-        NodeConfig::from_toml(&text)
-            .map_err(|e| RosError::Config(format!("{}: {e}", path.display())))
+        NodeConfig::from_toml(&text).map_err(|reason| RosError::ConfigFile {
+            path: path.to_path_buf(),
+            reason,
+        })
     }
 
     pub fn from_toml(text: &str) -> std::result::Result<NodeConfig, String> {
@@ -185,14 +187,15 @@ impl NodeConfig {
         self.parameters()
             .into_iter()
             .map(|(name, value)| {
-                let d = parameter_descriptor(name).ok_or_else(|| {
-                    RosError::Config(format!("parameter {name} has no descriptor"))
+                let d = parameter_descriptor(name).ok_or_else(|| RosError::UnknownParameter {
+                    name: name.to_string(),
                 })?;
                 if !d.range.admits(&value) {
-                    return Err(RosError::Config(format!(
-                        "parameter {name} = {value:?} is outside its range {}",
-                        d.range
-                    )));
+                    return Err(RosError::parameter(
+                        name,
+                        format!("{value:?}"),
+                        format!("outside its range {}", d.range),
+                    ));
                 }
                 Ok((name.to_string(), value, d))
             })
@@ -210,7 +213,7 @@ impl NodeConfig {
     /// Sets one parameter from its text value (YAML-ish: `true`, `3`, `0.5`, `"x"`).
     pub fn set_param(&mut self, name: &str, value: &str) -> Result<()> {
         let v = value.trim().trim_matches('"').trim_matches('\'');
-        let bad = || RosError::Config(format!("parameter {name}: bad value {value:?}"));
+        let bad = || RosError::parameter(name, format!("{value:?}"), "not a value it takes");
         let opt_path = |v: &str| (!v.is_empty()).then(|| PathBuf::from(v));
         match name {
             "node_name" => self.node_name = v.into(),
@@ -277,7 +280,11 @@ impl NodeConfig {
                     .filter(|t| drift_tau(*t).is_ok())
                     .ok_or_else(bad)?
             }
-            _ => return Err(RosError::Config(format!("unknown parameter {name:?}"))),
+            _ => {
+                return Err(RosError::UnknownParameter {
+                    name: name.to_string(),
+                })
+            }
         }
         Ok(())
     }
@@ -513,9 +520,7 @@ pub fn drift_tau(seconds: f64) -> std::result::Result<Option<f64>, String> {
     } else if seconds.is_finite() && seconds > 0.0 {
         Ok(Some(seconds))
     } else {
-        Err(format!(
-            "{DRIFT_TAU_PARAMETER} is {seconds}: a time constant in seconds (> 0), or 0 for no drift tracking"
-        ))
+        Err("expected a time constant in seconds (> 0), or 0 for no drift tracking".into())
     }
 }
 
@@ -538,10 +543,9 @@ impl NodeConfig {
             (self.object_model.clone(), self.properties_model.clone())
         };
         if object.is_none() && properties.is_none() {
-            return Err(RosError::Config(format!(
-                "no model: none configured (object_model, properties_model) and none in {}",
-                tactile_model::models::bundled_dir().display()
-            )));
+            return Err(RosError::NoModel {
+                dir: tactile_model::models::bundled_dir(),
+            });
         }
         let backend = match self.weights {
             Weights::F32 => tactile_model::Backend::Fast,

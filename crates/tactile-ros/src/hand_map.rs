@@ -120,9 +120,11 @@ impl HandMap {
         publisher: Publisher<ImageMsg>,
     ) -> Result<HandMap> {
         if !(rate_hz.is_finite() && rate_hz > 0.0) {
-            return Err(RosError::Config(format!(
-                "hand_map_rate_hz {rate_hz}: must be a positive number of pictures per second"
-            )));
+            return Err(RosError::parameter(
+                "hand_map_rate_hz",
+                rate_hz,
+                "expected a positive number of pictures per second",
+            ));
         }
         let model = saliency_model
             .map(|p| Model::load(p, &layout))
@@ -172,7 +174,10 @@ impl HandMap {
                         }
                     }
                 })
-                .map_err(|e| RosError::Config(format!("hand-map thread: {e}")))?
+                .map_err(|source| RosError::Thread {
+                    what: "hand-map",
+                    source,
+                })?
         };
         Ok(HandMap {
             period_ns: (1e9 / rate_hz) as u64,

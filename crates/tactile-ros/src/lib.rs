@@ -53,8 +53,36 @@ pub enum RosError {
     Name { name: String, reason: String },
     #[error("type {type_name:?} is not a ROS type name (pkg/msg/Name)")]
     TypeName { type_name: String },
-    #[error("config: {0}")]
-    Config(String),
+    /// A setting refused: the parameter (or option), its value as given, and why.
+    #[error("parameter {name} = {value}: {reason}")]
+    Parameter {
+        name: String,
+        value: String,
+        reason: String,
+    },
+    #[error("unknown parameter {name:?}")]
+    UnknownParameter { name: String },
+    /// A config or parameters file that does not parse, or says something refused.
+    #[error("{path}: {reason}")]
+    ConfigFile { path: PathBuf, reason: String },
+    /// The ROS arguments (`--ros-args ...`), refused as rcl would refuse them.
+    #[error("{reason}")]
+    RosArgs { reason: String },
+    #[error("no model: none configured (object_model, properties_model) and none in {}", dir.display())]
+    NoModel { dir: PathBuf },
+    #[error("topic {topic} is not in the bag")]
+    TopicNotInBag { topic: String },
+    #[error("nothing to record: no topics given")]
+    NoTopics,
+    /// A `tactile record` label that cannot go into the bag folder's trials.csv.
+    #[error("{path}: {reason}")]
+    TrialLabel { path: PathBuf, reason: String },
+    #[error("cannot start the {what} thread: {source}")]
+    Thread {
+        what: &'static str,
+        #[source]
+        source: std::io::Error,
+    },
     #[error("{path}: {source}")]
     Io {
         path: PathBuf,
@@ -86,6 +114,17 @@ impl RosError {
         RosError::Dds {
             what: what.into(),
             reason: reason.to_string(),
+        }
+    }
+    pub(crate) fn parameter(
+        name: impl Into<String>,
+        value: impl std::fmt::Display,
+        reason: impl Into<String>,
+    ) -> RosError {
+        RosError::Parameter {
+            name: name.into(),
+            value: value.to_string(),
+            reason: reason.into(),
         }
     }
     pub(crate) fn io(path: impl Into<PathBuf>, source: std::io::Error) -> RosError {

@@ -64,7 +64,7 @@ type Item = (usize, RawCdr);
 /// Records until shutdown, the duration or the message count.
 pub async fn record(opts: &RecordOptions, shutdown: &Shutdown) -> Result<RecordReport> {
     if opts.topics.is_empty() {
-        return Err(RosError::Config("record: no topics".into()));
+        return Err(RosError::NoTopics);
     }
     // Check the labels before anything is recorded.
     let folder = opts
@@ -142,7 +142,10 @@ fn trials_line(folder: &Path, out: &Path, labels: &[(String, String)]) -> Result
     let bag = out
         .file_name()
         .and_then(|n| n.to_str())
-        .ok_or_else(|| RosError::Config(format!("{}: not a bag folder name", out.display())))?;
+        .ok_or_else(|| RosError::TrialLabel {
+            path: out.to_path_buf(),
+            reason: "not a bag folder name".into(),
+        })?;
     let csv = folder.join(tactile_dataset::manifest::FILE_NAME);
     let header: Vec<String> = match std::fs::read_to_string(&csv) {
         Ok(text) => text
@@ -162,20 +165,24 @@ fn trials_line(folder: &Path, out: &Path, labels: &[(String, String)]) -> Result
             .iter()
             .find(|(k, _)| k == col)
             .map(|(_, v)| v.clone())
-            .ok_or_else(|| {
-                RosError::Config(format!("{}: needs a label for column {col}", csv.display()))
+            .ok_or_else(|| RosError::TrialLabel {
+                path: csv.clone(),
+                reason: format!("needs a label for column {col}"),
             })?;
         if v.contains(',') || v.contains('\n') {
-            return Err(RosError::Config(format!("label {col}={v:?}: no commas")));
+            return Err(RosError::TrialLabel {
+                path: csv.clone(),
+                reason: format!("label {col}={v:?}: a label holds no comma or line break"),
+            });
         }
         cols.push(v);
     }
     for (k, _) in labels {
         if !header.iter().skip(1).any(|c| c == k) {
-            return Err(RosError::Config(format!(
-                "label {k}: {} has no such column",
-                csv.display()
-            )));
+            return Err(RosError::TrialLabel {
+                path: csv.clone(),
+                reason: format!("label {k}: no such column"),
+            });
         }
     }
     Ok(cols.join(","))

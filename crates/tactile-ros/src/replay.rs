@@ -187,7 +187,7 @@ fn open_writers(
 ) -> Result<(Vec<Option<RawWriter>>, Vec<usize>)> {
     for t in &opts.topics {
         if bag.topic_index(t).is_none() {
-            return Err(RosError::Config(format!("topic {t} is not in the bag")));
+            return Err(RosError::TopicNotInBag { topic: t.clone() });
         }
     }
     let qos = dds::writer_qos(opts.depth);
@@ -232,7 +232,11 @@ fn wait_for_subscribers(
     let deadline = Instant::now()
         .checked_add(opts.wait_timeout)
         .ok_or_else(|| {
-            RosError::Config(format!("wait timeout {:?} is too long", opts.wait_timeout))
+            RosError::parameter(
+                "wait_timeout",
+                format!("{:?}", opts.wait_timeout),
+                "too long",
+            )
         })?;
     loop {
         let matched: usize = writers.iter_mut().flatten().map(|w| w.matched()).sum();

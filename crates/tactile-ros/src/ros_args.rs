@@ -143,8 +143,10 @@ pub struct RosArgs {
     pub enclave: Option<String>,
 }
 
-fn config_error(what: impl Into<String>) -> RosError {
-    RosError::Config(what.into())
+fn config_error(reason: impl Into<String>) -> RosError {
+    RosError::RosArgs {
+        reason: reason.into(),
+    }
 }
 
 fn value_of<'a>(flag: &str, it: &mut impl Iterator<Item = &'a String>) -> Result<&'a str> {
@@ -295,7 +297,10 @@ impl RosArgs {
                         }
                         config
                             .set_param(&name, &value)
-                            .map_err(|e| config_error(format!("{}: {key}: {e}", path.display())))?;
+                            .map_err(|e| RosError::ConfigFile {
+                                path: path.to_path_buf(),
+                                reason: format!("{key}: {e}"),
+                            })?;
                     }
                 }
                 Rule::Remap { node, from, to } => {
@@ -343,7 +348,10 @@ fn yaml_text(v: &serde_yaml_ng::Value) -> Option<String> {
 /// order: `NODE: {ros__parameters: {a: {b: 1}}}` gives `(NODE, "a.b", "1")`.
 pub fn params_file(path: &Path) -> Result<Vec<(String, String, String)>> {
     let text = std::fs::read_to_string(path).map_err(|e| RosError::io(path, e))?;
-    params_yaml(&text).map_err(|e| config_error(format!("{}: {e}", path.display())))
+    params_yaml(&text).map_err(|reason| RosError::ConfigFile {
+        path: path.to_path_buf(),
+        reason,
+    })
 }
 
 fn params_yaml(text: &str) -> std::result::Result<Vec<(String, String, String)>, String> {

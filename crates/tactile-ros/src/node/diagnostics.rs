@@ -21,20 +21,18 @@ pub(crate) fn seconds_parameter(name: &str, seconds: f64) -> Result<Duration> {
     Duration::try_from_secs_f64(seconds)
         .ok()
         .filter(|d| !d.is_zero())
-        .ok_or_else(|| {
-            RosError::Config(format!(
-                "parameter {name}: bad value {seconds}: a positive number of seconds"
-            ))
-        })
+        .ok_or_else(|| RosError::parameter(name, seconds, "expected a positive number of seconds"))
 }
 
 /// The `/diagnostics` period from `diagnostics_period_s`, clamped to 0.05 s ..= 1 h; NaN
 /// (which `clamp` keeps, and `Duration::from_secs_f64` panics on) is refused.
 pub(crate) fn diagnostics_period(seconds: f64) -> Result<Duration> {
     if seconds.is_nan() {
-        return Err(RosError::Config(format!(
-            "parameter diagnostics_period_s: bad value {seconds}"
-        )));
+        return Err(RosError::parameter(
+            "diagnostics_period_s",
+            seconds,
+            "expected a number of seconds",
+        ));
     }
     Ok(Duration::from_secs_f64(seconds.clamp(0.05, 3600.0)))
 }

@@ -61,10 +61,14 @@ pub(crate) fn spawn(
     priority: u8,
 ) -> Result<std::thread::JoinHandle<()>> {
     if priority > crate::sched::MAX_PRIORITY {
-        return Err(RosError::Config(format!(
-            "inference_priority {priority}: SCHED_FIFO priorities go from 1 to {} (0: the normal scheduler)",
-            crate::sched::MAX_PRIORITY
-        )));
+        return Err(RosError::parameter(
+            "inference_priority",
+            priority,
+            format!(
+                "SCHED_FIFO priorities go from 1 to {} (0: the normal scheduler)",
+                crate::sched::MAX_PRIORITY
+            ),
+        ));
     }
     std::thread::Builder::new()
         .name("tactile-inference".into())

@@ -248,7 +248,7 @@ mod tests {
         // `-p diagnostics_period_s:=nan` parses as f64 NaN.
         assert!(matches!(
             diagnostics_period(f64::NAN),
-            Err(RosError::Config(_))
+            Err(RosError::Parameter { name, .. }) if name == "diagnostics_period_s"
         ));
         assert_eq!(
             diagnostics_period(f64::INFINITY).ok(),

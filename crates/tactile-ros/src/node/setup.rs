@@ -299,14 +299,16 @@ fn node_report(
 
 /// The driver as configured, calibrating as the models' training frames were.
 fn driver_config(config: &NodeConfig, models: &Models) -> Result<DriverConfig> {
+    let tau = config.calibration_drift_tau_s;
     Ok(DriverConfig {
         max_joint_age_ns: (config.max_joint_age_ms.max(0.0) * 1e6) as u64,
         missing_patch: config.missing_patch,
         unknown_joints: config.unknown_joints,
         calibration: tactile_driver::CalibrationConfig {
             // A run-time choice, not the model's: the frames stay calibrated as trained.
-            drift_time_constant_s: crate::config::drift_tau(config.calibration_drift_tau_s)
-                .map_err(RosError::Config)?,
+            drift_time_constant_s: crate::config::drift_tau(tau).map_err(|reason| {
+                RosError::parameter(crate::config::DRIFT_TAU_PARAMETER, tau, reason)
+            })?,
             ..models.calibration()
         },
         ..DriverConfig::default()
@@ -486,8 +488,10 @@ fn hand_map(
     let saliency_model = match (&models.object, config.hand_map_saliency) {
         (Some(m), true) => Some(m.path.as_path()),
         (None, true) => {
-            return Err(RosError::Config(
-                "hand_map_saliency needs an object model".into(),
+            return Err(RosError::parameter(
+                "hand_map_saliency",
+                true,
+                "saliency needs an object model",
             ))
         }
         _ => None,
