@@ -6,8 +6,8 @@ use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
 use crate::calibration::CalibrationConfig;
+use crate::safetensors_io;
 use crate::split::Split;
-use crate::st;
 use crate::{Task, PROPERTY_LABELS};
 
 /// Version of the dataset file format, in its metadata as `format`.
@@ -141,7 +141,7 @@ impl Dataset {
     /// array), `trials` (JSON array of bags), `source`, `seed`, `sampling`, `synthetic`, and
     /// (when known) `trial_objects` and `trial_hands` (JSON arrays, one name per trial).
     pub fn save(&self, path: &Path) -> Result<()> {
-        use st::TensorOut;
+        use safetensors_io::TensorOut;
         let n = self.len();
         let mut tensors = vec![TensorOut::f32(
             "frames",
@@ -185,7 +185,7 @@ impl Dataset {
         if !self.trial_hands.is_empty() {
             meta.insert("trial_hands".into(), json(&self.trial_hands));
         }
-        st::write_file(path, &tensors, &meta).map_err(|source| DatasetFileError::Io {
+        safetensors_io::write_file(path, &tensors, &meta).map_err(|source| DatasetFileError::Io {
             path: path.to_path_buf(),
             source,
         })
@@ -203,7 +203,7 @@ impl Dataset {
 
     /// Parses dataset bytes; `path` names the file in errors.
     pub fn from_bytes(bytes: &[u8], path: &Path) -> Result<Dataset> {
-        let (st, meta) = st::parse(bytes).map_err(|reason| bad(path, reason))?;
+        let (st, meta) = safetensors_io::parse(bytes).map_err(|reason| bad(path, reason))?;
         let meta = Metadata { meta, path };
         let head = Head::read(&meta)?;
         let samples = Samples::read(&st, &head, path)?;

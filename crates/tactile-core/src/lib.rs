@@ -6,7 +6,7 @@
 //! - [`Dataset`], the dataset file (see [`Dataset::save`]), and its [`Provenance`];
 //! - [`Split`], the splits the builder writes, and which pair a command uses by default
 //!   ([`Protocol`], [`Dataset::default_splits`]);
-//! - [`st`], the deterministic safetensors writer datasets and models are written with;
+//! - [`safetensors_io`], the deterministic safetensors writer of datasets and models;
 //! - [`CalibrationConfig`], how the driver calibrates taxels (a dataset and a model record it);
 //! - [`standardise`], the per-value standardisation of frames.
 //!
@@ -15,8 +15,8 @@
 
 pub mod calibration;
 pub mod dataset;
+pub mod safetensors_io;
 pub mod split;
-pub mod st;
 pub mod standardise;
 
 use std::fmt;

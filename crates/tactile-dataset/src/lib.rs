@@ -18,8 +18,8 @@ use std::path::PathBuf;
 pub use build::{build, build_many, BuildOptions, BuildReport};
 pub use manifest::{Manifest, Trial, TrialLabel};
 pub use tactile_core::{
-    split, st, Dataset, DatasetFileError, Protocol, Provenance, Split, SplitChoice, Task, FORMAT,
-    PROPERTY_GROUPS, PROPERTY_LABELS, PROPERTY_LEVELS, SPLITS,
+    safetensors_io, split, Dataset, DatasetFileError, Protocol, Provenance, Split, SplitChoice,
+    Task, FORMAT, PROPERTY_GROUPS, PROPERTY_LABELS, PROPERTY_LEVELS, SPLITS,
 };
 
 #[derive(Debug, thiserror::Error)]

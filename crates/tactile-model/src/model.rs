@@ -25,7 +25,7 @@ use std::sync::Mutex;
 
 use candle_core::{Device, Module, Tensor};
 use serde::{Deserialize, Serialize};
-use tactile_core::st::{self, TensorOut};
+use tactile_core::safetensors_io::{self, TensorOut};
 use tactile_core::CalibrationConfig;
 use tactile_layout::Layout;
 
@@ -379,7 +379,7 @@ impl Model {
             path: path.to_path_buf(),
             reason,
         };
-        let (st, meta) = tactile_core::st::parse(bytes).map_err(bad)?;
+        let (st, meta) = tactile_core::safetensors_io::parse(bytes).map_err(bad)?;
         let info = ModelInfo::from_metadata(&meta, path)?;
         let mismatch = |what: &'static str, expected: String, found: String| {
             Err(ModelError::Mismatch {
@@ -463,7 +463,7 @@ impl Model {
             .iter()
             .map(|(p, v)| TensorOut::f32(p.name.clone(), p.shape.clone(), v))
             .collect();
-        Ok(st::serialize(&outs, &self.info.metadata()))
+        Ok(safetensors_io::serialize(&outs, &self.info.metadata()))
     }
 
     /// Writes the model file (atomically).

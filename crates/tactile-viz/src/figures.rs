@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use tactile_dataset::Dataset;
+use tactile_core::Dataset;
 use tactile_layout::Layout;
 use tactile_model::eval::predict_samples;
 use tactile_model::{Evaluation, Model, Task};
@@ -100,7 +100,7 @@ pub fn saliency_figures(
                 .unwrap_or_default(),
             Task::Properties => {
                 let t = data.property_targets(i);
-                tactile_dataset::PROPERTY_LABELS
+                tactile_core::PROPERTY_LABELS
                     .iter()
                     .zip(t)
                     .filter(|(_, v)| *v > 0.5)

@@ -81,14 +81,14 @@ fn run_refuses_bad_model_files_in_one_line() {
     assert!(e.contains("invalid safetensors"), "{e}");
 
     // Foreign: a valid safetensors file that is no model (no metadata, then other metadata).
-    let tensor = [tactile_dataset::st::TensorOut::f32(
+    let tensor = [tactile_dataset::safetensors_io::TensorOut::f32(
         "w",
         vec![2],
         &[1.0, 2.0],
     )];
     std::fs::write(
         p("foreign.safetensors"),
-        tactile_dataset::st::serialize(&tensor, &BTreeMap::new()),
+        tactile_dataset::safetensors_io::serialize(&tensor, &BTreeMap::new()),
     )
     .unwrap();
     let e = refused(&p("foreign.safetensors"));
@@ -96,7 +96,7 @@ fn run_refuses_bad_model_files_in_one_line() {
     let meta = BTreeMap::from([("format".to_string(), "pt".to_string())]);
     std::fs::write(
         p("foreign-meta.safetensors"),
-        tactile_dataset::st::serialize(&tensor, &meta),
+        tactile_dataset::safetensors_io::serialize(&tensor, &meta),
     )
     .unwrap();
     let e = refused(&p("foreign-meta.safetensors"));
