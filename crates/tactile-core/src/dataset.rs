@@ -22,6 +22,8 @@ pub enum DatasetFileError {
         #[source]
         source: std::io::Error,
     },
+    #[error(transparent)]
+    Output(#[from] crate::output::OutputError),
     #[error("{path}: not a dataset file: {reason}")]
     Format { path: PathBuf, reason: String },
     #[error("no split {name:?} in this dataset (its splits: {known})")]
@@ -185,10 +187,7 @@ impl Dataset {
         if !self.trial_hands.is_empty() {
             meta.insert("trial_hands".into(), json(&self.trial_hands));
         }
-        safetensors_io::write_file(path, &tensors, &meta).map_err(|source| DatasetFileError::Io {
-            path: path.to_path_buf(),
-            source,
-        })
+        Ok(safetensors_io::write_file(path, &tensors, &meta)?)
     }
 
     /// Reads a dataset file written by [`Dataset::save`], checking every tensor's type and

@@ -8,13 +8,15 @@
 //!   ([`Protocol`], [`Dataset::default_splits`]);
 //! - [`safetensors_io`], the deterministic safetensors writer of datasets and models;
 //! - [`CalibrationConfig`], how the driver calibrates taxels (a dataset and a model record it);
-//! - [`standardise`], the per-value standardisation of frames.
+//! - [`standardise`], the per-value standardisation of frames;
+//! - [`output`], how every output file is checked and written.
 //!
 //! `tactile-dataset` builds datasets from bags and re-exports all of this; `tactile-model`
 //! trains and evaluates on it without the I/O crates.
 
 pub mod calibration;
 pub mod dataset;
+pub mod output;
 pub mod safetensors_io;
 pub mod split;
 pub mod standardise;

@@ -6,7 +6,6 @@
 //! with spaces as the format allows) and read back with the `safetensors` crate.
 
 use std::collections::BTreeMap;
-use std::io::Write;
 use std::path::Path;
 
 /// Element type of a tensor being written.
@@ -148,20 +147,14 @@ pub fn parse(
     Ok((st, meta))
 }
 
-/// Writes a safetensors file atomically (a temporary file beside it, then a rename).
+/// Writes a safetensors file as every output is written ([`crate::output`]): complete or not
+/// at all, a device in place, a link's target.
 pub fn write_file(
     path: &Path,
     tensors: &[TensorOut<'_>],
     metadata: &BTreeMap<String, String>,
-) -> std::io::Result<()> {
-    let bytes = serialize(tensors, metadata);
-    let tmp = path.with_extension("safetensors.partial");
-    {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(&bytes)?;
-        f.sync_all()?;
-    }
-    std::fs::rename(&tmp, path)
+) -> Result<(), crate::output::OutputError> {
+    crate::output::Output::check(path, &[])?.write(&serialize(tensors, metadata))
 }
 
 #[cfg(test)]

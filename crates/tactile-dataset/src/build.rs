@@ -188,6 +188,10 @@ fn decode_trial(folder: &Path, bag_rel: &str, opts: &BuildOptions) -> Result<Tri
         tactile,
         joints: Some(joints),
     };
+    topics.check_types(&bag).map_err(|e| DatasetError::Trial {
+        bag: path.clone(),
+        reason: e.to_string(),
+    })?;
     let read = HandMessages::here(&bag, topics).and_then(|messages| {
         let mut frame = HandFrame::zeros(&opts.layout);
         messages.drive(&mut driver, &mut frame, |event| {

@@ -18,7 +18,39 @@ pub struct HandTopics {
     pub joints: Option<usize>,
 }
 
+/// The type the tactile topic must carry.
+pub const TACTILE_TYPE: &str = "xela_server_ros2/msg/SensStream";
+/// The type the joint topic must carry.
+pub const JOINT_TYPE: &str = "sensor_msgs/msg/JointState";
+
+/// A hand topic recorded with another type than the driver decodes.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("topic {topic} carries {found}, not {expected}")]
+pub struct WrongTopicType {
+    pub topic: String,
+    pub found: String,
+    pub expected: &'static str,
+}
+
 impl HandTopics {
+    /// Checks the types `bag` recorded for the topics against what the driver decodes.
+    pub fn check_types(&self, bag: &Bag) -> Result<(), WrongTopicType> {
+        let wanted = std::iter::once((self.tactile, TACTILE_TYPE))
+            .chain(self.joints.map(|j| (j, JOINT_TYPE)));
+        for (index, expected) in wanted {
+            if let Some(t) = bag.topics().get(index) {
+                if t.type_name != expected {
+                    return Err(WrongTopicType {
+                        topic: t.name.clone(),
+                        found: t.type_name.clone(),
+                        expected,
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// The topics to read, tactile first.
     fn wanted(&self) -> Vec<usize> {
         std::iter::once(self.tactile).chain(self.joints).collect()

@@ -70,6 +70,14 @@ pub use packed::{Backend, PackedNet, PackedScratch, WeightFormat};
 /// Errors of this crate.
 #[derive(Debug, thiserror::Error)]
 pub enum ModelError {
+    #[error(transparent)]
+    Output(#[from] tactile_core::output::OutputError),
+    #[error("{}: the weights do not match their SHA-256 (a damaged file): the file says {expected}, the weights give {found}", path.display())]
+    WeightsChecksum {
+        path: PathBuf,
+        expected: String,
+        found: String,
+    },
     #[error("unknown architecture {name:?} (expected I..IX or 1..9)")]
     UnknownArch { name: String },
     #[error("unknown parameter {key:?} (not a checkpoint key of any plan)")]

@@ -209,6 +209,32 @@ pub struct Model {
     scratch: Mutex<PackedScratch>,
 }
 
+/// The metadata key of the weights' SHA-256 ([`WeightsDigest`]), checked at every load.
+pub const WEIGHTS_SHA256: &str = "weights_sha256";
+
+/// SHA-256 over every parameter in the plan's order: its checkpoint key, a 0 byte, then its
+/// values as little-endian f32, as the file stores them. A flipped bit in a weight changes it.
+#[derive(Default)]
+struct WeightsDigest(sha2::Sha256);
+
+impl WeightsDigest {
+    fn add(&mut self, name: &str, le_f32: &[u8]) {
+        use sha2::Digest;
+        self.0.update(name.as_bytes());
+        self.0.update([0]);
+        self.0.update(le_f32);
+    }
+
+    fn finish(self) -> String {
+        use sha2::Digest;
+        self.0
+            .finalize()
+            .iter()
+            .map(|b| format!("{b:02x}"))
+            .collect()
+    }
+}
+
 impl Model {
     /// A model from parameter tensors (all of `plan.params()`, checked).
     pub fn from_tensors(
@@ -416,6 +442,7 @@ impl Model {
         let plan = Plan::generate(&info.config, layout)?;
         let params = plan.params();
         let mut tensors = HashMap::new();
+        let mut digest = WeightsDigest::default();
         for p in &params {
             let t = st.tensor(&p.name).map_err(|_| {
                 bad(format!(
@@ -433,6 +460,7 @@ impl Model {
                     p.shape
                 )));
             }
+            digest.add(&p.name, t.data());
             let values: Vec<f32> = t
                 .data()
                 .chunks_exact(4)
@@ -449,6 +477,17 @@ impl Model {
                 info.arch
             )));
         }
+        // Files written before the digest carry none, and load as they did.
+        if let Some(expected) = meta.get(WEIGHTS_SHA256) {
+            let found = digest.finish();
+            if *expected != found {
+                return Err(ModelError::WeightsChecksum {
+                    path: path.to_path_buf(),
+                    expected: expected.clone(),
+                    found,
+                });
+            }
+        }
         Model::from_tensors(info, plan, tensors, device)
     }
 
@@ -463,19 +502,24 @@ impl Model {
             .iter()
             .map(|(p, v)| TensorOut::f32(p.name.clone(), p.shape.clone(), v))
             .collect();
-        Ok(safetensors_io::serialize(&outs, &self.info.metadata()))
+        let mut digest = WeightsDigest::default();
+        let mut le = Vec::new();
+        for (p, v) in &values {
+            le.clear();
+            le.extend(v.iter().flat_map(|x| x.to_le_bytes()));
+            digest.add(&p.name, &le);
+        }
+        let mut metadata = self.info.metadata();
+        metadata.insert(WEIGHTS_SHA256.into(), digest.finish());
+        Ok(safetensors_io::serialize(&outs, &metadata))
     }
 
-    /// Writes the model file (atomically).
+    /// Writes the model file as every output is written ([`tactile_core::output`]):
+    /// complete or not at all.
     pub fn save(&self, path: &Path) -> Result<()> {
         let bytes = self.to_bytes()?;
-        let tmp = path.with_extension("safetensors.partial");
-        let io = |source| ModelError::Io {
-            path: path.to_path_buf(),
-            source,
-        };
-        std::fs::write(&tmp, &bytes).map_err(io)?;
-        std::fs::rename(&tmp, path).map_err(io)
+        tactile_core::output::Output::check(path, &[])?.write(&bytes)?;
+        Ok(())
     }
 
     pub fn plan(&self) -> &Plan {

@@ -33,6 +33,8 @@ pub use saliency::{grad_cam_pp, Saliency};
 /// Errors of this crate.
 #[derive(Debug, thiserror::Error)]
 pub enum VizError {
+    #[error(transparent)]
+    Output(#[from] tactile_core::output::OutputError),
     #[error("drawing: {reason}")]
     Draw { reason: String },
     #[error("PNG encoding: {0}")]
@@ -105,13 +107,11 @@ impl Image {
         Ok(out)
     }
 
-    /// Writes the picture as a PNG file.
+    /// Writes the picture as a PNG file ([`tactile_core::output`]: complete or not at all).
     pub fn save_png(&self, path: &Path) -> Result<()> {
         let bytes = self.to_png()?;
-        std::fs::write(path, bytes).map_err(|source| VizError::Io {
-            path: path.to_path_buf(),
-            source,
-        })
+        tactile_core::output::Output::check(path, &[])?.write(&bytes)?;
+        Ok(())
     }
 
     /// Pictures side by side, top-aligned, on `background`, `gap` pixels apart.

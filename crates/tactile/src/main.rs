@@ -1,6 +1,25 @@
 //! `tactile`: the command-line entry point. It parses arguments and wires the pure crates
 //! (layout, driver, bag, ...) together; the work happens in those crates.
 
+/// `println!` for command output: a failed write (a closed pipe above all) is an error the
+/// command returns, rather than a panic; `main` ends a broken pipe quietly.
+macro_rules! outln {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        writeln!(std::io::stdout().lock(), $($arg)*)?
+    }};
+}
+
+/// `print!` for command output, as [`outln!`].
+macro_rules! out {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let mut stdout = std::io::stdout().lock();
+        write!(stdout, $($arg)*)?;
+        stdout.flush()?
+    }};
+}
+
 mod cmd;
 
 /// candle allocates per operation; mimalloc about doubles training and inference speed. The
@@ -57,7 +76,7 @@ enum Command {
     Report(cmd::viz::ReportArgs),
     /// The daemon's live hand map, top classes, properties and latency in a terminal.
     View(cmd::view::Args),
-    /// Linear and SVM baselines beside MS-CNN models on one dataset, same evaluation.
+    /// Linear, SVM and ResNet-18 baselines beside MS-CNN models on one dataset, same evaluation.
     Compare(cmd::compare::Args),
     /// Run the ROS 2 inference node (live tactile + joint topics in, object/properties out).
     Run(cmd::run::Args),
@@ -108,9 +127,83 @@ fn main() -> ExitCode {
     }
 }
 
-/// One line: the chain of causes, outermost first.
+/// One line: the chain of causes, outermost first. Output cut short by its reader (`tactile
+/// layout --json | head`) is not an error: the command ends quietly with 0, as `cat` would
+/// want.
 fn report_error(e: anyhow::Error) -> ExitCode {
-    let chain: Vec<String> = e.chain().map(ToString::to_string).collect();
-    eprintln!("tactile: error: {}", chain.join(": "));
+    let broken_pipe = e.chain().any(|c| {
+        let pipe = std::io::ErrorKind::BrokenPipe;
+        c.downcast_ref::<std::io::Error>()
+            .is_some_and(|io| io.kind() == pipe)
+            || c.downcast_ref::<serde_json::Error>()
+                .is_some_and(|j| j.io_error_kind() == Some(pipe))
+    });
+    if broken_pipe {
+        return ExitCode::SUCCESS;
+    }
+    eprintln!("tactile: error: {}", error_line(&e));
     ExitCode::FAILURE
+}
+
+/// The chain of causes joined with ": ", each said once: a cause whose text the layer above
+/// already holds (an error that prints its source, and also returns it as `source()`) is
+/// left out.
+fn error_line(e: &anyhow::Error) -> String {
+    let mut said: Vec<String> = Vec::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if said.last().is_some_and(|above| above.contains(&text)) {
+            continue;
+        }
+        said.push(text);
+    }
+    said.join(": ")
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::CommandFactory;
+
+    /// Every argument of every command says what it is in `--help`.
+    #[test]
+    fn every_argument_has_help_text() {
+        fn walk(cmd: &clap::Command, path: &str, missing: &mut Vec<String>) {
+            let path = format!("{path} {}", cmd.get_name());
+            for arg in cmd.get_arguments() {
+                let id = arg.get_id().as_str();
+                if id == "help" || id == "version" {
+                    continue;
+                }
+                if arg.get_help().is_none() && arg.get_long_help().is_none() {
+                    missing.push(format!("{path} {id}"));
+                }
+            }
+            for sub in cmd.get_subcommands() {
+                if sub.get_about().is_none() && sub.get_long_about().is_none() {
+                    missing.push(format!("{path} {} (the command)", sub.get_name()));
+                }
+                walk(sub, &path, missing);
+            }
+        }
+        let mut missing = Vec::new();
+        walk(&super::Cli::command(), "", &mut missing);
+        assert!(
+            missing.is_empty(),
+            "{} arguments without help text:\n{}",
+            missing.len(),
+            missing.join("\n")
+        );
+    }
+
+    #[test]
+    fn an_error_chain_says_each_cause_once() {
+        let inner = std::io::Error::other("Not a directory (os error 20)");
+        let e = anyhow::Error::new(inner)
+            .context("x.safetensors: Not a directory (os error 20)")
+            .context("writing the model");
+        assert_eq!(
+            super::error_line(&e),
+            "writing the model: x.safetensors: Not a directory (os error 20)"
+        );
+    }
 }

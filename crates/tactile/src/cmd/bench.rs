@@ -14,7 +14,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use tactile_bench::daemon::{DaemonBench, DaemonOptions};
 use tactile_bench::forward::{self, Accuracy};
 use tactile_bench::suite::SuiteOptions;
@@ -60,11 +60,12 @@ struct DecodeArgs {
     #[arg(long)]
     bag: Option<PathBuf>,
     /// Tactile messages of the simulated bag.
-    #[arg(long, default_value_t = 30000)]
+    #[arg(long, value_parser = super::count, allow_negative_numbers = true, default_value_t = 30000)]
     steps: usize,
     /// Rounds of each measurement; the figures are medians.
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, value_parser = super::count, allow_negative_numbers = true, default_value_t = 5)]
     rounds: usize,
+    /// Print one JSON object instead of the table.
     #[arg(long)]
     json: bool,
     /// The driver's taxel calibration: `raw` (default, the layout's) or `tare` (what the
@@ -90,10 +91,10 @@ struct SuiteArgs {
     #[arg(long)]
     bag: Option<PathBuf>,
     /// Tactile messages of the simulated bag.
-    #[arg(long, default_value_t = 30000)]
+    #[arg(long, value_parser = super::count, allow_negative_numbers = true, default_value_t = 30000)]
     steps: usize,
     /// Worker threads for candle (sets RAYON_NUM_THREADS when it is not set).
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, value_parser = super::count, allow_negative_numbers = true, default_value_t = 1)]
     threads: usize,
     #[command(flatten)]
     layout: LayoutArgs,
@@ -101,12 +102,14 @@ struct SuiteArgs {
 
 #[derive(Debug, clap::Args)]
 struct LatencyArgs {
+    /// The model file to time.
     #[arg(long)]
     model: PathBuf,
     /// fast, fast-bf16 or candle.
     #[arg(long, default_value = "fast", value_parser = parse_backend)]
     backend: Backend,
-    #[arg(long, default_value_t = 5000)]
+    /// Forward passes timed (after a warm-up).
+    #[arg(long, value_parser = super::count, allow_negative_numbers = true, default_value_t = 5000)]
     iters: usize,
     /// Frames to cycle through: raw little-endian f32 (default: 64 random frames).
     #[arg(long)]
@@ -116,6 +119,7 @@ struct LatencyArgs {
     /// pass when the two share it), interleaved.
     #[arg(long)]
     pair: Option<PathBuf>,
+    /// Print one JSON object instead of a line of text.
     #[arg(long)]
     json: bool,
     #[command(flatten)]
@@ -124,8 +128,10 @@ struct LatencyArgs {
 
 #[derive(Debug, clap::Args)]
 struct PredictArgs {
+    /// The model file.
     #[arg(long)]
     model: PathBuf,
+    /// fast, fast-bf16 or candle.
     #[arg(long, default_value = "fast", value_parser = parse_backend)]
     backend: Backend,
     /// Raw little-endian f32, frames end to end.
@@ -140,18 +146,25 @@ struct PredictArgs {
 
 #[derive(Debug, clap::Args)]
 struct TrainArgs {
+    /// Architecture to train (I..IX).
     #[arg(long, default_value = "IV")]
     arch: String,
     /// Random frames (five sixths train).
-    #[arg(long, default_value_t = 3000)]
+    #[arg(long, value_parser = super::count, allow_negative_numbers = true, default_value_t = 3000)]
     samples: usize,
-    #[arg(long, default_value_t = 3)]
+    /// Go on past the memory bound (an estimated 4 GiB of frames and their training copies).
+    #[arg(long)]
+    allow_large: bool,
+    /// Epochs over the samples.
+    #[arg(long, value_parser = super::count, allow_negative_numbers = true, default_value_t = 3)]
     epochs: usize,
-    #[arg(long, default_value_t = 1)]
+    /// Worker threads for candle.
+    #[arg(long, value_parser = super::count, allow_negative_numbers = true, default_value_t = 1)]
     threads: usize,
     /// `fast` (the default training step) or `candle` (candle's autograd).
     #[arg(long, default_value = "fast", value_parser = super::model::parse_train_backend)]
     backend: TrainBackend,
+    /// Print one JSON object instead of a line of text.
     #[arg(long)]
     json: bool,
     #[command(flatten)]
@@ -160,6 +173,7 @@ struct TrainArgs {
 
 #[derive(Debug, clap::Args)]
 struct AccuracyArgs {
+    /// The model file to score.
     #[arg(long)]
     model: PathBuf,
     /// A dataset file (`tactile dataset`).
@@ -169,6 +183,7 @@ struct AccuracyArgs {
     /// dataset without it).
     #[arg(long)]
     split: Option<String>,
+    /// Print one JSON object instead of the table.
     #[arg(long)]
     json: bool,
     #[command(flatten)]
@@ -177,6 +192,7 @@ struct AccuracyArgs {
 
 #[derive(Debug, clap::Args)]
 struct PlanArgs {
+    /// The model file whose architecture to print.
     #[arg(long)]
     model: PathBuf,
     #[command(flatten)]
@@ -190,13 +206,15 @@ struct DaemonArgs {
     #[arg(long)]
     bag: Option<PathBuf>,
     /// Tactile messages of the simulated bag.
-    #[arg(long, default_value_t = 3000)]
+    #[arg(long, value_parser = super::count, allow_negative_numbers = true, default_value_t = 3000)]
     steps: usize,
     /// Replay speed factors (1: recorded timing, 100 Hz for the simulated properties bag).
     #[arg(long, value_delimiter = ',', default_value = "1")]
     rates: Vec<f64>,
+    /// The node's object model (default: the bundled ones).
     #[arg(long)]
     object_model: Option<PathBuf>,
+    /// The node's properties model (default: the bundled ones).
     #[arg(long)]
     properties_model: Option<PathBuf>,
     /// The node's frame queue depth.
@@ -211,6 +229,7 @@ struct DaemonArgs {
     /// DDS domain (default: 150 + pid % 50).
     #[arg(long)]
     domain_id: Option<u16>,
+    /// Print one JSON object instead of the table.
     #[arg(long)]
     json: bool,
     #[command(flatten)]
@@ -236,12 +255,13 @@ pub fn run(args: Args) -> Result<ExitCode> {
 }
 
 /// Prints `json` (on one line) or `text`.
-fn print_one(json_out: bool, json: serde_json::Value, text: impl FnOnce() -> String) {
+fn print_one(json_out: bool, json: serde_json::Value, text: impl FnOnce() -> String) -> Result<()> {
     if json_out {
-        println!("{json}");
+        outln!("{json}");
     } else {
-        println!("{}", text());
+        outln!("{}", text());
     }
+    Ok(())
 }
 
 fn suite(args: SuiteArgs) -> Result<()> {
@@ -263,9 +283,9 @@ fn suite(args: SuiteArgs) -> Result<()> {
     };
     let report = tactile_bench::suite::suite(&layout, &preset, &opts)?;
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        outln!("{}", serde_json::to_string_pretty(&report)?);
     } else {
-        print!("{}", tactile_bench::suite::suite_table(&report));
+        out!("{}", tactile_bench::suite::suite_table(&report));
     }
     Ok(())
 }
@@ -289,9 +309,9 @@ fn decode_cmd(a: DecodeArgs) -> Result<()> {
     };
     let r = decode::decode_figures(&bag, &layout, &preset, config, a.rounds)?;
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&r)?);
+        outln!("{}", serde_json::to_string_pretty(&r)?);
     } else {
-        println!("{}", decode::decode_text(&r));
+        outln!("{}", decode::decode_text(&r));
     }
     Ok(())
 }
@@ -300,6 +320,21 @@ fn train_cmd(args: TrainArgs) -> Result<()> {
     set_threads(args.threads);
     let (layout, _) = args.layout.load()?;
     let arch = Arch::parse(&args.arch)?;
+    // An estimate: the random frames in f32 and the copies training makes of them (the
+    // standardised samples and a batch), taken as three f32 copies of every sample.
+    let bytes = (args.samples as u64)
+        .saturating_mul(layout.len() as u64)
+        .saturating_mul(3 * 4);
+    const MAX_BYTES: u64 = 4 << 30;
+    if bytes > MAX_BYTES && !args.allow_large {
+        bail!(
+            "--samples {} would take about {:.1} GiB of memory: past the bound of {} GiB; give \
+             --allow-large to go on",
+            args.samples,
+            bytes as f64 / (1u64 << 30) as f64,
+            MAX_BYTES >> 30
+        );
+    }
     let t = tactile_bench::train::train_figures(
         &layout,
         arch,
@@ -307,7 +342,7 @@ fn train_cmd(args: TrainArgs) -> Result<()> {
         args.epochs,
         args.backend,
     )?;
-    print_one(args.json, t.json(), || t.text());
+    print_one(args.json, t.json(), || t.text())?;
     Ok(())
 }
 
@@ -322,11 +357,11 @@ fn latency_cmd(args: LatencyArgs) -> Result<()> {
     if let Some(pair) = &args.pair {
         let other = forward::load_model(pair, &layout, args.backend)?;
         let p = forward::pair_latency(&model, &other, &frames, args.iters)?;
-        print_one(args.json, p.json(), || p.text());
+        print_one(args.json, p.json(), || p.text())?;
         return Ok(());
     }
     let l = forward::latency(model, &frames, args.backend, args.iters)?;
-    print_one(args.json, l.json(), || l.text());
+    print_one(args.json, l.json(), || l.text())?;
     Ok(())
 }
 
@@ -343,6 +378,7 @@ fn accuracy_cmd(args: AccuracyArgs) -> Result<()> {
     let (layout, _) = args.layout.load()?;
     let data = Dataset::load(&args.data).with_context(|| format!("{}", args.data.display()))?;
     let model = forward::load_model(&args.model, &layout, Backend::Candle)?;
+    super::check_task(&args.model, &model, &args.data, &data)?;
     let transfer = model.info.transfer_from.is_some();
     let (split, idx) = super::heldout_split(
         &data,
@@ -358,7 +394,7 @@ fn accuracy_cmd(args: AccuracyArgs) -> Result<()> {
         split,
         samples: idx.len(),
     };
-    print_one(args.json, a.json(), || a.text());
+    print_one(args.json, a.json(), || a.text())?;
     Ok(())
 }
 
@@ -366,7 +402,7 @@ fn plan_cmd(args: PlanArgs) -> Result<()> {
     let (layout, _) = args.layout.load()?;
     let model = forward::load_model(&args.model, &layout, Backend::Candle)?;
     let plan = forward::plan_json(model.plan(), model.task());
-    println!("{}", serde_json::to_string_pretty(&plan)?);
+    outln!("{}", serde_json::to_string_pretty(&plan)?);
     Ok(())
 }
 
@@ -390,16 +426,16 @@ fn daemon(args: DaemonArgs) -> Result<()> {
     for &rate in &args.rates {
         let r = bench.run(rate)?;
         if !args.json {
-            println!("{}", r.text());
+            outln!("{}", r.text());
         }
         results.push(r);
     }
     let (hwm, rss) = rss_kb();
     if args.json {
         let summary = bench.json(&results, (hwm, rss));
-        println!("{}", serde_json::to_string_pretty(&summary)?);
+        outln!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
-        println!("RSS: peak {hwm} kB, now {rss} kB");
+        outln!("RSS: peak {hwm} kB, now {rss} kB");
     }
     Ok(())
 }

@@ -32,20 +32,21 @@ pub struct Args {
     #[arg(long, value_parser = parse_protocol, default_value = "trial")]
     protocol: Protocol,
     /// Linear classifier epochs.
-    #[arg(long, default_value_t = BaselineOptions::default().epochs)]
+    #[arg(long, value_parser = super::count, allow_negative_numbers = true, default_value_t = BaselineOptions::default().epochs)]
     epochs: usize,
     /// Most training samples the SVM uses (kernel SVM training grows with their square).
-    #[arg(long, default_value_t = BaselineOptions::default().svm_max_train)]
+    #[arg(long, value_parser = super::count, allow_negative_numbers = true, default_value_t = BaselineOptions::default().svm_max_train)]
     svm_max_train: usize,
     /// The baselines to train, comma-separated: linear, svm, resnet18.
     #[arg(long, value_delimiter = ',', default_value = "linear,svm,resnet18")]
     baselines: Vec<String>,
     /// ResNet-18 epochs.
-    #[arg(long, default_value_t = BaselineOptions::default().resnet_epochs)]
+    #[arg(long, value_parser = super::count, allow_negative_numbers = true, default_value_t = BaselineOptions::default().resnet_epochs)]
     resnet_epochs: usize,
     /// Most training samples ResNet-18 uses (a 2-core CPU trains it at about 50 samples/s).
-    #[arg(long, default_value_t = BaselineOptions::default().resnet_max_train)]
+    #[arg(long, value_parser = super::count, allow_negative_numbers = true, default_value_t = BaselineOptions::default().resnet_max_train)]
     resnet_max_train: usize,
+    /// Seeds the baselines' training and the evaluation draws.
     #[arg(long, default_value_t = BaselineOptions::default().seed)]
     seed: u64,
     /// Also draw the comparison as a bar chart (PNG).
@@ -75,6 +76,10 @@ fn draws(e: &Evaluation) -> (f64, f64) {
 pub fn run(args: Args) -> Result<ExitCode> {
     let (layout, _) = args.layout.load()?;
     if let Some(out) = &args.out {
+        let inputs: Vec<&std::path::Path> = std::iter::once(args.data.as_path())
+            .chain(args.models.iter().map(PathBuf::as_path))
+            .collect();
+        tactile_core::output::Output::check(out, &inputs)?;
         if out.extension().is_none_or(|e| e != "png") {
             bail!(
                 "--out {}: the chart is a PNG file (name it .png)",
@@ -103,6 +108,9 @@ pub fn run(args: Args) -> Result<ExitCode> {
         .iter()
         .map(|p| Model::load(p, &layout).map(|m| (p, m)))
         .collect::<std::result::Result<Vec<_>, _>>()?;
+    for (path, model) in &models {
+        super::check_task(path, model, &args.data, &data)?;
+    }
     let transfer = models.iter().any(|(_, m)| m.info.transfer_from.is_some());
     let splits = Splits::choose(&args, &data, transfer)?;
     let mut rows = score_models(&models, &data, &splits.test, args.seed)?;

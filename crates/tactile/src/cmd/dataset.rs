@@ -17,14 +17,17 @@ pub struct Args {
     /// The dataset file to write (safetensors).
     #[arg(long)]
     out: PathBuf,
+    /// Seeds the sampling of frames from each trial.
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Tactile and joint topics (default: the preset's).
     #[arg(long)]
     tactile_topic: Option<String>,
+    /// The joint-state topic in the bags (default: the preset's).
     #[arg(long)]
     joint_topic: Option<String>,
-    #[arg(long)]
+    /// Worker threads (the output does not depend on it).
+    #[arg(long, value_parser = super::count, allow_negative_numbers = true)]
     threads: Option<usize>,
     /// Taxel calibration: `tare` subtracts each taxel axis's offset, taken from the trial's
     /// first quiet window with no contact (docs/layout.md); `raw` is the paper's raw / 65535.
@@ -41,6 +44,8 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> Result<ExitCode> {
+    let dirs: Vec<&std::path::Path> = args.dirs.iter().map(PathBuf::as_path).collect();
+    let out = tactile_core::output::Output::check(&args.out, &dirs)?;
     let (layout, preset) = args.layout.load()?;
     let mut opts = BuildOptions::new(layout, preset);
     opts.seed = args.seed;
@@ -56,10 +61,8 @@ pub fn run(args: Args) -> Result<ExitCode> {
         opts.threads = t.max(1);
     }
     let progress = Progress::new("dataset", "trials");
-    let dirs: Vec<&std::path::Path> = args.dirs.iter().map(PathBuf::as_path).collect();
     let (ds, report) = build_many(&dirs, &opts, &|d, t| progress.update(d, t))?;
-    ds.save(&args.out)
-        .with_context(|| format!("writing {}", args.out.display()))?;
+    ds.save(out.path())?;
     let splits: Vec<String> = report
         .split_sizes
         .iter()
@@ -98,16 +101,20 @@ pub fn run(args: Args) -> Result<ExitCode> {
 pub struct BaselineArgs {
     /// A dataset file.
     data: PathBuf,
-    #[arg(long, default_value_t = 30)]
+    /// Linear classifier epochs.
+    #[arg(long, value_parser = super::count, allow_negative_numbers = true, default_value_t = 30)]
     epochs: usize,
+    /// Seeds the linear classifier's training.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Print one JSON object instead of the table.
     #[arg(long)]
     json: bool,
     /// Train and test splits (default: trial_train / trial_test, falling back to the paper's
     /// train / test for a dataset without them; e.g. train / test for the paper's).
     #[arg(long)]
     train: Option<String>,
+    /// The test split (with --train).
     #[arg(long)]
     test: Option<String>,
 }
@@ -130,9 +137,9 @@ pub fn baselines(args: BaselineArgs) -> Result<ExitCode> {
         );
     }
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&s)?);
+        outln!("{}", serde_json::to_string_pretty(&s)?);
     } else {
-        println!(
+        outln!(
             "dataset {} ({} task, {} {train} / {} {test}: {})",
             args.data.display(),
             s.task,
@@ -141,12 +148,12 @@ pub fn baselines(args: BaselineArgs) -> Result<ExitCode> {
             ds.describe_split(&test)
         );
         if let Some(nc) = s.nearest_centroid {
-            println!("nearest class centroid, raw values: {:.1} %", nc * 100.0);
+            outln!("nearest class centroid, raw values: {:.1} %", nc * 100.0);
         }
         if let Some(neg) = s.all_negative {
-            println!("all labels negative (floor):        {:.1} %", neg * 100.0);
+            outln!("all labels negative (floor):        {:.1} %", neg * 100.0);
         }
-        println!(
+        outln!(
             "linear classifier, standardised:    {:.1} % test ({:.1} % train)",
             s.linear * 100.0,
             s.linear_train * 100.0

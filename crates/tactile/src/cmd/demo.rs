@@ -47,7 +47,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
         demo(&opts, &mut out).await
     })?;
     if args.json {
-        println!("{}", serde_json::to_string(&report)?);
+        outln!("{}", serde_json::to_string(&report)?);
     }
     rt.shutdown_timeout(Duration::from_secs(1));
     Ok(ExitCode::SUCCESS)

@@ -11,6 +11,7 @@ use super::run::DdsArgs;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
+    /// The topic to print (e.g. /tactile/object).
     pub topic: String,
     /// One JSON object per line instead of YAML.
     #[arg(long)]

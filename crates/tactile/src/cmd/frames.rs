@@ -85,6 +85,9 @@ pub fn run(args: Args) -> Result<ExitCode> {
         );
     };
     let joints = bag.topic_index(&joint_topic);
+    HandTopics { tactile, joints }
+        .check_types(&bag)
+        .with_context(|| format!("bag {}", args.bag.display()))?;
     if joints.is_none() {
         tracing::warn!(
             "bag {} has no topic {joint_topic}: every frame will be dropped (no joint state)",

@@ -8,7 +8,7 @@ use super::LayoutArgs;
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Layout name or path (same as --layout).
-    #[arg(value_name = "NAME|PATH")]
+    #[arg(value_name = "NAME|PATH", conflicts_with = "layout")]
     name: Option<String>,
     #[command(flatten)]
     layout: LayoutArgs,

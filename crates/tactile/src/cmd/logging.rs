@@ -5,6 +5,12 @@ pub const DEFAULT: &str = "warn,rustdds=off,ros2_client=error";
 /// The daemon's: it says what it started and stopped at info, as ROS nodes do.
 pub const RUN: &str = "info,rustdds=off,ros2_client=error";
 
+/// Colours only on a terminal, and never with `NO_COLOR` set (<https://no-color.org>).
+pub fn colour() -> bool {
+    use std::io::IsTerminal;
+    std::io::stderr().is_terminal() && std::env::var_os("NO_COLOR").is_none_or(|v| v.is_empty())
+}
+
 /// Installs the `tracing` subscriber: stderr (unless disabled) and, for the daemon, `/rosout`.
 pub fn init(default: &str, ros: Option<(&tactile_ros::ros_args::LogSettings, &str)>) {
     use tracing_subscriber::layer::SubscriberExt;
@@ -25,6 +31,7 @@ pub fn init(default: &str, ros: Option<(&tactile_ros::ros_args::LogSettings, &st
     let stderr = ros.is_none_or(|(log, _)| log.stdout).then(|| {
         tracing_subscriber::fmt::layer()
             .with_writer(std::io::stderr)
+            .with_ansi(colour())
             .with_filter(filter())
     });
     let rosout = ros

@@ -34,6 +34,60 @@ pub struct LayoutArgs {
     pub preset: String,
 }
 
+/// "a" or "an" before `word`.
+pub fn article(word: &str) -> &'static str {
+    match word.chars().next() {
+        Some('a' | 'e' | 'i' | 'o' | 'u') => "an",
+        _ => "a",
+    }
+}
+
+/// A model and a dataset of the same task: the check of every command that takes both.
+pub fn check_task(
+    model_path: &Path,
+    model: &tactile_model::Model,
+    data_path: &Path,
+    data: &Dataset,
+) -> Result<()> {
+    if data.task != model.task() {
+        let (m, d) = (model.task().as_str(), data.task.as_str());
+        bail!(
+            "{} is {} {m} model, {} {} {d} dataset: give a {m} dataset or a {d} model",
+            model_path.display(),
+            article(m),
+            data_path.display(),
+            article(d),
+        );
+    }
+    Ok(())
+}
+
+/// A count a flag sets (epochs, trials, samples, rounds, threads): a whole number, at least 1.
+pub fn count(s: &str) -> std::result::Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(0) => Err("must be at least 1".into()),
+        Ok(n) => Ok(n),
+        Err(_) => Err(format!("{s:?} is not a whole number (at least 1)")),
+    }
+}
+
+/// The largest learning rate taken: Adam's steps past it only diverge.
+pub const MAX_LEARNING_RATE: f64 = 1.0;
+
+/// `--lr`: a finite step size in (0, 1].
+pub fn learning_rate(s: &str) -> std::result::Result<f64, String> {
+    let lr: f64 = s
+        .parse()
+        .map_err(|_| format!("{s:?} is not a number (a learning rate such as 1e-4)"))?;
+    if lr.is_finite() && lr > 0.0 && lr <= MAX_LEARNING_RATE {
+        Ok(lr)
+    } else {
+        Err(format!(
+            "{s}: a learning rate is a number greater than 0 and at most {MAX_LEARNING_RATE} (the paper's is 1e-4)"
+        ))
+    }
+}
+
 /// Parses `--calibration`: raw or tare.
 pub fn parse_calibration(s: &str) -> std::result::Result<tactile_driver::CalibrationMode, String> {
     tactile_driver::CalibrationMode::parse(s)

@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
+use tactile_core::output::Output;
 use tactile_dataset::frames::{Event, HandMessages, HandTopics};
 use tactile_dataset::{Dataset, Protocol, Task, PROPERTY_LABELS};
 use tactile_driver::{Driver, DriverConfig, HandFrame};
@@ -72,12 +73,14 @@ pub struct TrainArgs {
     /// Must match the dataset's task.
     #[arg(long, value_parser = parse_task)]
     task: Task,
+    /// The dataset file to train on (`tactile dataset`).
     #[arg(long)]
     data: PathBuf,
+    /// The model file to write (MODEL.safetensors; its training log goes beside it as MODEL.train.jsonl).
     #[arg(long)]
     out: PathBuf,
     /// Upper bound on epochs (training stops early when the held-out loss stops improving).
-    #[arg(long, default_value_t = TrainOptions::default().max_epochs)]
+    #[arg(long, value_parser = super::count, allow_negative_numbers = true, default_value_t = TrainOptions::default().max_epochs)]
     epochs: usize,
     /// Epochs without a held-out improvement before stopping.
     #[arg(long, default_value_t = TrainOptions::default().patience)]
@@ -86,7 +89,7 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = TrainOptions::default().seed)]
     seed: u64,
     /// Adam step size (the paper's 1e-4 by default).
-    #[arg(long, default_value_t = TrainOptions::default().learning_rate)]
+    #[arg(long, default_value_t = TrainOptions::default().learning_rate, value_parser = super::learning_rate, allow_negative_numbers = true)]
     lr: f64,
     /// Standardise inputs with the training split's per-value mean and spread (stored in the
     /// model, kept by transfer): the 16 joint values (default); `taxel-scale`, the joints and
@@ -124,13 +127,22 @@ pub fn parse_train_backend(s: &str) -> std::result::Result<TrainBackend, String>
 }
 
 pub fn train_cmd(args: TrainArgs) -> Result<ExitCode> {
+    // The model and its log are checked before any work, and written only once complete:
+    // a failed run leaves the previous model and log as they were.
+    let inputs: Vec<&Path> = std::iter::once(args.data.as_path())
+        .chain(args.transfer_from.as_deref())
+        .collect();
+    let model_out = Output::check(&args.out, &inputs)?;
+    let log_path = log_path_for(&args.out);
+    let log_out = Output::check(&log_path, &inputs)?;
     let (layout, _) = args.layout.load()?;
     let arch = Arch::parse(&args.arch)?;
     let data = Dataset::load(&args.data)?;
     if data.task != args.task {
         bail!(
-            "{}: a {} dataset, but --task {}",
+            "{} is {} {} dataset, but --task {}",
             args.data.display(),
+            super::article(data.task.as_str()),
             data.task,
             args.task
         );
@@ -178,15 +190,14 @@ pub fn train_cmd(args: TrainArgs) -> Result<ExitCode> {
             ""
         }
     );
-    let log_path = log_path_for(&args.out);
-    let mut log = std::fs::File::create(&log_path)
-        .with_context(|| format!("creating {}", log_path.display()))?;
-    let trained = train(&layout, &spec, &opts, &mut print_epoch, Some(&mut log))?;
+    let mut log = log_out.stage()?;
+    let trained = train(&layout, &spec, &opts, &mut print_epoch, Some(log.file()))?;
     let mut model = trained.model;
     let eval = evaluate(&model, &data, &te, opts.seed)?;
     // The metrics say which samples they were measured on.
     model.info.metrics = metrics_json(&eval, &data, &heldout_split);
-    model.save(&args.out)?;
+    model_out.write(&model.to_bytes()?)?;
+    log.commit()?;
     eprintln!(
         "train: best epoch {} of {} ({}); held-out accuracy {:.2} %; wrote {} and {}",
         trained.best_epoch,
@@ -277,8 +288,10 @@ fn file_name(p: &Path) -> String {
 /// Evaluates a model on a dataset's held-out split with the paper's measures.
 #[derive(Debug, clap::Args)]
 pub struct EvalArgs {
+    /// The model file to evaluate.
     #[arg(long)]
     model: PathBuf,
+    /// The dataset file to evaluate on.
     #[arg(long)]
     data: PathBuf,
     /// Split to evaluate on (default: the held-out split of --protocol).
@@ -289,8 +302,10 @@ pub struct EvalArgs {
     /// model, for reproducing its tables.
     #[arg(long, value_parser = parse_protocol, default_value = "trial")]
     protocol: Protocol,
+    /// Seeds the evaluation's 10 draws.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Print one JSON object instead of the text.
     #[arg(long)]
     json: bool,
     /// Also write the plots (confusion matrix or ROC curves, training curves) as PNG files
@@ -305,15 +320,7 @@ pub fn eval(args: EvalArgs) -> Result<ExitCode> {
     let (layout, _) = args.layout.load()?;
     let model = Model::load(&args.model, &layout)?;
     let data = Dataset::load(&args.data)?;
-    if data.task != model.task() {
-        bail!(
-            "{} is a {} model, {} a {} dataset",
-            args.model.display(),
-            model.task(),
-            args.data.display(),
-            data.task
-        );
-    }
+    super::check_task(&args.model, &model, &args.data, &data)?;
     let (split, idx) = super::heldout_split(
         &data,
         &args.data,
@@ -325,15 +332,15 @@ pub fn eval(args: EvalArgs) -> Result<ExitCode> {
     let what = data.describe_split(&split);
     if args.json {
         let j = metrics_json(&e, &data, &split);
-        println!("{}", serde_json::to_string_pretty(&j)?);
+        outln!("{}", serde_json::to_string_pretty(&j)?);
     } else {
-        println!(
+        outln!(
             "model {} on {} ({split}: {what}, {} samples)",
             args.model.display(),
             args.data.display(),
             idx.len()
         );
-        print!("{e}");
+        out!("{e}");
     }
     if let Some(dir) = &args.plots {
         for p in super::viz::eval_plots(&args.model, &model, &data, &idx, &e, dir)? {
@@ -346,6 +353,7 @@ pub fn eval(args: EvalArgs) -> Result<ExitCode> {
 /// Predictions for every frame of a bag, through the daemon's own driver and forward pass.
 #[derive(Debug, clap::Args)]
 pub struct InferArgs {
+    /// The bag to read (a rosbag2 folder or file).
     bag: PathBuf,
     /// Model files (an object and/or a properties model); default: the bundled ones.
     #[arg(long = "model")]
@@ -362,9 +370,17 @@ pub fn infer(args: InferArgs) -> Result<ExitCode> {
     let (mut object, mut properties) = (None, None);
     for path in &args.models {
         let m = Model::load(path, &layout)?;
-        match m.task() {
-            Task::Object => object = Some(path.clone()),
-            Task::Properties => properties = Some(path.clone()),
+        let slot = match m.task() {
+            Task::Object => &mut object,
+            Task::Properties => &mut properties,
+        };
+        if let Some(first) = slot.replace(path.clone()) {
+            bail!(
+                "--model {} and --model {} are both {} models: give at most one of each task",
+                first.display(),
+                path.display(),
+                m.task()
+            );
         }
     }
     if args.models.is_empty() {
@@ -393,6 +409,9 @@ pub fn infer(args: InferArgs) -> Result<ExitCode> {
         )
     })?;
     let joints = bag.topic_index(&preset.joint_topic);
+    HandTopics { tactile, joints }
+        .check_types(&bag)
+        .with_context(|| format!("bag {}", args.bag.display()))?;
     // Frames calibrated as the models' training frames were.
     let driver_config = DriverConfig {
         calibration: models.calibration(),

@@ -72,7 +72,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
         tokio::task::spawn_blocking(move || replay(&bag, &opts, &shutdown)).await
     })??;
     if args.json {
-        println!("{}", serde_json::to_string(&report)?);
+        outln!("{}", serde_json::to_string(&report)?);
     }
     eprintln!(
         "tactile replay: {} messages ({}), {:.3} s of bag in {:.3} s: achieved rate {:.4} (asked {}), send lateness mean {:.3} ms p99 {:.3} ms max {:.3} ms",

@@ -197,7 +197,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
         tracing::warn!("{w}");
     }
     if args.print_config {
-        print!("{}", toml::to_string(&config).context("config as TOML")?);
+        out!("{}", toml::to_string(&config).context("config as TOML")?);
         return Ok(ExitCode::SUCCESS);
     }
     let rt = runtime()?;

@@ -7,6 +7,7 @@ use std::process::ExitCode;
 use std::sync::Arc;
 
 use anyhow::{bail, Context, Result};
+use tactile_core::output::Output;
 use tactile_dataset::frames::{Event, HandMessages, HandTopics};
 use tactile_dataset::Dataset;
 use tactile_driver::{Driver, DriverConfig, HandFrame};
@@ -24,11 +25,13 @@ use super::LayoutArgs;
 
 /// Grad-CAM++ and guided Grad-CAM++ of the last convolution layer, drawn on the hand.
 #[derive(Debug, clap::Args)]
+#[command(group(clap::ArgGroup::new("frames").args(["data", "bag"]).required(true)))]
 pub struct SaliencyArgs {
+    /// The model file whose saliency to draw.
     #[arg(long)]
     model: PathBuf,
     /// A dataset file (samples from --split).
-    #[arg(long, conflicts_with = "bag", required_unless_present = "bag")]
+    #[arg(long)]
     data: Option<PathBuf>,
     /// A rosbag2 bag (frames through the daemon's driver).
     #[arg(long)]
@@ -38,7 +41,7 @@ pub struct SaliencyArgs {
     #[arg(long)]
     class: Option<String>,
     /// Frames to draw, spread evenly over the split or the bag.
-    #[arg(long, default_value_t = 4)]
+    #[arg(long, value_parser = super::count, allow_negative_numbers = true, default_value_t = 4)]
     samples: usize,
     /// Dataset split to take samples from (default: trial_test, whole trials held out; test
     /// for a dataset without it).
@@ -83,16 +86,9 @@ fn split_for(
     )
 }
 
-fn load_data(path: &Path, model: &Model) -> Result<Dataset> {
+fn load_data(path: &Path, model_path: &Path, model: &Model) -> Result<Dataset> {
     let data = Dataset::load(path)?;
-    if data.task != model.task() {
-        bail!(
-            "{}: a {} dataset, but the model is for the {} task",
-            path.display(),
-            data.task,
-            model.task()
-        );
-    }
+    super::check_task(model_path, model, path, &data)?;
     model
         .info
         .check_calibration(&data.provenance.calibration, &path.display().to_string())?;
@@ -146,6 +142,9 @@ fn bag_frames(
             tactile,
             joints: bag.topic_index(&preset.joint_topic),
         };
+        topics
+            .check_types(&bag)
+            .with_context(|| format!("bag {}", bag_path.display()))?;
         let config = DriverConfig {
             calibration,
             ..DriverConfig::default()
@@ -191,7 +190,7 @@ pub fn saliency(args: SaliencyArgs) -> Result<ExitCode> {
     create_dir(&args.out)?;
     let mut written = 0usize;
     if let Some(data_path) = &args.data {
-        let data = load_data(data_path, &model)?;
+        let data = load_data(data_path, &args.model, &model)?;
         let (split, idx) = split_for(&data, data_path, args.split.as_deref(), &model)?;
         let figs = saliency_figures(&layout, &model, &data, &idx, class, args.samples)?;
         if figs.is_empty() {
@@ -203,7 +202,7 @@ pub fn saliency(args: SaliencyArgs) -> Result<ExitCode> {
         }
         for (_, _, fig) in &figs {
             let path = save(fig, &args.out)?;
-            println!("{}  {}", path.display(), fig.caption);
+            outln!("{}  {}", path.display(), fig.caption);
             written += 1;
         }
     } else if let Some(bag_path) = &args.bag {
@@ -223,7 +222,7 @@ pub fn saliency(args: SaliencyArgs) -> Result<ExitCode> {
                 tactile_viz::figures::file_safe(&s.label)
             ));
             image.save_png(&path)?;
-            println!(
+            outln!(
                 "{}  frame {stamp}: architecture {} explains {} (p = {:.3}) at {}",
                 path.display(),
                 model.info.arch,
@@ -243,17 +242,22 @@ pub fn saliency(args: SaliencyArgs) -> Result<ExitCode> {
 pub enum PlotCommand {
     /// Training curves (loss, accuracy per epoch) from a MODEL.train.jsonl log.
     Training {
+        /// The training log (MODEL.train.jsonl beside the model).
         log: PathBuf,
+        /// The PNG file to write.
         #[arg(long)]
         out: PathBuf,
     },
     /// Mean accuracy per architecture (Fig. 6) from saved evaluations: model files (their
     /// metrics) or `tactile eval --json` files.
     Compare {
+        /// Model files (their metrics) or `tactile eval --json` files, one per architecture.
         #[arg(required = true)]
         evaluations: Vec<PathBuf>,
+        /// The PNG file to write.
         #[arg(long)]
         out: PathBuf,
+        /// The plot's title.
         #[arg(long, default_value = "Recognition rate per architecture")]
         title: String,
         #[command(flatten)]
@@ -261,10 +265,13 @@ pub enum PlotCommand {
     },
     /// Per-object error rates per architecture (Fig. 7) from saved recognition evaluations.
     Errors {
+        /// `tactile eval --json` files of recognition models.
         #[arg(required = true)]
         evaluations: Vec<PathBuf>,
+        /// The PNG file to write.
         #[arg(long)]
         out: PathBuf,
+        /// The plot's title.
         #[arg(long, default_value = "Error rate per object")]
         title: String,
         #[command(flatten)]
@@ -272,7 +279,9 @@ pub enum PlotCommand {
     },
     /// The confusion matrix of a saved recognition evaluation.
     Confusion {
+        /// A `tactile eval --json` file of a recognition model.
         evaluation: PathBuf,
+        /// The PNG file to write.
         #[arg(long)]
         out: PathBuf,
         #[command(flatten)]
@@ -297,10 +306,15 @@ fn saved_all(paths: &[PathBuf], layout: &Layout) -> Result<Vec<SavedEvaluation>>
         .collect()
 }
 
+fn paths(files: &[PathBuf]) -> Vec<&Path> {
+    files.iter().map(PathBuf::as_path).collect()
+}
+
 pub fn plot(cmd: PlotCommand) -> Result<ExitCode> {
     let (fig, out) = match cmd {
         PlotCommand::Training { log, out } => {
             check_png(&out)?;
+            Output::check(&out, &[&log])?;
             let title = log.display().to_string();
             let fig = training_figure(&log, &title)?
                 .with_context(|| format!("{}: no such training log", log.display()))?;
@@ -313,6 +327,7 @@ pub fn plot(cmd: PlotCommand) -> Result<ExitCode> {
             layout,
         } => {
             check_png(&out)?;
+            Output::check(&out, &paths(&evaluations))?;
             let (layout, _) = layout.load()?;
             (
                 comparison_figure(&saved_all(&evaluations, &layout)?, &title)?,
@@ -326,6 +341,7 @@ pub fn plot(cmd: PlotCommand) -> Result<ExitCode> {
             layout,
         } => {
             check_png(&out)?;
+            Output::check(&out, &paths(&evaluations))?;
             let (layout, _) = layout.load()?;
             (
                 error_rates_figure(&saved_all(&evaluations, &layout)?, &title)?,
@@ -338,6 +354,7 @@ pub fn plot(cmd: PlotCommand) -> Result<ExitCode> {
             layout,
         } => {
             check_png(&out)?;
+            Output::check(&out, &[&evaluation])?;
             let (layout, _) = layout.load()?;
             let e = SavedEvaluation::load(&evaluation, &layout)?;
             let (labels, _) = e.class_errors()?;
@@ -360,7 +377,7 @@ pub fn plot(cmd: PlotCommand) -> Result<ExitCode> {
         }
     };
     fig.image.save_png(&out)?;
-    println!("{}  {}", out.display(), fig.caption);
+    outln!("{}  {}", out.display(), fig.caption);
     Ok(ExitCode::SUCCESS)
 }
 
@@ -390,8 +407,10 @@ pub fn eval_plots(
 /// A self-contained HTML report of a model on a dataset.
 #[derive(Debug, clap::Args)]
 pub struct ReportArgs {
+    /// The model file to report on.
     #[arg(long)]
     model: PathBuf,
+    /// The dataset file to evaluate it on.
     #[arg(long)]
     data: PathBuf,
     /// Split to evaluate on (default: trial_test, whole trials held out; test for a dataset
@@ -399,8 +418,9 @@ pub struct ReportArgs {
     #[arg(long)]
     split: Option<String>,
     /// Saliency maps to include.
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, value_parser = super::count, allow_negative_numbers = true, default_value_t = 3)]
     samples: usize,
+    /// Seeds the evaluation's draws and the saliency samples.
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// The HTML file to write.
@@ -411,9 +431,10 @@ pub struct ReportArgs {
 }
 
 pub fn report(args: ReportArgs) -> Result<ExitCode> {
+    let out = Output::check(&args.out, &[&args.model, &args.data])?;
     let (layout, _) = args.layout.load()?;
     let model = Model::load(&args.model, &layout)?;
-    let data = load_data(&args.data, &model)?;
+    let data = load_data(&args.data, &args.model, &model)?;
     let (split, idx) = split_for(&data, &args.data, args.split.as_deref(), &model)?;
     let eval = evaluate(&model, &data, &idx, args.seed)?;
     let title = format!("architecture {}", model.info.arch);
@@ -437,8 +458,8 @@ pub fn report(args: ReportArgs) -> Result<ExitCode> {
         saliency,
     };
     let html = report.to_html()?;
-    std::fs::write(&args.out, html).with_context(|| format!("writing {}", args.out.display()))?;
-    println!(
+    out.write(html.as_bytes())?;
+    outln!(
         "{}: architecture {}, {:.2} % on {} samples",
         args.out.display(),
         model.info.arch,
