@@ -27,6 +27,10 @@ pub enum BagError {
     #[error("{}: unsupported rosbag2 metadata version {version} (supported: 4 to 9)", path.display())]
     UnsupportedVersion { path: PathBuf, version: i64 },
 
+    /// A file that is neither MCAP nor SQLite, and no bag folder.
+    #[error("{}: not a rosbag2 bag (neither a bag folder with metadata.yaml nor an MCAP or SQLite file)", path.display())]
+    NotABag { path: PathBuf },
+
     /// A storage plugin other than `mcap` or `sqlite3`.
     #[error("{}: unsupported storage identifier {id:?} (supported: mcap, sqlite3)", path.display())]
     UnsupportedStorage { path: PathBuf, id: String },

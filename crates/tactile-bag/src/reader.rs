@@ -137,9 +137,8 @@ fn detect(path: &Path) -> Result<(Storage, bool)> {
             "file does not start with the MCAP or SQLite magic",
         ))
     } else {
-        Err(BagError::UnsupportedStorage {
+        Err(BagError::NotABag {
             path: path.to_path_buf(),
-            id: name,
         })
     }
 }

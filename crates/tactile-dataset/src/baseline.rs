@@ -30,7 +30,14 @@ pub struct BaselineScores {
 
 /// Computes the baselines on the `train`/`test` split.
 pub fn baselines(ds: &Dataset, epochs: usize, seed: u64) -> Result<BaselineScores> {
-    baselines_on(ds, Split::Train.name(), Split::Test.name(), epochs, seed)
+    baselines_on(
+        ds,
+        Split::Train.name(),
+        Split::Test.name(),
+        epochs,
+        seed,
+        &|_, _| {},
+    )
 }
 
 /// Computes the baselines training on split `train` and testing on split `test`; an error
@@ -41,6 +48,7 @@ pub fn baselines_on(
     test: &str,
     epochs: usize,
     seed: u64,
+    progress: &dyn Fn(usize, usize),
 ) -> Result<BaselineScores> {
     let train = ds.split(train)?;
     let test = ds.split(test)?;
@@ -58,7 +66,7 @@ pub fn baselines_on(
     let (xs_train, xs_test) = (rows(&train), rows(&test));
     let ys_train: Vec<Vec<f32>> = train.iter().map(|&i| targets(ds, i)).collect();
     let ys_test: Vec<Vec<f32>> = test.iter().map(|&i| targets(ds, i)).collect();
-    let linear = Linear::train(ds, &xs_train, &ys_train, epochs, seed);
+    let linear = Linear::train(ds, &xs_train, &ys_train, epochs, seed, progress);
     let all_negative = (ds.task == Task::Properties).then(|| {
         let pos: usize = ys_test
             .iter()
@@ -134,7 +142,15 @@ struct Linear {
 impl Linear {
     /// Trained with Adam (step 1e-3) on minibatches of 100, from zero weights, shuffled with
     /// a ChaCha RNG seeded with `seed`.
-    fn train(ds: &Dataset, xs: &[Vec<f32>], ys: &[Vec<f32>], epochs: usize, seed: u64) -> Linear {
+    /// Trains for `epochs`, telling `progress` (epochs done, epochs) after each.
+    fn train(
+        ds: &Dataset,
+        xs: &[Vec<f32>],
+        ys: &[Vec<f32>],
+        epochs: usize,
+        seed: u64,
+        progress: &dyn Fn(usize, usize),
+    ) -> Linear {
         let (outputs, d) = (ds.outputs(), ds.frame_len);
         let mut m = Linear {
             task: ds.task,
@@ -151,7 +167,8 @@ impl Linear {
         let mut step = 0i32;
         let mut gw = vec![0.0f32; m.w.len()];
         let mut gb = vec![0.0f32; outputs];
-        for _ in 0..epochs {
+        for epoch in 0..epochs {
+            progress(epoch, epochs);
             order.shuffle(&mut rng);
             for batch in order.chunks(100) {
                 m.gradient(batch, xs, ys, &mut gw, &mut gb);

@@ -250,9 +250,23 @@ impl Layout {
 
     /// Parses and validates a layout. `source_name` names it in errors.
     pub fn from_toml_str(text: &str, source_name: &str) -> Result<Layout> {
-        let file: LayoutFile = toml::from_str(text).map_err(|e| LayoutError::Toml {
-            source_name: source_name.to_string(),
-            reason: e.message().to_string(),
+        let file: LayoutFile = toml::from_str(text).map_err(|e| {
+            // The line the parser stopped at, counted from its byte offset.
+            let line = e.span().map(|span| {
+                let end = span.start.min(text.len());
+                text.as_bytes()[..end]
+                    .iter()
+                    .filter(|&&b| b == b'\n')
+                    .count()
+                    + 1
+            });
+            LayoutError::Toml {
+                source_name: source_name.to_string(),
+                reason: match line {
+                    Some(line) => format!("line {line}: {}", e.message()),
+                    None => e.message().to_string(),
+                },
+            }
         })?;
         file.validate()
     }

@@ -253,11 +253,10 @@ fn a_failed_retrain_keeps_the_previous_model_and_log() {
         assert_eq!(std::fs::read(&log).unwrap(), log_before, "{bad:?}");
     }
     // Refused after loading: a model of another architecture to transfer from.
-    let e = refused(&train_args(
-        &c.data,
-        &c.model,
-        &["--transfer-from", s(&c.data)],
-    ));
+    let mut args = train_args(&c.data, &c.model, &["--transfer-from", s(&c.data)]);
+    let task = args.iter().position(|a| *a == "object").unwrap();
+    args[task] = "properties";
+    let e = refused(&args);
     assert!(e.contains("obj.safetensors"), "{e}");
     assert_eq!(std::fs::read(&log).unwrap(), log_before);
     // No temporary file left beside them.
@@ -554,4 +553,41 @@ fn an_error_chain_says_each_cause_once() {
     let cause_count = |needle: &str| e.matches(needle).count();
     assert!(cause_count("Not a directory") <= 1, "{e}");
     assert!(!e.contains("a object"), "{e}");
+}
+
+#[test]
+fn messages_name_the_cause() {
+    let c = corpus();
+    // Scoring models on the split they learnt from.
+    let e = refused(&[
+        "compare",
+        "--data",
+        s(&c.data),
+        "--model",
+        s(&c.model),
+        "--split",
+        "trial_train",
+    ]);
+    assert!(e.contains("is a training split"), "{e}");
+    // Transfer is for the properties task.
+    let e = refused(&train_args(
+        &c.data,
+        &c.dir.join("t.safetensors"),
+        &["--transfer-from", s(&c.model)],
+    ));
+    assert!(e.contains("needs --task properties"), "{e}");
+    // A file that is no bag.
+    let text = c.dir.join("notes.txt");
+    std::fs::write(&text, "not a bag\n").unwrap();
+    let e = refused(&["bag", "info", s(&text)]);
+    assert!(e.contains("not a rosbag2 bag"), "{e}");
+    // A truncated layout file: the line it broke off at.
+    let layout =
+        std::fs::read_to_string(common::repo_root().join("models/allegro-uskin.toml")).unwrap();
+    let cut: String =
+        layout.lines().take(12).collect::<Vec<_>>().join("\n") + "\n[[patch]\nname = ";
+    let broken = c.dir.join("broken.toml");
+    std::fs::write(&broken, &cut).unwrap();
+    let e = refused(&["layout", "--layout", s(&broken)]);
+    assert!(e.contains("line "), "{e}");
 }

@@ -278,6 +278,7 @@ fn rosbags_reads_the_simulators_bags() {
 fn bad_corpora_name_the_line() {
     let tmp = tempfile::tempdir().unwrap();
     let corpus = tmp.path();
+    let out_dir = tempfile::tempdir().unwrap();
     std::fs::create_dir(corpus.join("a")).unwrap();
     std::fs::write(
         corpus.join("trials.csv"),
@@ -289,7 +290,8 @@ fn bad_corpora_name_the_line() {
             "dataset",
             corpus.to_str().unwrap(),
             "--out",
-            corpus.join("x.safetensors").to_str().unwrap(),
+            // Beside the corpus: an output inside an input folder is refused.
+            out_dir.path().join("x.safetensors").to_str().unwrap(),
         ])
         .output()
         .unwrap();

@@ -27,6 +27,10 @@ pub struct Args {
     /// default: the held-out split of --protocol).
     #[arg(long)]
     split: Option<String>,
+    /// Allow --split to name a training split (the models were trained on it: their rows
+    /// then measure memory, not recognition).
+    #[arg(long)]
+    allow_training_split: bool,
     /// Default split: `trial` (default), trial_test, whole trials held out; `paper`, test, or
     /// transfer_test when a model was trained by transfer.
     #[arg(long, value_parser = parse_protocol, default_value = "trial")]
@@ -168,6 +172,22 @@ impl Splits {
             args.protocol,
             transfer,
         )?;
+        let training = matches!(
+            Split::parse(&heldout),
+            Some(
+                Split::Train
+                    | Split::TransferTrain
+                    | Split::TrialTrain
+                    | Split::ObjectTrain
+                    | Split::HandTrain
+            )
+        );
+        if training && !args.allow_training_split {
+            bail!(
+                "--split {heldout} is a training split: the models learnt from it, so they would \
+                 be scored on what they saw; give its held-out partner, or --allow-training-split"
+            );
+        }
         let Some(train_split) = Split::parse(&heldout).map(Split::partner) else {
             bail!(
                 "{path}: split {heldout:?} has no training partner: --split takes one of the builder's splits ({})",

@@ -128,8 +128,17 @@ pub fn baselines(args: BaselineArgs) -> Result<ExitCode> {
     let test = args
         .test
         .unwrap_or_else(|| choice.heldout.name().to_string());
-    let s = tactile_dataset::baseline::baselines_on(&ds, &train, &test, args.epochs, args.seed)
-        .with_context(|| args.data.display().to_string())?;
+    let progress = super::progress::Progress::new("baselines: linear classifier", "epochs");
+    let s = tactile_dataset::baseline::baselines_on(
+        &ds,
+        &train,
+        &test,
+        args.epochs,
+        args.seed,
+        &|done, total| progress.update(done, total),
+    )
+    .with_context(|| args.data.display().to_string())?;
+    progress.update(args.epochs, args.epochs);
     if s.train_samples == 0 || s.test_samples == 0 {
         anyhow::bail!(
             "dataset {} has no samples in split {train:?} or {test:?}",

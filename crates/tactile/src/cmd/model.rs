@@ -135,6 +135,13 @@ pub fn train_cmd(args: TrainArgs) -> Result<ExitCode> {
     let model_out = Output::check(&args.out, &inputs)?;
     let log_path = log_path_for(&args.out);
     let log_out = Output::check(&log_path, &inputs)?;
+    if args.transfer_from.is_some() && args.task != Task::Properties {
+        bail!(
+            "--transfer-from trains a properties model on a recognition model's convolutions: \
+             it needs --task properties, not --task {}",
+            args.task
+        );
+    }
     let (layout, _) = args.layout.load()?;
     let arch = Arch::parse(&args.arch)?;
     let data = Dataset::load(&args.data)?;

@@ -257,9 +257,10 @@ pub enum PlotCommand {
         /// The PNG file to write.
         #[arg(long)]
         out: PathBuf,
-        /// The plot's title.
-        #[arg(long, default_value = "Recognition rate per architecture")]
-        title: String,
+        /// The plot's title (default: "Recognition rate per architecture", or "Property
+        /// accuracy per architecture" for properties evaluations).
+        #[arg(long)]
+        title: Option<String>,
         #[command(flatten)]
         layout: LayoutArgs,
     },
@@ -329,10 +330,18 @@ pub fn plot(cmd: PlotCommand) -> Result<ExitCode> {
             check_png(&out)?;
             Output::check(&out, &paths(&evaluations))?;
             let (layout, _) = layout.load()?;
-            (
-                comparison_figure(&saved_all(&evaluations, &layout)?, &title)?,
-                out,
-            )
+            let saved = saved_all(&evaluations, &layout)?;
+            let properties = saved
+                .iter()
+                .any(|e| e.metrics.get("task").and_then(|t| t.as_str()) == Some("properties"));
+            let title = title.unwrap_or_else(|| {
+                if properties {
+                    "Property accuracy per architecture".into()
+                } else {
+                    "Recognition rate per architecture".into()
+                }
+            });
+            (comparison_figure(&saved, &title)?, out)
         }
         PlotCommand::Errors {
             evaluations,
