@@ -165,8 +165,8 @@ pub fn evaluate_baseline(
     }
     let standard = Standardisation::fit(data, train, &StandardiseRule::baselines());
     let probs = match baseline {
-        Baseline::Linear => linear(data, train, test, &standard, opts)?,
-        Baseline::Svm => svm(data, train, test, &standard, opts)?,
+        Baseline::Linear => linear(data, train, test, &standard, opts, progress)?,
+        Baseline::Svm => svm(data, train, test, &standard, opts, progress)?,
         Baseline::ResNet18 => resnet18(data, map, train, test, &standard, opts, progress)?,
     };
     Ok(match data.task {
@@ -211,6 +211,7 @@ fn linear(
     test: &[usize],
     standard: &Standardisation,
     opts: &BaselineOptions,
+    progress: &mut dyn FnMut(String),
 ) -> Result<Vec<Vec<f32>>> {
     let dev = Device::Cpu;
     let d = data.frame_len;
@@ -236,7 +237,14 @@ fn linear(
     )?;
     let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
     let mut order: Vec<u32> = (0..train.len() as u32).collect();
-    for _ in 0..opts.epochs {
+    let started = std::time::Instant::now();
+    for epoch in 0..opts.epochs {
+        progress(format!(
+            "linear: epoch {}/{} ({:.1} s)",
+            epoch + 1,
+            opts.epochs,
+            started.elapsed().as_secs_f64()
+        ));
         order.shuffle(&mut rng);
         for chunk in order.chunks(100) {
             let idx = Tensor::from_slice(chunk, chunk.len(), &dev)?;
@@ -336,9 +344,11 @@ fn svm(
     test: &[usize],
     standard: &Standardisation,
     opts: &BaselineOptions,
+    progress: &mut dyn FnMut(String),
 ) -> Result<Vec<Vec<f32>>> {
     let d = data.frame_len;
     let k = outputs(data);
+    let started = std::time::Instant::now();
     let picked = at_most(train, opts.svm_max_train, opts.seed);
     let to_array = |idx: &[usize]| -> Result<Array2<f64>> {
         let v: Vec<f64> = standard
@@ -353,6 +363,11 @@ fn svm(
     let t = targets(data, &picked);
     let mut probs = vec![vec![0f32; k]; test.len()];
     for out in 0..k {
+        progress(format!(
+            "svm: output {}/{k} ({:.1} s)",
+            out + 1,
+            started.elapsed().as_secs_f64()
+        ));
         let y: Array1<bool> = t.iter().map(|row| row[out] > 0.5).collect();
         let positives = y.iter().filter(|&&b| b).count();
         let column: Vec<f32> = if positives == 0 || positives == y.len() {

@@ -1,7 +1,7 @@
 //! The forward pass: batch-1 latency per backend, the daemon's pair of models, predictions
 //! and accuracy per backend, and a model's plan as JSON.
 
-use std::io::{Read, Write};
+use std::io::Read;
 use std::path::{Path, PathBuf};
 
 use candle_core::Device;
@@ -48,15 +48,12 @@ pub fn read_f32(path: &Path, frame_len: usize) -> Result<Vec<f32>> {
 /// frames end to end.
 pub fn predict_to_file(model: &Model, frames: &[f32], out: &Path) -> Result<()> {
     let probs = model.predict_batch(frames)?;
-    let file = std::fs::File::create(out).map_err(|source| BenchError::CreateOutput {
-        path: out.to_path_buf(),
-        source,
-    })?;
-    let mut out = std::io::BufWriter::new(file);
-    for p in probs.iter().flatten() {
-        out.write_all(&p.to_le_bytes())?;
-    }
-    out.flush()?;
+    let bytes: Vec<u8> = probs
+        .iter()
+        .flatten()
+        .flat_map(|p| p.to_le_bytes())
+        .collect();
+    tactile_core::output::Output::check(out, &[])?.write(&bytes)?;
     Ok(())
 }
 

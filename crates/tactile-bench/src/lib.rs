@@ -70,12 +70,8 @@ pub enum BenchError {
         bytes: usize,
         frame_len: usize,
     },
-    #[error("{path}")]
-    CreateOutput {
-        path: PathBuf,
-        #[source]
-        source: std::io::Error,
-    },
+    #[error(transparent)]
+    Output(#[from] tactile_core::output::OutputError),
     #[error("--rates: {rate} is not a positive speed factor")]
     Rate { rate: f64 },
     #[error("this executable")]

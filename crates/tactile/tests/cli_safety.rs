@@ -536,6 +536,16 @@ fn a_flipped_weight_is_refused_at_load() {
         e.contains("damaged.safetensors") && e.contains("SHA-256"),
         "{e}"
     );
+    // The bundled models carry the digest too.
+    let bundled = common::repo_root().join("models/ms-cnn-iv-object.safetensors");
+    let mut bytes = std::fs::read(&bundled).unwrap();
+    let last = bytes.len() - 1;
+    bytes[last] ^= 0x01;
+    let damaged = c.dir.join("bundled-damaged.safetensors");
+    std::fs::write(&damaged, &bytes).unwrap();
+    let bag = c.corpus.join("baseball_00");
+    let e = refused(&["infer", s(&bag), "--model", s(&damaged)]);
+    assert!(e.contains("SHA-256"), "{e}");
 }
 
 #[test]

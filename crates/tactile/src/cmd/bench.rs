@@ -368,6 +368,7 @@ fn latency_cmd(args: LatencyArgs) -> Result<()> {
 fn predict_cmd(args: PredictArgs) -> Result<()> {
     set_threads(1);
     let (layout, _) = args.layout.load()?;
+    tactile_core::output::Output::check(&args.out, &[&args.model, &args.frames])?;
     let model = forward::load_model(&args.model, &layout, args.backend)?;
     let frames = forward::read_f32(&args.frames, model.frame_len())?;
     forward::predict_to_file(&model, &frames, &args.out)?;
