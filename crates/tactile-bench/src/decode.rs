@@ -40,7 +40,7 @@ pub fn simulate_bag(
             .ok_or(BenchError::NoPropertiesObject)?,
     }]);
     opts.steps = Some(steps);
-    tactile_sim::simulate(&out, &opts, &|_, _| {})?;
+    tactile_sim::simulate(&out, &opts, &|_| {})?;
     let bag = std::fs::read_dir(&out)?
         .filter_map(|e| e.ok().map(|e| e.path()))
         .find(|p| p.is_dir() || p.extension().is_some_and(|e| e == "mcap"))

@@ -19,7 +19,7 @@ pub mod trial;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 
 use rand::{Rng, SeedableRng};
@@ -157,12 +157,26 @@ fn stream_seed(seed: u64, stream: u64, index: u64) -> u64 {
     x ^ (x >> 29)
 }
 
-/// Writes the corpus into `out` (created; must be absent or empty). `progress(done, total)`
-/// is called after each trial.
+/// How far [`simulate`] is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SimProgress {
+    /// Trials written.
+    pub trials_done: usize,
+    pub trials: usize,
+    /// Tactile messages written, counted every [`PROGRESS_STEPS`] inside a trial.
+    pub messages: u64,
+}
+
+/// Inside a trial, progress is told every this many tactile messages (a long `--steps`
+/// recording shows that it moves).
+pub const PROGRESS_STEPS: usize = 10_000;
+
+/// Writes the corpus into `out` (created; must be absent or empty). `progress` is called
+/// after each trial and every [`PROGRESS_STEPS`] tactile messages inside one.
 pub fn simulate(
     out: &Path,
     opts: &SimOptions,
-    progress: &(dyn Fn(usize, usize) + Sync),
+    progress: &(dyn Fn(SimProgress) + Sync),
 ) -> Result<SimReport> {
     prepare_output(out)?;
     let layout = &opts.layout;
@@ -396,10 +410,18 @@ impl<'a> Ctx<'a> {
     }
 
     /// Writes the trials of `jobs` on `opts.threads` threads; returns each one's result.
-    fn run(&self, out: &Path, jobs: &[Job], progress: &(dyn Fn(usize, usize) + Sync)) -> Vec<Slot> {
+    fn run(&self, out: &Path, jobs: &[Job], progress: &(dyn Fn(SimProgress) + Sync)) -> Vec<Slot> {
         let total = jobs.len();
         let next = AtomicUsize::new(0);
         let done = AtomicUsize::new(0);
+        let messages = AtomicU64::new(0);
+        let tell = |trials_done: usize, new_messages: u64| {
+            progress(SimProgress {
+                trials_done,
+                trials: total,
+                messages: messages.fetch_add(new_messages, Ordering::Relaxed) + new_messages,
+            })
+        };
         let results: Vec<Slot> = (0..total).map(|_| Mutex::new(None)).collect();
         std::thread::scope(|scope| {
             for _ in 0..self.opts.threads.clamp(1, total.max(1)) {
@@ -409,24 +431,31 @@ impl<'a> Ctx<'a> {
                         break;
                     }
                     let (index, subject, k) = jobs[i];
-                    let r = self.write_trial(out, index, subject, k);
+                    let on_steps = || tell(done.load(Ordering::Relaxed), PROGRESS_STEPS as u64);
+                    let r = self.write_trial(out, index, subject, k, &on_steps);
+                    // The messages of the trial past its last report.
+                    let rest = r
+                        .as_ref()
+                        .map_or(0, |(tactile, _)| *tactile % PROGRESS_STEPS as u64);
                     if let Ok(mut slot) = results[i].lock() {
                         *slot = Some(r);
                     }
-                    progress(done.fetch_add(1, Ordering::Relaxed) + 1, total);
+                    tell(done.fetch_add(1, Ordering::Relaxed) + 1, rest);
                 });
             }
         });
         results
     }
 
-    /// Simulates and writes one trial; returns (tactile, joint) message counts.
+    /// Simulates and writes one trial; returns (tactile, joint) message counts. `on_steps`
+    /// is called after every [`PROGRESS_STEPS`] tactile messages.
     fn write_trial(
         &self,
         out: &Path,
         index: usize,
         subject: &Subject,
         k: usize,
+        on_steps: &dyn Fn(),
     ) -> Result<(u64, u64)> {
         let opts = self.opts;
         let mut rng = ChaCha8Rng::seed_from_u64(stream_seed(opts.seed, 2, index as u64));
@@ -483,6 +512,9 @@ impl<'a> Ctx<'a> {
             let latency = rng.random_range(300_000u64..1_500_000);
             writer.write(tactile, stamp_ns + latency, &msg.encode_cdr(Endian::Little))?;
             n_tactile += 1;
+            if (step + 1) % PROGRESS_STEPS == 0 {
+                on_steps();
+            }
         }
         writer.finish()?;
         Ok((n_tactile, joint_states.count))

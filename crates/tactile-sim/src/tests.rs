@@ -41,12 +41,12 @@ fn the_same_seed_gives_the_same_bytes() {
     let mut o = opts(Task::Object);
     o.objects = Some(vec!["baseball".into(), "bottle_m_waisted".into()]);
     o.max_steps = Some(40);
-    simulate(a.path(), &o, &|_, _| {}).unwrap();
+    simulate(a.path(), &o, &|_| {}).unwrap();
     o.threads = 1;
-    simulate(b.path(), &o, &|_, _| {}).unwrap();
+    simulate(b.path(), &o, &|_| {}).unwrap();
     assert_eq!(files(a.path()), files(b.path()));
     o.seed = 43;
-    simulate(c.path(), &o, &|_, _| {}).unwrap();
+    simulate(c.path(), &o, &|_| {}).unwrap();
     assert_ne!(files(a.path()), files(c.path()));
 }
 
@@ -63,7 +63,7 @@ fn trials_decode_into_frames_without_rejections() {
                 .collect(),
         );
         o.max_steps = Some(if task == Task::Object { 60 } else { 700 });
-        let report = simulate(dir.path(), &o, &|_, _| {}).unwrap();
+        let report = simulate(dir.path(), &o, &|_| {}).unwrap();
         assert_eq!(report.trials, 3);
         let manifest = Manifest::load(dir.path()).unwrap();
         assert_eq!(manifest.task, task);

@@ -601,3 +601,30 @@ fn messages_name_the_cause() {
     let e = refused(&["layout", "--layout", s(&broken)]);
     assert!(e.contains("line "), "{e}");
 }
+
+#[test]
+fn a_long_trial_shows_progress_inside_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = run_ok(&[
+        "sim",
+        "--task",
+        "object",
+        "--objects",
+        "bowl",
+        "--trials",
+        "1",
+        "--steps",
+        "10500",
+        "--out",
+        s(&tmp.path().join("long")),
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("sim: 0/1 trials (0%), 10000 tactile messages"),
+        "no progress inside the trial: {err}"
+    );
+    assert!(
+        err.contains("sim: 1/1 trials (100%), 10500 tactile messages"),
+        "{err}"
+    );
+}

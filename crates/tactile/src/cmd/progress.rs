@@ -27,6 +27,11 @@ impl Progress {
     /// Reports `done` of `total`; prints at most every 0.2 s (terminal) or 5 s (otherwise),
     /// and always the last one.
     pub fn update(&self, done: usize, total: usize) {
+        self.update_with(done, total, "");
+    }
+
+    /// As [`Progress::update`], with `detail` after the count (e.g. messages written).
+    pub fn update_with(&self, done: usize, total: usize, detail: &str) {
         let every = if self.tty {
             Duration::from_millis(200)
         } else {
@@ -50,7 +55,7 @@ impl Progress {
             String::new()
         };
         let line = format!(
-            "{}: {done}/{total} {} ({:.0}%) in {secs:.1} s{eta}",
+            "{}: {done}/{total} {} ({:.0}%){detail} in {secs:.1} s{eta}",
             self.what,
             self.unit,
             100.0 * done as f64 / total.max(1) as f64

@@ -119,7 +119,10 @@ pub fn run(args: Args) -> Result<ExitCode> {
         bail!("--out is needed to simulate (clap requires it unless --list)");
     };
     let progress = Progress::new("sim", "trials");
-    let report = simulate(&out, &opts, &|d, t| progress.update(d, t))?;
+    let report = simulate(&out, &opts, &|p| {
+        let detail = format!(", {} tactile messages", p.messages);
+        progress.update_with(p.trials_done, p.trials, &detail);
+    })?;
     eprintln!(
         "sim: wrote {} synthetic {} trials to {} ({} tactile and {} joint messages) in {:.1} s",
         report.trials,
