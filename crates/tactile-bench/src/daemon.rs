@@ -113,7 +113,11 @@ impl DaemonBench {
     pub fn prepare(layout: &Arc<Layout>, preset: &Preset, opts: DaemonOptions) -> Result<Self> {
         let tmp = tempfile::tempdir()?;
         let bag = match &opts.bag {
-            Some(b) => b.clone(),
+            Some(b) => {
+                // Replayed into the node: its hand topics must carry the types it reads.
+                crate::decode::open_inputs(b, preset)?;
+                b.clone()
+            }
             None => simulate_bag(layout, preset, Task::Properties, opts.steps, tmp.path())?,
         };
         let domain = opts

@@ -110,7 +110,9 @@ pub fn decode_text(r: &Value) -> String {
 
 /// `bag` opened, its tactile topic's index, and the topics the driver reads (tactile, then
 /// joints if the bag has them).
-fn open_inputs(bag: &Path, preset: &Preset) -> Result<(Bag, usize, Vec<usize>)> {
+/// Opens `bag` and finds the preset's hand topics, checked against the types the driver
+/// decodes.
+pub(crate) fn open_inputs(bag: &Path, preset: &Preset) -> Result<(Bag, usize, Vec<usize>)> {
     let b = Bag::open(bag).map_err(|source| BenchError::OpenBag {
         path: bag.to_path_buf(),
         source,
@@ -122,6 +124,12 @@ fn open_inputs(bag: &Path, preset: &Preset) -> Result<(Bag, usize, Vec<usize>)> 
             topic: preset.tactile_topic.clone(),
         })?;
     let joints = b.topic_index(&preset.joint_topic);
+    HandTopics { tactile, joints }
+        .check_types(&b)
+        .map_err(|source| BenchError::TopicType {
+            path: bag.to_path_buf(),
+            source,
+        })?;
     let wanted = std::iter::once(tactile).chain(joints).collect();
     Ok((b, tactile, wanted))
 }

@@ -48,6 +48,12 @@ pub enum BenchError {
         #[source]
         source: tactile_bag::BagError,
     },
+    #[error("bag {}: {source}", path.display())]
+    TopicType {
+        path: PathBuf,
+        #[source]
+        source: tactile_dataset::frames::WrongTopicType,
+    },
     #[error("bag {path} has no {topic}")]
     NoTopic { path: PathBuf, topic: String },
     #[error(transparent)]

@@ -628,3 +628,57 @@ fn a_long_trial_shows_progress_inside_it() {
         "{err}"
     );
 }
+
+#[test]
+fn a_properties_comparison_is_titled_as_such() {
+    let tmp = tempfile::tempdir().unwrap();
+    let models = common::repo_root().join("models");
+    let props = models.join("ms-cnn-iv-properties.safetensors");
+    let out = run_ok(&[
+        "plot",
+        "compare",
+        s(&props),
+        "--out",
+        s(&tmp.path().join("p.png")),
+    ]);
+    let line = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        line.contains("Property accuracy per architecture"),
+        "{line}"
+    );
+    let object = models.join("ms-cnn-iv-object.safetensors");
+    let out = run_ok(&[
+        "plot",
+        "compare",
+        s(&object),
+        "--out",
+        s(&tmp.path().join("o.png")),
+    ]);
+    let line = String::from_utf8_lossy(&out.stdout);
+    assert!(line.contains("Recognition rate per architecture"), "{line}");
+}
+
+#[test]
+fn the_baselines_show_their_progress() {
+    let c = corpus();
+    let out = run_ok(&["baselines", s(&c.data), "--epochs", "2"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("baselines: linear classifier: 2/2 epochs"),
+        "{err}"
+    );
+    let out = run_ok(&[
+        "compare",
+        "--data",
+        s(&c.data),
+        "--model",
+        s(&c.model),
+        "--baselines",
+        "linear,svm",
+        "--epochs",
+        "2",
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("linear: epoch 2/2"), "{err}");
+    assert!(err.contains("svm: output 1/2"), "{err}");
+}
