@@ -579,6 +579,15 @@ fn messages_name_the_cause() {
         "trial_train",
     ]);
     assert!(e.contains("is a training split"), "{e}");
+    let e = refused(&[
+        "baselines",
+        s(&c.data),
+        "--train",
+        "trial_train",
+        "--test",
+        "trial_train",
+    ]);
+    assert!(e.contains("both trial_train"), "{e}");
     // Transfer is for the properties task.
     let e = refused(&train_args(
         &c.data,

@@ -128,6 +128,12 @@ pub fn baselines(args: BaselineArgs) -> Result<ExitCode> {
     let test = args
         .test
         .unwrap_or_else(|| choice.heldout.name().to_string());
+    if train == test {
+        anyhow::bail!(
+            "--train and --test are both {train}: the baselines would be scored on the samples \
+             they learnt from; give two different splits"
+        );
+    }
     let progress = super::progress::Progress::new("baselines: linear classifier", "epochs");
     let s = tactile_dataset::baseline::baselines_on(
         &ds,
