@@ -128,8 +128,7 @@ fn main() -> ExitCode {
 }
 
 /// One line: the chain of causes, outermost first. Output cut short by its reader (`tactile
-/// layout --json | head`) is not an error: the command ends quietly with 0, as `cat` would
-/// want.
+/// layout --json | head`) is not an error: the command ends quietly, with status 0.
 fn report_error(e: anyhow::Error) -> ExitCode {
     let broken_pipe = e.chain().any(|c| {
         let pipe = std::io::ErrorKind::BrokenPipe;
