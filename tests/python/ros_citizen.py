@@ -108,6 +108,12 @@ def main():
                    max(1.0, deadline - time.monotonic()), fail)
         before["set_sim_time"] = {"successful": res.results[0].successful, "reason": res.results[0].reason}
         time.sleep(0.5)
+    # The daemon's /clock reader (made once use_sim_time is on): a tick sent before it matched
+    # is lost (best effort), and frames before the first tick are stamped 0, as in rclcpp.
+    while not clock_pub.get_subscription_count():
+        if time.monotonic() > deadline:
+            fail("no /clock subscriber")
+        time.sleep(0.05)
 
     def stamp(h):
         return h.stamp.sec * 10**9 + h.stamp.nanosec

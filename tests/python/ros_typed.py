@@ -94,6 +94,12 @@ def main():
             fail("no match", joints=jpub.get_subscription_count(), tactile=tpub.get_subscription_count(),
                  inference=node.count_publishers("/tactile/inference"))
         time.sleep(0.05)
+    # The daemon's /clock reader too: a tick sent before it matched is lost (best effort),
+    # and frames before the first tick are stamped 0, as rclcpp stamps them.
+    while not clock_pub.get_subscription_count():
+        if time.monotonic() > deadline:
+            fail("no /clock subscriber")
+        time.sleep(0.05)
     time.sleep(1.0)
 
     sim = int(args.sim_start * 1e9)
