@@ -55,15 +55,26 @@ impl Output {
     /// Checks `path` as an output of a command reading `inputs` (files or folders; those
     /// that do not exist are skipped), before any work: see the module's rules.
     pub fn check(path: &Path, inputs: &[&Path]) -> Result<Output, OutputError> {
-        let target = follow_links(path)?;
-        let in_place = match std::fs::metadata(&target) {
+        // What the path ends at, links followed by the kernel (so `/dev/stdout` reaches the
+        // pipe or terminal behind `/proc/self/fd/1`).
+        let (target, in_place) = match std::fs::metadata(path) {
             Ok(m) if m.is_dir() => {
                 return Err(OutputError::IsFolder {
                     path: path.to_path_buf(),
                 })
             }
-            Ok(m) => !m.is_file(),
-            Err(e) if e.kind() == io::ErrorKind::NotFound => false,
+            // A device, pipe or socket: opened by the name given, written in place.
+            Ok(m) if !m.is_file() => (path.to_path_buf(), true),
+            // A regular file: the one replaced is the file the links end at.
+            Ok(_) => (
+                std::fs::canonicalize(path).map_err(|source| OutputError::Io {
+                    path: path.to_path_buf(),
+                    source,
+                })?,
+                false,
+            ),
+            // A new name, or a link to a file not made yet.
+            Err(e) if e.kind() == io::ErrorKind::NotFound => (follow_links(path)?, false),
             Err(source) => {
                 return Err(OutputError::Io {
                     path: path.to_path_buf(),
@@ -342,6 +353,19 @@ mod tests {
             let text = e.to_string();
             assert!(!text.contains('\n') && text.contains("in"), "{text}");
         }
+    }
+
+    #[test]
+    fn a_dangling_link_makes_its_target() {
+        let dir = tempfile::tempdir().unwrap();
+        let link = dir.path().join("link.bin");
+        std::os::unix::fs::symlink("made.bin", &link).unwrap();
+        Output::check(&link, &[]).unwrap().write(b"new").unwrap();
+        assert_eq!(std::fs::read(dir.path().join("made.bin")).unwrap(), b"new");
+        assert!(std::fs::symlink_metadata(&link)
+            .unwrap()
+            .file_type()
+            .is_symlink());
     }
 
     #[test]

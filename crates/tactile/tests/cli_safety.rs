@@ -155,6 +155,9 @@ fn a_named_pipe_and_a_symlink_are_written_through_not_replaced() {
 
     // A device: written in place, and a full one is an error, not a success.
     run_ok(&["dataset", s(&c.corpus), "--out", "/dev/null"]);
+    // /dev/stdout, a link to this test's pipe: the dataset comes down the pipe.
+    let piped = run_ok(&["dataset", s(&c.corpus), "--out", "/dev/stdout"]).stdout;
+    assert!(piped == reference, "/dev/stdout got {} bytes", piped.len());
     if Path::new("/dev/full").exists() {
         let e = refused(&["dataset", s(&c.corpus), "--out", "/dev/full"]);
         assert!(e.contains("/dev/full"), "{e}");
