@@ -10,7 +10,8 @@
 //! ```
 //!
 //! [`allocations`] counts all threads together; [`thread_allocations`] only the calling
-//! thread's, so a test can measure one thread while others (a runtime, a logger) go on.
+//! thread's (with [`Counting::per_thread`]), so a test can measure one thread while others (a
+//! runtime, a logger) go on.
 
 use std::alloc::{GlobalAlloc, Layout};
 use std::cell::Cell;
@@ -31,25 +32,41 @@ pub fn allocations() -> u64 {
     ALLOCATIONS.load(Ordering::Relaxed)
 }
 
-/// Allocations and reallocations made by the calling thread so far (0 when the process's
-/// global allocator is not a [`Counting`]).
+/// Allocations and reallocations made by the calling thread so far (0 unless the process's
+/// global allocator is a [`Counting::per_thread`]).
 pub fn thread_allocations() -> u64 {
     THREAD_ALLOCATIONS.with(Cell::get)
-}
-
-fn count() {
-    ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-    THREAD_ALLOCATIONS.with(|c| c.set(c.get() + 1));
 }
 
 /// An allocator that counts the allocations (and reallocations) it passes on to `inner`.
 pub struct Counting<A> {
     inner: A,
+    /// Also count per thread ([`thread_allocations`]): for tests; the binary leaves it off.
+    per_thread: bool,
 }
 
 impl<A> Counting<A> {
+    /// Counts all threads together ([`allocations`]).
     pub const fn new(inner: A) -> Counting<A> {
-        Counting { inner }
+        Counting {
+            inner,
+            per_thread: false,
+        }
+    }
+
+    /// Counts all threads together and each thread ([`thread_allocations`]).
+    pub const fn per_thread(inner: A) -> Counting<A> {
+        Counting {
+            inner,
+            per_thread: true,
+        }
+    }
+
+    fn count(&self) {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        if self.per_thread {
+            THREAD_ALLOCATIONS.with(|c| c.set(c.get() + 1));
+        }
     }
 }
 
@@ -57,17 +74,17 @@ impl<A> Counting<A> {
 // touches only an atomic and a const-initialised thread-local `Cell`, and never allocates.
 unsafe impl<A: GlobalAlloc> GlobalAlloc for Counting<A> {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count();
+        self.count();
         // SAFETY: the caller's contract is passed on unchanged.
         unsafe { self.inner.alloc(layout) }
     }
     unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        count();
+        self.count();
         // SAFETY: as above.
         unsafe { self.inner.alloc_zeroed(layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count();
+        self.count();
         // SAFETY: as above.
         unsafe { self.inner.realloc(ptr, layout, new_size) }
     }

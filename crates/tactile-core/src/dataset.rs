@@ -143,6 +143,11 @@ impl Dataset {
     /// array), `trials` (JSON array of bags), `source`, `seed`, `sampling`, `synthetic`, and
     /// (when known) `trial_objects` and `trial_hands` (JSON arrays, one name per trial).
     pub fn save(&self, path: &Path) -> Result<()> {
+        Ok(crate::output::Output::check(path, &[])?.write(&self.to_bytes())?)
+    }
+
+    /// The bytes of the dataset file [`Dataset::save`] writes (deterministic).
+    pub fn to_bytes(&self) -> Vec<u8> {
         use safetensors_io::TensorOut;
         let n = self.len();
         let mut tensors = vec![TensorOut::f32(
@@ -187,7 +192,7 @@ impl Dataset {
         if !self.trial_hands.is_empty() {
             meta.insert("trial_hands".into(), json(&self.trial_hands));
         }
-        Ok(safetensors_io::write_file(path, &tensors, &meta)?)
+        safetensors_io::serialize(&tensors, &meta)
     }
 
     /// Reads a dataset file written by [`Dataset::save`], checking every tensor's type and

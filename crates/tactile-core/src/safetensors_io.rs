@@ -6,7 +6,6 @@
 //! with spaces as the format allows) and read back with the `safetensors` crate.
 
 use std::collections::BTreeMap;
-use std::path::Path;
 
 /// Element type of a tensor being written.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -145,16 +144,6 @@ pub fn parse(
         .clone()
         .ok_or_else(|| "no __metadata__".to_string())?;
     Ok((st, meta))
-}
-
-/// Writes a safetensors file as every output is written ([`crate::output`]): complete or not
-/// at all, a device in place, a link's target.
-pub fn write_file(
-    path: &Path,
-    tensors: &[TensorOut<'_>],
-    metadata: &BTreeMap<String, String>,
-) -> Result<(), crate::output::OutputError> {
-    crate::output::Output::check(path, &[])?.write(&serialize(tensors, metadata))
 }
 
 #[cfg(test)]

@@ -13,7 +13,7 @@ use tactile_msgs::RosMessage;
 
 #[global_allocator]
 static GLOBAL: tactile_alloc::Counting<std::alloc::System> =
-    tactile_alloc::Counting::new(std::alloc::System);
+    tactile_alloc::Counting::per_thread(std::alloc::System);
 
 fn allocations() -> u64 {
     tactile_alloc::thread_allocations()

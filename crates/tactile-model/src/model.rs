@@ -502,12 +502,10 @@ impl Model {
             .iter()
             .map(|(p, v)| TensorOut::f32(p.name.clone(), p.shape.clone(), v))
             .collect();
+        // Over the bytes the file stores, in the plan's order, as `from_bytes` checks it.
         let mut digest = WeightsDigest::default();
-        let mut le = Vec::new();
-        for (p, v) in &values {
-            le.clear();
-            le.extend(v.iter().flat_map(|x| x.to_le_bytes()));
-            digest.add(&p.name, &le);
+        for out in &outs {
+            digest.add(&out.name, &out.data);
         }
         let mut metadata = self.info.metadata();
         metadata.insert(WEIGHTS_SHA256.into(), digest.finish());

@@ -81,7 +81,7 @@ pub async fn run(
 #[cfg(test)]
 #[global_allocator]
 static GLOBAL: tactile_alloc::Counting<std::alloc::System> =
-    tactile_alloc::Counting::new(std::alloc::System);
+    tactile_alloc::Counting::per_thread(std::alloc::System);
 
 #[cfg(test)]
 mod tests {

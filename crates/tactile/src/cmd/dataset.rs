@@ -62,7 +62,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
     }
     let progress = Progress::new("dataset", "trials");
     let (ds, report) = build_many(&dirs, &opts, &|d, t| progress.update(d, t))?;
-    ds.save(out.path())?;
+    out.write(&ds.to_bytes())?;
     let splits: Vec<String> = report
         .split_sizes
         .iter()
