@@ -92,13 +92,6 @@ flock 9
 
 want=$(inputs_hash)
 stamp=$ws/install/.inputs.sha256
-if [ "${TACTILE_COLCON_FORCE:-0}" != 1 ] && [ -f "$ws/install/setup.bash" ] &&
-    [ "$(cat "$stamp" 2>/dev/null)" = "$want" ]; then
-    log "up to date (inputs $want)"
-    echo "$ws/install/setup.bash"
-    exit 0
-fi
-log "inputs $want: building $ws"
 
 # --- 1. the colcon venv -------------------------------------------------------------------
 venv_want=$( (printf 'python %s\n' "$pyfull"; cat "$req") | sha256sum | cut -d' ' -f1)
@@ -135,6 +128,16 @@ link_dir() { # link_dir PATH TARGET: make PATH a symlink to TARGET unless PATH i
 }
 link_dir /opt/python/cp311-cp311/include/python3.11 "$pyinc"
 link_dir /opt/python/cp311-cp311/lib/python3.11/site-packages/numpy/_core/include "$npinc"
+
+# Up to date only after the links: they are machine-wide, and another checkout's venv (since
+# deleted) may be what they point at.
+if [ "${TACTILE_COLCON_FORCE:-0}" != 1 ] && [ -f "$ws/install/setup.bash" ] &&
+    [ "$(cat "$stamp" 2>/dev/null)" = "$want" ]; then
+    log "up to date (inputs $want)"
+    echo "$ws/install/setup.bash"
+    exit 0
+fi
+log "inputs $want: building $ws"
 
 # --- 3. the workspace -----------------------------------------------------------------------
 rm -rf "$ws"
