@@ -14,6 +14,7 @@ use ros2_client::dds::rustdds::{
 };
 use serde::{Deserialize, Serialize};
 
+use crate::security::{EnclaveProblem, Security};
 use crate::{Result, RosError};
 
 /// Highest domain id whose ports fit the RTPS port mapping (as in ROS 2 on Linux).
@@ -27,6 +28,11 @@ pub struct DdsOptions {
     pub domain_id: Option<u16>,
     /// Interfaces to use, as IP addresses (or `loopback`); empty: all of them.
     pub interfaces: Vec<String>,
+    /// The SROS2 enclave name (`--ros-args -e`, `--enclave`); used only when
+    /// `ROS_SECURITY_ENABLE=true` ([`crate::security`]). Not a config-file key: security
+    /// is set by the environment, as for every ROS 2 node.
+    #[serde(skip)]
+    pub enclave: Option<String>,
 }
 
 impl DdsOptions {
@@ -35,6 +41,7 @@ impl DdsOptions {
         DdsOptions {
             domain_id,
             interfaces: vec!["loopback".into()],
+            enclave: None,
         }
     }
 
@@ -80,20 +87,70 @@ fn parse_interface(s: &str) -> Result<IpAddr> {
 
 /// A RustDDS participant in the configured domain, on the configured interfaces only.
 pub fn participant(opts: &DdsOptions) -> Result<DomainParticipant> {
-    let id = opts.resolved_domain_id()?;
-    let addrs = opts.addresses()?;
-    let mut b = DomainParticipantBuilder::new(id);
-    if !addrs.is_empty() {
-        b = b.with_only_networks(addrs);
-    }
-    b.build()
-        .map_err(|e| RosError::dds(format!("participant in domain {id}"), e))
+    secured_participant(opts).map(|(dp, _)| dp)
 }
 
-/// A ros2-client context over [`participant`].
-pub fn context(opts: &DdsOptions) -> Result<ros2_client::Context> {
-    ros2_client::Context::from_domain_participant(participant(opts)?)
-        .map_err(|e| RosError::dds("ROS 2 context", e))
+/// [`participant`], secured as the environment asks ([`Security::resolve`]), and the
+/// security it runs with. Under `ROS_SECURITY_STRATEGY=Enforce` a missing enclave, or one
+/// whose files DDS Security refuses, is an error; otherwise the participant runs
+/// unsecured and the returned [`Security::Unsecured`] says why (logged as a warning).
+pub fn secured_participant(opts: &DdsOptions) -> Result<(DomainParticipant, Security)> {
+    let id = opts.resolved_domain_id()?;
+    let addrs = opts.addresses()?;
+    let builder = || {
+        let mut b = DomainParticipantBuilder::new(id);
+        if !addrs.is_empty() {
+            b = b.with_only_networks(addrs.clone());
+        }
+        b
+    };
+    let what = || format!("participant in domain {id}");
+    let mut security = Security::resolve(opts.enclave.as_deref())?;
+    if let Security::Enclave(enclave) = &security {
+        let files = rustdds::DomainParticipantSecurityConfigFiles::with_ros_default_names(
+            &enclave.dir,
+            String::new(),
+        );
+        match builder().builtin_security(files).build() {
+            Ok(dp) => {
+                tracing::info!("{security}");
+                return Ok((dp, security));
+            }
+            Err(e) => {
+                let problem = EnclaveProblem::Refused {
+                    dir: enclave.dir.clone(),
+                    reason: one_line(&e.to_string()),
+                };
+                security = Security::downgrade(enclave.strategy, enclave.name.clone(), problem)?;
+            }
+        }
+    }
+    if let Security::Unsecured { .. } = &security {
+        tracing::warn!("{security}");
+    }
+    let dp = builder().build().map_err(|e| RosError::dds(what(), e))?;
+    Ok((dp, security))
+}
+
+/// `s` on one line: RustDDS's messages can hold line breaks, and its debug-printed causes
+/// go on with escaped ones (`\n`) into byte dumps; the first line is the reason.
+fn one_line(s: &str) -> String {
+    let mut parts = s.split("\\n");
+    let first = parts.next().unwrap_or(s);
+    let line = first.split_whitespace().collect::<Vec<_>>().join(" ");
+    if parts.next().is_some() {
+        format!("{line} ...")
+    } else {
+        line
+    }
+}
+
+/// A ros2-client context over [`secured_participant`], and the security it runs with.
+pub fn context(opts: &DdsOptions) -> Result<(ros2_client::Context, Security)> {
+    let (dp, security) = secured_participant(opts)?;
+    let ctx = ros2_client::Context::from_domain_participant(dp)
+        .map_err(|e| RosError::dds("ROS 2 context", e))?;
+    Ok((ctx, security))
 }
 
 // ---------------------------------------------------------------------------------------
@@ -554,12 +611,14 @@ mod tests {
         let o = DdsOptions {
             domain_id: Some(7),
             interfaces: vec!["loopback".into(), "10.0.0.2".into()],
+            enclave: None,
         };
         assert_eq!(o.resolved_domain_id().unwrap(), 7);
         assert_eq!(o.addresses().unwrap().len(), 2);
         let bad = DdsOptions {
             domain_id: Some(300),
             interfaces: vec!["eth0x".into()],
+            enclave: None,
         };
         assert!(bad.resolved_domain_id().is_err());
         assert!(bad.addresses().is_err());

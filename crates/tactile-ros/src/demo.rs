@@ -34,6 +34,8 @@ pub struct DemoOptions {
     pub domain_id: Option<u16>,
     /// Whole demo limit.
     pub timeout: Duration,
+    /// The SROS2 enclave of the demo's participants (with `ROS_SECURITY_ENABLE=true`).
+    pub enclave: Option<String>,
 }
 
 /// The demo recording bundled with the repository.
@@ -108,7 +110,10 @@ pub async fn demo(opts: &DemoOptions, out: &mut (dyn Write + Send)) -> Result<De
     let started = Instant::now();
     let manifest = Manifest::load(&opts.recording)?;
     let domain = pick_domain(opts.domain_id)?;
-    let dds_opts = DdsOptions::loopback(Some(domain));
+    let dds_opts = DdsOptions {
+        enclave: opts.enclave.clone(),
+        ..DdsOptions::loopback(Some(domain))
+    };
     line(
         out,
         format!(

@@ -31,6 +31,7 @@ pub mod replay;
 pub mod ros_args;
 pub mod rosout;
 pub mod sched;
+pub mod security;
 mod stats;
 pub mod tare;
 pub mod view;
@@ -103,6 +104,9 @@ pub enum RosError {
     Dataset(#[from] tactile_dataset::DatasetError),
     #[error("timed out after {seconds} s: {what}")]
     Timeout { what: String, seconds: f64 },
+    /// DDS Security refused: no usable enclave under `ROS_SECURITY_STRATEGY=Enforce`.
+    #[error("DDS security: {reason}")]
+    Security { reason: String },
     #[error("{0}")]
     Failed(String),
 }

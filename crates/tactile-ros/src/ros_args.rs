@@ -9,7 +9,8 @@
 //! - `--log-level [LOGGER:=]LEVEL`: the level of all loggers or of one (debug, info, warn,
 //!   error, fatal, unset);
 //! - `--enable-`/`--disable-` `rosout-logs`, `stdout-logs`, `external-lib-logs`;
-//! - `-e` / `--enclave NAME`: the security enclave;
+//! - `-e` / `--enclave NAME`: the security enclave, used when `ROS_SECURITY_ENABLE=true`
+//!   ([`crate::security`]);
 //! - `--log-config-file`, `--log-file-name`: refused, with the reason (tactile logs through
 //!   `tracing`, to stderr and `/rosout`, not through a logging library's files).
 //!
@@ -256,9 +257,7 @@ impl RosArgs {
     /// file holds for other nodes, which tactile does not declare).
     pub fn apply(&self, config: &mut NodeConfig) -> Result<Vec<String>> {
         if let Some(enclave) = &self.enclave {
-            return Err(config_error(format!(
-                "--enclave {enclave}: tactile run does not join secured (SROS2) graphs yet; start it without an enclave"
-            )));
+            config.dds.enclave = Some(enclave.clone());
         }
         let original_name = config.node_name.clone();
         for rule in &self.rules {
@@ -557,7 +556,7 @@ mod tests {
             ("--ros-args --log-config-file x.conf", "--log-config-file"),
             ("stray", "stray"),
             ("--ros-args -p nope:=1", "nope"),
-            ("--ros-args -e /x", "enclave"),
+            ("--ros-args -e", "-e needs a value"),
         ] {
             let e = RosArgs::parse(&args(line))
                 .and_then(|r| r.apply(&mut NodeConfig::default()))
@@ -566,6 +565,15 @@ mod tests {
             assert!(e.contains(needle), "{line}: {e}");
             assert!(!e.contains('\n'), "{line}: {e}");
         }
+    }
+
+    #[test]
+    fn the_enclave_goes_to_the_participant() {
+        let mut c = NodeConfig::default();
+        RosArgs::parse(&args("--ros-args -e /robot/tactile --"))
+            .and_then(|r| r.apply(&mut c))
+            .unwrap();
+        assert_eq!(c.dds.enclave.as_deref(), Some("/robot/tactile"));
     }
 
     #[test]

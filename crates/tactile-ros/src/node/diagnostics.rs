@@ -13,6 +13,7 @@ use super::inference::{lock, InferenceStats};
 use crate::clock::RosClock;
 use crate::config::NodeConfig;
 use crate::dds;
+use crate::security::Security;
 use crate::stats::Summary;
 use crate::{Result, RosError};
 
@@ -120,6 +121,8 @@ pub(crate) struct Diagnostics {
     /// ERROR past this latency p99 (ms); 0: the measured frame period.
     latency_budget_ms: f64,
     clock: Arc<RosClock>,
+    /// What DDS Security the node's participant runs with.
+    security: Security,
 }
 
 /// The counters at the end of a period, from the receive task and the inference thread.
@@ -159,6 +162,7 @@ impl Diagnostics {
         layout: &Layout,
         config: &NodeConfig,
         clock: Arc<RosClock>,
+        security: Security,
     ) -> Result<Diagnostics> {
         Ok(Diagnostics {
             stale: StaleTracker::new(layout),
@@ -175,6 +179,7 @@ impl Diagnostics {
             )?,
             latency_budget_ms: config.diagnostics_latency_budget_ms,
             clock,
+            security,
         })
     }
 
@@ -231,6 +236,9 @@ impl Diagnostics {
             (tactile_hz > 0.0).then(|| 1e3 / tactile_hz)
         };
         kv(&mut values, "clock", self.clock.describe().to_string());
+        for (key, value) in self.security.diagnostics() {
+            kv(&mut values, key, value);
+        }
         kv(
             &mut values,
             "seconds_since_tactile_input",
@@ -368,6 +376,11 @@ impl Diagnostics {
             let p99 = news.p99_ms;
             let message = format!("latency p99 {p99:.2} ms over the budget of {budget:.2} ms");
             (2, message)
+        } else if let Security::Unsecured { reason, .. } = &self.security {
+            (
+                1,
+                format!("DDS security asked for, running unsecured: {reason}"),
+            )
         } else if !news.new_input {
             (1, format!("no tactile input on {topic}"))
         } else if !news.stale.is_empty() {

@@ -130,7 +130,7 @@ impl Daemon {
         let (drift_tx, drift_rx) =
             watch::channel(driver.config().calibration.drift_time_constant_s);
 
-        let ctx = dds::context(&config.dds)?;
+        let (ctx, security) = dds::context(&config.dds)?;
         let mut node = ros_node(&ctx, &config)?;
         let clock = Arc::new(RosClock::new(config.use_sim_time));
         let clock_task = if config.use_sim_time {
@@ -187,7 +187,7 @@ impl Daemon {
             "tactile node running"
         );
         let reports = Reports {
-            diagnostics: Diagnostics::new(names, &layout, &config, clock.clone())?,
+            diagnostics: Diagnostics::new(names, &layout, &config, clock.clone(), security)?,
             health: crate::health::HealthDiagnostics::new(
                 layout.patches().iter().map(|p| p.name.clone()).collect(),
                 topics.joint.clone(),

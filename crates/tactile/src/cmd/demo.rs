@@ -24,6 +24,10 @@ pub struct Args {
     /// DDS domain (default: ROS_DOMAIN_ID, else one picked from the process id).
     #[arg(long)]
     pub domain_id: Option<u16>,
+    /// SROS2 enclave name (default `/`); used only with ROS_SECURITY_ENABLE=true,
+    /// ROS_SECURITY_KEYSTORE and ROS_SECURITY_STRATEGY (docs/security.md).
+    #[arg(long)]
+    pub enclave: Option<String>,
     /// Give up after this many seconds.
     #[arg(long, default_value_t = 120.0)]
     pub timeout: f64,
@@ -40,6 +44,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
         rate: args.rate.max(0.0),
         domain_id: args.domain_id,
         timeout: Duration::from_secs_f64(args.timeout.clamp(1.0, 1e6)),
+        enclave: args.enclave.clone(),
     };
     let rt = super::run::runtime()?;
     let report = rt.block_on(async move {

@@ -18,6 +18,11 @@ pub struct DdsArgs {
     /// Network interface to use, as an IP address or `loopback` (repeat; default: all).
     #[arg(long = "interface")]
     pub interfaces: Vec<String>,
+    /// SROS2 enclave name, as `--ros-args -e` (default `/`); used only with
+    /// ROS_SECURITY_ENABLE=true, ROS_SECURITY_KEYSTORE and ROS_SECURITY_STRATEGY
+    /// (docs/security.md).
+    #[arg(long)]
+    pub enclave: Option<String>,
 }
 
 impl DdsArgs {
@@ -27,6 +32,9 @@ impl DdsArgs {
         }
         if !self.interfaces.is_empty() {
             dds.interfaces = self.interfaces.clone();
+        }
+        if self.enclave.is_some() {
+            dds.enclave = self.enclave.clone();
         }
     }
     pub fn options(&self) -> DdsOptions {
