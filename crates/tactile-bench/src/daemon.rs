@@ -40,6 +40,9 @@ pub struct DaemonOptions {
     /// The node's layout and preset, as given on the command line.
     pub layout: String,
     pub preset: String,
+    /// The SROS2 enclave of the node and of the replay (used with `ROS_SECURITY_ENABLE=true`,
+    /// which the replay inherits with the rest of the environment).
+    pub enclave: Option<String>,
 }
 
 /// One replay's figures.
@@ -169,7 +172,10 @@ fn node_config(opts: &DaemonOptions, domain: u16) -> NodeConfig {
     let mut config = NodeConfig {
         object_model: opts.object_model.clone(),
         properties_model: opts.properties_model.clone(),
-        dds: DdsOptions::loopback(Some(domain)),
+        dds: DdsOptions {
+            enclave: opts.enclave.clone(),
+            ..DdsOptions::loopback(Some(domain))
+        },
         queue_depth: opts.queue_depth,
         weights: opts.weights,
         inference_priority: opts.inference_priority,
@@ -182,10 +188,20 @@ fn node_config(opts: &DaemonOptions, domain: u16) -> NodeConfig {
 }
 
 /// `tactile replay` of `bag` at `rate` on `domain`, its JSON summary piped back.
-fn spawn_replay(exe: &Path, bag: &Path, rate: f64, domain: u16) -> Result<Child> {
-    Command::new(exe)
-        .args(["replay"])
-        .arg(bag)
+fn spawn_replay(
+    exe: &Path,
+    bag: &Path,
+    rate: f64,
+    domain: u16,
+    enclave: Option<&str>,
+) -> Result<Child> {
+    let mut cmd = Command::new(exe);
+    if let Some(e) = enclave {
+        cmd.args(["replay", "--enclave", e]);
+    } else {
+        cmd.arg("replay");
+    }
+    cmd.arg(bag)
         .args([
             "--rate",
             &rate.to_string(),
@@ -267,7 +283,7 @@ async fn daemon_once(
         stop.clone(),
         status.clone(),
     ));
-    let mut child = spawn_replay(exe, bag, rate, domain)?;
+    let mut child = spawn_replay(exe, bag, rate, domain, opts.enclave.as_deref())?;
     let (exit, marks) = watch_replay(&mut node_task, &mut child, &status).await?;
     let mut out = String::new();
     if let Some(mut s) = child.stdout.take() {

@@ -229,6 +229,11 @@ struct DaemonArgs {
     /// DDS domain (default: 150 + pid % 50).
     #[arg(long)]
     domain_id: Option<u16>,
+    /// SROS2 enclave of the daemon and the replay; with ROS_SECURITY_ENABLE=true,
+    /// ROS_SECURITY_KEYSTORE and ROS_SECURITY_STRATEGY (docs/security.md), this measures the
+    /// secured daemon. The keystore's governance must name the domain (--domain-id).
+    #[arg(long)]
+    enclave: Option<String>,
     /// Print one JSON object instead of the table.
     #[arg(long)]
     json: bool,
@@ -421,6 +426,7 @@ fn daemon(args: DaemonArgs) -> Result<()> {
         domain_id: args.domain_id,
         layout: args.layout.layout,
         preset: args.layout.preset,
+        enclave: args.enclave,
     };
     let bench = DaemonBench::prepare(&layout, &preset, opts)?;
     let mut results = Vec::new();
