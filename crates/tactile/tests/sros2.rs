@@ -552,6 +552,9 @@ fn secured_graph(dir: &Path, ks: &Path, rogue: &Path, secure: bool) -> Run {
     };
     let script = format!(
         r#"
+# Cyclone DDS uses loopback only when it can multicast on it.
+ip link set lo multicast on
+ip route add 224.0.0.0/4 dev lo
 F={bin}/peer_fastdds
 C={bin}/peer_cyclone
 tcpdump -i lo -U -w wire.pcap udp 2> tcpdump.err &
@@ -737,4 +740,12 @@ fn without_security_the_capture_shows_the_payloads() {
         );
     }
     assert_eq!(run.diagnostics("diag_after.jsonl")["security"], "disabled");
+    // ... and the feeders that the secured run keeps out do reach an unsecured daemon.
+    for log in ["plain_feed.log", "plain_cyclone_feed.log", "rogue_feed.log"] {
+        assert!(
+            count(run.get(log), "feed", "matched_tactile") >= 1,
+            "{log}: {:#?}",
+            run.files
+        );
+    }
 }
