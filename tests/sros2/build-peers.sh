@@ -40,6 +40,11 @@ stale() {
   return 1
 }
 
+# Tests call this in parallel: one build at a time, the others then find it up to date.
+mkdir -p "$REPO/target"
+exec 9>"$OUT.lock"
+flock 9
+
 common=("$HERE/msg2idl.py" "$HERE/build-peers.sh")
 need_cy=0; need_fa=0
 stale "$BIN/peer_cyclone" "$HERE/peer_cyclone.c" "${common[@]}" && need_cy=1

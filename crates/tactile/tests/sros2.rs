@@ -569,7 +569,12 @@ timeout 20 "$C" feed 5 > plain_cyclone_feed.log 2>&1 || true &
 timeout 20 "$F" feed 5 {rogue_feeder} > rogue_feed.log 2>&1 || true &
 wait %3 %4 %5 2>/dev/null || true
 {sec} timeout 30 "$TACTILE" echo $TACTILE_IF --enclave /listener /diagnostics --json --count 1 --timeout 25 > diag_before.jsonl
-# 2: the secured feeder, and listeners of each kind.
+# 2: the secured feeder, and listeners of each kind; a capture of its own, in which no
+# unsecured participant has the tactile input topic to announce in the clear.
+sleep 0.5; kill $tp; wait $tp || true
+tcpdump -i lo -U -w wire2.pcap udp 2>> tcpdump.err &
+tp=$!
+sleep 1
 timeout 30 "$F" listen 12 {listener} > listen.log 2>&1 || true &
 l1=$!
 timeout 30 "$F" listen 12 > plain_listen.log 2>&1 || true &
@@ -586,7 +591,8 @@ kill -INT $pid; wait $pid || true
 sleep 0.5; kill $tp; wait $tp || true
 "$TACTILE" bag info rec > rec_info.log 2>&1 || true
 for f in *.log *.jsonl run.err; do echo "=== $f"; cat "$f"; done
-printf '=== wire.strings\n'; tr -c '[:print:]' '\n' < wire.pcap | grep -aE 'TACTILE-PLAINTEXT-MARKER|powder_can|allegro-uskin' | sort | uniq -c || true
+printf '=== wire.strings\n'; cat wire.pcap wire2.pcap | tr -c '[:print:]' '\n' | grep -aE 'TACTILE-PLAINTEXT-MARKER|powder_can|allegro-uskin' | sort | uniq -c || true
+printf '=== wire2.topics\n'; tr -c '[:print:]' '\n' < wire2.pcap | grep -aE 'xServTopic' | sort | uniq -c || true
 "#,
         bin = bin.display(),
         obj = obj.display(),
@@ -716,11 +722,17 @@ fn the_daemon_serves_a_secured_graph_and_nobody_else() {
     );
 
     // No payload crossed the wire in the clear: not the feeder's marker (a JointState
-    // frame_id), nor a class label or the layout name of the results.
+    // frame_id), nor a class label or the layout name of the results; nor, from the secured
+    // participants, a topic name (rtps_protection_kind ENCRYPT seals discovery too).
     assert!(
         run.get("wire.strings").trim().is_empty(),
         "cleartext on the wire:\n{}",
         run.get("wire.strings")
+    );
+    assert!(
+        run.get("wire2.topics").trim().is_empty(),
+        "topic names on the wire:\n{}",
+        run.get("wire2.topics")
     );
 }
 
@@ -731,8 +743,13 @@ fn without_security_the_capture_shows_the_payloads() {
     require_netns();
     let dir = tempfile::tempdir().unwrap();
     let run = secured_graph(dir.path(), dir.path(), dir.path(), false);
-    let strings = run.get("wire.strings");
-    for marker in ["TACTILE-PLAINTEXT-MARKER", "powder_can", "allegro-uskin"] {
+    let strings = format!("{}{}", run.get("wire.strings"), run.get("wire2.topics"));
+    for marker in [
+        "TACTILE-PLAINTEXT-MARKER",
+        "powder_can",
+        "allegro-uskin",
+        "xServTopic",
+    ] {
         assert!(
             strings.contains(marker),
             "{marker} not seen:\n{strings}\n{:#?}",
