@@ -139,7 +139,9 @@ pub async fn demo(opts: &DemoOptions, out: &mut (dyn Write + Send)) -> Result<De
         };
     }
 
-    let replay_dp = dds::participant(&dds_opts)?;
+    let (replay_dp, replay_security) = dds::secured_participant(&dds_opts)?;
+    // One set of writers for every trial (replay::ReplayWriters says why).
+    let mut writers = replay::ReplayWriters::default();
     let mut trials = Vec::new();
     let mut latencies = Vec::new();
     for (i, trial) in manifest.trials.iter().enumerate() {
@@ -150,7 +152,17 @@ pub async fn demo(opts: &DemoOptions, out: &mut (dyn Write + Send)) -> Result<De
             });
         }
         let bag = manifest.folder.join(&trial.bag);
-        let (outs, messages) = play_trial(&replay_dp, bag, opts, &dds_opts, &outputs).await?;
+        let (outs, messages, kept) = play_trial(
+            &replay_dp,
+            &replay_security,
+            writers,
+            bag,
+            opts,
+            &dds_opts,
+            &outputs,
+        )
+        .await?;
+        writers = kept;
         let r = summarise(&trial.bag, &trial.label, &outs);
         latencies.extend(outs.iter().map(|o| o.receive_to_publish_ns));
         line(out, trial_line(i, manifest.trials.len(), &r, messages));
@@ -280,15 +292,17 @@ async fn wait_for_the_node(
     Ok(())
 }
 
-/// Replays one trial's bag to the node and collects its outputs, until none has come for
-/// 300 ms; also the number of tactile messages played.
+/// Replays one trial's bag to the node with `writers` and collects its outputs, until none
+/// has come for 300 ms; also the number of tactile messages played, and the writers.
 async fn play_trial(
     participant: &ros2_client::dds::rustdds::DomainParticipant,
+    security: &crate::security::Security,
+    mut writers: replay::ReplayWriters,
     bag: PathBuf,
     opts: &DemoOptions,
     dds_opts: &DdsOptions,
     outputs: &Outputs,
-) -> Result<(Vec<TactileInference>, u64)> {
+) -> Result<(Vec<TactileInference>, u64, replay::ReplayWriters)> {
     let ropts = ReplayOptions {
         rate: opts.rate,
         // The node's two input readers.
@@ -296,13 +310,16 @@ async fn play_trial(
         wait_timeout: Duration::from_secs(20),
         dds: dds_opts.clone(),
         ..ReplayOptions::default()
-    };
+    }
+    .settled_for(security);
     let before = outputs.count();
     let sd = Shutdown::new();
     let rdp = participant.clone();
-    let report = tokio::task::spawn_blocking(move || replay::replay_on(&rdp, &bag, &ropts, &sd))
-        .await
-        .map_err(|e| RosError::Failed(e.to_string()))??;
+    let (report, writers) = tokio::task::spawn_blocking(move || {
+        replay::replay_on(&rdp, &mut writers, &bag, &ropts, &sd).map(|r| (r, writers))
+    })
+    .await
+    .map_err(|e| RosError::Failed(e.to_string()))??;
     let mut last_len = usize::MAX;
     let mut quiet_since = Instant::now();
     loop {
@@ -320,7 +337,7 @@ async fn play_trial(
         .get("/xServTopic")
         .copied()
         .unwrap_or(report.messages);
-    Ok((outputs.since(before), messages))
+    Ok((outputs.since(before), messages, writers))
 }
 
 /// `trial  1/6  true baseball  predicted baseball  confidence 0.93  ...`.

@@ -9,7 +9,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use ros2_client::dds::rustdds::DomainParticipant;
+use ros2_client::dds::rustdds::{DomainParticipant, QosPolicies};
 use tactile_bag::Bag;
 use tactile_msgs::rosgraph_msgs::msg::Clock;
 use tactile_msgs::{cdr::Endian, RosMessage};
@@ -34,9 +34,13 @@ pub struct ReplayOptions {
     pub clock: bool,
     pub clock_period: Duration,
     /// Before playing, wait until this many subscriptions are matched (summed over the
-    /// played topics), then a short settle time.
+    /// played topics), then `settle`.
     pub wait_for_subscribers: usize,
     pub wait_timeout: Duration,
+    /// After matching, the time for the peers to match back (volatile durability: a sample
+    /// sent before is lost to them). A secured participant takes at least
+    /// [`SECURED_SETTLE`].
+    pub settle: Duration,
     /// Topic remapping (bag topic -> published topic).
     pub remap: BTreeMap<String, String>,
     pub dds: DdsOptions,
@@ -55,6 +59,7 @@ impl Default for ReplayOptions {
             clock_period: Duration::from_millis(25),
             wait_for_subscribers: 0,
             wait_timeout: Duration::from_secs(30),
+            settle: Duration::from_millis(300),
             remap: BTreeMap::new(),
             dds: DdsOptions::default(),
             depth: 1000,
@@ -83,14 +88,63 @@ pub struct ReplayReport {
 /// Plays `bag` until its end (or forever with `loop_playback`) or `shutdown`. Blocking: call
 /// it from a thread of its own (or `spawn_blocking`).
 pub fn replay(bag: &Path, opts: &ReplayOptions, shutdown: &Shutdown) -> Result<ReplayReport> {
-    let dp = dds::participant(&opts.dds)?;
-    replay_on(&dp, bag, opts, shutdown)
+    let (dp, security) = dds::secured_participant(&opts.dds)?;
+    let opts = opts.clone().settled_for(&security);
+    replay_on(&dp, &mut ReplayWriters::default(), bag, &opts, shutdown)
 }
 
-/// [`replay`] on an existing participant (`opts.dds` is not used): several bags in a row
-/// then need no new discovery.
+/// The settle time of a secured participant: after a writer has matched, RustDDS 0.15.1
+/// still exchanges the endpoints' crypto tokens, and a sample sent before they are in is
+/// lost to a best-effort reader (measured: the first 16 of 577 messages of the demo with
+/// the 300 ms of an unsecured replay).
+pub const SECURED_SETTLE: Duration = Duration::from_millis(1500);
+
+impl ReplayOptions {
+    /// `self`, its settle time at least [`SECURED_SETTLE`] when `security` is on.
+    pub fn settled_for(mut self, security: &crate::security::Security) -> ReplayOptions {
+        if security.is_enabled() {
+            self.settle = self.settle.max(SECURED_SETTLE);
+        }
+        self
+    }
+}
+
+/// The writers of the topics played so far, kept from one bag to the next by a caller that
+/// replays several bags on one participant. The same writers then serve every bag: peers
+/// see no writer leave and another come per bag (with DDS Security, RustDDS 0.15.1 does not
+/// deliver the samples of a writer that replaces a deleted one of the same participant and
+/// topic when metadata protection is on; docs/security.md).
+#[derive(Default)]
+pub struct ReplayWriters {
+    writers: Vec<RawWriter>,
+}
+
+impl ReplayWriters {
+    /// The index of the writer of `name` with `type_name`, made on `dp` when there is none.
+    fn writer(
+        &mut self,
+        dp: &DomainParticipant,
+        name: &str,
+        type_name: &str,
+        qos: &QosPolicies,
+    ) -> Result<usize> {
+        if let Some(i) = self
+            .writers
+            .iter()
+            .position(|w| w.ros_topic == name && w.ros_type == type_name)
+        {
+            return Ok(i);
+        }
+        self.writers.push(RawWriter::new(dp, name, type_name, qos)?);
+        Ok(self.writers.len() - 1)
+    }
+}
+
+/// [`replay`] on an existing participant (`opts.dds` is not used) with the writers of
+/// `writers`: several bags in a row then need no new discovery.
 pub fn replay_on(
     dp: &DomainParticipant,
+    writers: &mut ReplayWriters,
     bag: &Path,
     opts: &ReplayOptions,
     shutdown: &Shutdown,
@@ -99,7 +153,8 @@ pub fn replay_on(
     // delay the publishing schedule.
     let bag = std::sync::Arc::new(Bag::open(bag)?);
     let mut report = ReplayReport::default();
-    let (mut writers, selected) = open_writers(dp, &bag, opts, &mut report)?;
+    let (by_topic, selected) = open_writers(dp, writers, &bag, opts, &mut report)?;
+    let writers = &mut writers.writers;
     let mut clock = if opts.clock {
         Some(RawWriter::new(
             dp,
@@ -110,7 +165,7 @@ pub fn replay_on(
     } else {
         None
     };
-    if !wait_for_subscribers(&mut writers, opts, shutdown)? {
+    if !wait_for_subscribers(writers, &by_topic, opts, shutdown)? {
         return Ok(report);
     }
 
@@ -156,7 +211,12 @@ pub fn replay_on(
             if let Some(c) = clock.as_mut() {
                 publish_clock(c, msg.log_time_ns)?;
             }
-            let Some(Some(w)) = writers.get_mut(msg.topic) else {
+            let Some(w) = by_topic
+                .get(msg.topic)
+                .copied()
+                .flatten()
+                .and_then(|i| writers.get_mut(i))
+            else {
                 continue;
             };
             w.write(RawCdr(msg.data.to_vec()))?;
@@ -177,21 +237,23 @@ pub fn replay_on(
     Ok(report)
 }
 
-/// A writer per played topic (`None` for the others, and for a topic whose writer could
-/// not be made: reported as skipped), and the indices of the played topics.
+/// Per topic of the bag, the index of its writer in `cache` (`None` for topics not played,
+/// and for a topic whose writer could not be made: reported as skipped), and the indices of
+/// the played topics.
 fn open_writers(
     dp: &DomainParticipant,
+    cache: &mut ReplayWriters,
     bag: &Bag,
     opts: &ReplayOptions,
     report: &mut ReplayReport,
-) -> Result<(Vec<Option<RawWriter>>, Vec<usize>)> {
+) -> Result<(Vec<Option<usize>>, Vec<usize>)> {
     for t in &opts.topics {
         if bag.topic_index(t).is_none() {
             return Err(RosError::TopicNotInBag { topic: t.clone() });
         }
     }
     let qos = dds::writer_qos(opts.depth);
-    let mut writers: Vec<Option<RawWriter>> = Vec::new();
+    let mut writers: Vec<Option<usize>> = Vec::new();
     let mut selected = Vec::new();
     for (i, t) in bag.topics().iter().enumerate() {
         let wanted = opts.topics.is_empty() || opts.topics.contains(&t.name);
@@ -204,7 +266,7 @@ fn open_writers(
             .get(&t.name)
             .cloned()
             .unwrap_or_else(|| t.name.clone());
-        match RawWriter::new(dp, &name, &t.type_name, &qos) {
+        match cache.writer(dp, &name, &t.type_name, &qos) {
             Ok(w) => {
                 writers.push(Some(w));
                 selected.push(i);
@@ -222,7 +284,8 @@ fn open_writers(
 /// Until `opts.wait_for_subscribers` subscriptions (summed over the writers) have matched,
 /// then 300 ms to settle; false when `shutdown` came first.
 fn wait_for_subscribers(
-    writers: &mut [Option<RawWriter>],
+    writers: &mut [RawWriter],
+    by_topic: &[Option<usize>],
     opts: &ReplayOptions,
     shutdown: &Shutdown,
 ) -> Result<bool> {
@@ -239,7 +302,11 @@ fn wait_for_subscribers(
             )
         })?;
     loop {
-        let matched: usize = writers.iter_mut().flatten().map(|w| w.matched()).sum();
+        let matched: usize = by_topic
+            .iter()
+            .flatten()
+            .filter_map(|&i| writers.get_mut(i).map(|w| w.matched()))
+            .sum();
         if matched >= opts.wait_for_subscribers {
             break;
         }
@@ -256,8 +323,8 @@ fn wait_for_subscribers(
             return Ok(false);
         }
     }
-    // The peer may not have matched back yet (volatile durability): settle briefly.
-    shutdown.sleep_until(Instant::now() + Duration::from_millis(300));
+    // The peer may not have matched back yet (volatile durability): settle.
+    shutdown.sleep_until(Instant::now() + opts.settle);
     Ok(true)
 }
 

@@ -13,23 +13,8 @@ mod netns;
 use std::path::Path;
 
 use common::{repo_root, upstream};
-use netns::{last_json, random_models, run_isolated, OBJECTS};
+use netns::{demo_tactile_messages, last_json, random_models, run_isolated, OBJECTS};
 use serde_json::Value;
-
-/// Tactile messages in the demo recording's bags (all of them, or one).
-fn demo_tactile_messages(only: Option<&str>) -> u64 {
-    let dir = repo_root().join("models/demo");
-    let m = tactile_dataset::Manifest::load(&dir).unwrap();
-    m.trials
-        .iter()
-        .filter(|t| only.is_none_or(|o| o == t.bag))
-        .map(|t| {
-            let b = tactile_bag::Bag::open(dir.join(&t.bag)).unwrap();
-            let i = b.topic_index("/xServTopic").unwrap();
-            b.topics()[i].message_count
-        })
-        .sum()
-}
 
 #[test]
 fn rclpy_and_cyclone_inputs_give_contract_outputs() {

@@ -766,3 +766,35 @@ fn without_security_the_capture_shows_the_payloads() {
         );
     }
 }
+
+#[test]
+fn the_demo_runs_secured_and_loses_nothing() {
+    // The demo's three participants in one process, secured: every trial's messages reach
+    // the daemon (one set of replay writers for all trials, and the secured settle time
+    // before the first sample) and every output reaches the demo's reader.
+    require_netns();
+    let dir = tempfile::tempdir().unwrap();
+    let ks = make_keystore(dir.path(), "ks", &["--profile", "tactile"], &["/tactile"]);
+    let (obj, props) = random_models(dir.path());
+    let script = format!(
+        r#"
+ROS_SECURITY_KEYSTORE={ks} ROS_SECURITY_ENABLE=true ROS_SECURITY_STRATEGY=Enforce TACTILE_LOG=info,rustdds=off,ros2_client=error timeout 150 "$TACTILE" demo --enclave /tactile --object-model {obj} --properties-model {props} --rate 3 --json --domain-id 0
+"#,
+        ks = ks.display(),
+        obj = obj.display(),
+        props = props.display()
+    );
+    let (ok, out, err) = run_isolated(&script, dir.path());
+    assert!(ok, "demo failed:\n{err}\n{out}");
+    assert!(err.contains("DDS security on: enclave /tactile"), "{err}");
+    let report = last_json(&out);
+    let total = netns::demo_tactile_messages(None);
+    assert_eq!(report["node"]["tactile_messages"], total, "{out}");
+    assert_eq!(report["node"]["published"], report["frames"], "{out}");
+    for t in report["trials"].as_array().unwrap() {
+        assert!(
+            t["frames"].as_u64().unwrap() > 0,
+            "a trial without outputs: {t}"
+        );
+    }
+}

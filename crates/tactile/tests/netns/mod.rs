@@ -135,3 +135,18 @@ pub fn last_json(stdout: &str) -> Value {
         .unwrap_or_else(|| panic!("no JSON line in:\n{stdout}"));
     serde_json::from_str(line).unwrap()
 }
+
+/// Tactile messages in the demo recording's bags (all of them, or one).
+pub fn demo_tactile_messages(only: Option<&str>) -> u64 {
+    let dir = repo_root().join("models/demo");
+    let m = tactile_dataset::Manifest::load(&dir).unwrap();
+    m.trials
+        .iter()
+        .filter(|t| only.is_none_or(|o| o == t.bag))
+        .map(|t| {
+            let b = tactile_bag::Bag::open(dir.join(&t.bag)).unwrap();
+            let i = b.topic_index("/xServTopic").unwrap();
+            b.topics()[i].message_count
+        })
+        .sum()
+}
