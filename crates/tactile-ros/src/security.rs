@@ -15,8 +15,14 @@
 //!
 //! docs/security.md says which governance settings work with which peers.
 
+use std::collections::HashSet;
 use std::fmt;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+
+use futures::StreamExt;
+use ros2_client::dds::rustdds::{DomainParticipant, DomainParticipantStatusEvent, StatusEvented};
 
 use crate::{Result, RosError};
 
@@ -296,6 +302,49 @@ fn find_enclave(
         }
     }
     Ok(dir)
+}
+
+/// How many remote participants DDS Security has authenticated, counted from the
+/// participant's status events (each participant once). Peers of another CA and unsecured
+/// peers are not counted: RustDDS 0.15.1 reports no event for them (measured: a Fast DDS
+/// peer of another CA left the count at 0).
+#[derive(Debug, Default)]
+pub struct PeerAuthentication {
+    authenticated: AtomicU64,
+}
+
+impl PeerAuthentication {
+    /// The remote participants authenticated so far.
+    pub fn authenticated(&self) -> u64 {
+        self.authenticated.load(Ordering::Relaxed)
+    }
+
+    /// Counts the authentication events of `dp` until the task is aborted.
+    pub fn watch(self: &Arc<Self>, dp: &DomainParticipant) -> tokio::task::JoinHandle<()> {
+        let listener = dp.status_listener();
+        let me = Arc::clone(self);
+        tokio::spawn(async move {
+            let stream = listener.as_async_status_stream();
+            futures::pin_mut!(stream);
+            let mut seen: HashSet<String> = HashSet::new();
+            while let Some(event) = stream.next().await {
+                let DomainParticipantStatusEvent::Authentication {
+                    participant,
+                    status,
+                } = event
+                else {
+                    continue;
+                };
+                // RustDDS's AuthenticationStatus is not exported: its variant names are.
+                if format!("{status:?}") == "Authenticated"
+                    && seen.insert(format!("{participant:?}"))
+                {
+                    me.authenticated.fetch_add(1, Ordering::Relaxed);
+                    tracing::info!("DDS security: participant {participant:?} authenticated");
+                }
+            }
+        })
+    }
 }
 
 #[cfg(test)]

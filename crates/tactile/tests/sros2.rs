@@ -670,6 +670,8 @@ fn the_daemon_serves_a_secured_graph_and_nobody_else() {
     assert_eq!(before["security_enclave"], "/tactile");
     assert_eq!(before["security_strategy"], "Enforce");
     assert_eq!(before["tactile_messages"], "0", "{}", all());
+    // The one authenticated peer is the `tactile echo` that read this status.
+    assert_eq!(before["security_peers_authenticated"], "1", "{before:?}");
     assert_eq!(before["joint_messages"], "0", "{}", all());
     for log in ["plain_feed.log", "rogue_feed.log"] {
         assert!(count(run.get(log), "feed", "sent") > 0, "{log}: {}", all());
@@ -683,6 +685,9 @@ fn the_daemon_serves_a_secured_graph_and_nobody_else() {
 
     // The secured feeder did, and the secured listener and recorder got the results.
     let after = run.diagnostics("diag_after.jsonl");
+    // ... then the feeder, the listener, the recorder and the second echo.
+    let peers: u64 = after["security_peers_authenticated"].parse().unwrap();
+    assert!((4..=5).contains(&peers), "{after:?}");
     assert!(
         after["tactile_messages"].parse::<u64>().unwrap() > 100,
         "{after:?}"

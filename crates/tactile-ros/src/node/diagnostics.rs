@@ -13,7 +13,7 @@ use super::inference::{lock, InferenceStats};
 use crate::clock::RosClock;
 use crate::config::NodeConfig;
 use crate::dds;
-use crate::security::Security;
+use crate::security::{PeerAuthentication, Security};
 use crate::stats::Summary;
 use crate::{Result, RosError};
 
@@ -121,8 +121,10 @@ pub(crate) struct Diagnostics {
     /// ERROR past this latency p99 (ms); 0: the measured frame period.
     latency_budget_ms: f64,
     clock: Arc<RosClock>,
-    /// What DDS Security the node's participant runs with.
+    /// What DDS Security the node's participant runs with, and the remote participants it
+    /// has authenticated.
     security: Security,
+    peers: Arc<PeerAuthentication>,
 }
 
 /// The counters at the end of a period, from the receive task and the inference thread.
@@ -162,7 +164,7 @@ impl Diagnostics {
         layout: &Layout,
         config: &NodeConfig,
         clock: Arc<RosClock>,
-        security: Security,
+        (security, peers): (Security, Arc<PeerAuthentication>),
     ) -> Result<Diagnostics> {
         Ok(Diagnostics {
             stale: StaleTracker::new(layout),
@@ -180,6 +182,7 @@ impl Diagnostics {
             latency_budget_ms: config.diagnostics_latency_budget_ms,
             clock,
             security,
+            peers,
         })
     }
 
@@ -239,6 +242,8 @@ impl Diagnostics {
         for (key, value) in self.security.diagnostics() {
             kv(&mut values, key, value);
         }
+        let peers = self.peers.authenticated().to_string();
+        kv(&mut values, "security_peers_authenticated", peers);
         kv(
             &mut values,
             "seconds_since_tactile_input",

@@ -31,6 +31,7 @@ use crate::clock::RosClock;
 use crate::config::NodeConfig;
 use crate::dds;
 use crate::reload::ModelReload;
+use crate::security::PeerAuthentication;
 use crate::tare::{Tare, TriggerRequest, TriggerResponse};
 use crate::{Result, RosError};
 
@@ -139,6 +140,10 @@ impl Daemon {
             None
         };
         let mut background = Vec::new();
+        let peers = Arc::new(PeerAuthentication::default());
+        if security.is_enabled() {
+            background.push(peers.watch(&ctx.domain_participant()));
+        }
         background.extend(rosout(&ctx, &mut node, &config, &clock)?);
         let senders = SettingSenders {
             use_sim_time: sim_tx,
@@ -187,7 +192,13 @@ impl Daemon {
             "tactile node running"
         );
         let reports = Reports {
-            diagnostics: Diagnostics::new(names, &layout, &config, clock.clone(), security)?,
+            diagnostics: Diagnostics::new(
+                names,
+                &layout,
+                &config,
+                clock.clone(),
+                (security, peers),
+            )?,
             health: crate::health::HealthDiagnostics::new(
                 layout.patches().iter().map(|p| p.name.clone()).collect(),
                 topics.joint.clone(),
