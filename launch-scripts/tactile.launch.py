@@ -36,6 +36,9 @@ ARGS = {
     "qos_reliability": ("best-effort", "input QoS: best-effort (sensor data) or reliable"),
     "publish_hand_frame": ("false", "also publish <namespace>/tactile/hand_frame"),
     "log_level": ("info", "log level: debug, info, warn, error"),
+    "enclave": ("", "SROS2 enclave of the daemon and the replay, e.g. /tactile (used with "
+                    "ROS_SECURITY_ENABLE=true, ROS_SECURITY_KEYSTORE, ROS_SECURITY_STRATEGY; "
+                    "docs/security.md; empty: rcl's default /)"),
     "replay_bag": ("", "a rosbag2 bag to replay into the daemon (empty: none)"),
     "replay_rate": ("1.0", "replay speed"),
 }
@@ -57,6 +60,12 @@ def executable(context, cfg):
     return cfg["tactile"].perform(context) or "tactile"
 
 
+def enclave_args(context, cfg, flag):
+    """[flag, ENCLAVE] when the enclave argument is set, else nothing."""
+    enclave = cfg["enclave"].perform(context)
+    return [flag, enclave] if enclave else []
+
+
 def daemon(context, cfg):
     if Node is not None:
         if not cfg["tactile"].perform(context) and installed_package("tactile"):
@@ -69,13 +78,13 @@ def daemon(context, cfg):
             name=cfg["node_name"],
             namespace=cfg["namespace"],
             parameters=[{p: cfg[p] for p in PARAMS}],
-            ros_arguments=["--log-level", cfg["log_level"]],
+            ros_arguments=["--log-level", cfg["log_level"]] + enclave_args(context, cfg, "--enclave"),
             output="screen",
             sigterm_timeout="5",
         )
     cmd = [executable(context, cfg), "run", "--ros-args",
            "-r", ["__node:=", cfg["node_name"]], "-r", ["__ns:=", cfg["namespace"]],
-           "--log-level", cfg["log_level"]]
+           "--log-level", cfg["log_level"]] + enclave_args(context, cfg, "-e")
     for p in PARAMS:
         cmd += ["-p", [p, ":=", cfg[p]]]
     return ExecuteProcess(cmd=cmd, output="screen", sigterm_timeout="5")
@@ -85,7 +94,7 @@ def launch_setup(context):
     cfg = {name: LaunchConfiguration(name) for name in ARGS}
     replay = ExecuteProcess(
         cmd=[executable(context, cfg), "replay", cfg["replay_bag"], "--rate", cfg["replay_rate"],
-             "--wait-for-subscribers", "2"],
+             "--wait-for-subscribers", "2"] + enclave_args(context, cfg, "--enclave"),
         output="screen",
         condition=IfCondition(PythonExpression(["'", cfg["replay_bag"], "' != ''"])),
     )
