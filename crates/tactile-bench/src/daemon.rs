@@ -196,10 +196,9 @@ fn spawn_replay(
     enclave: Option<&str>,
 ) -> Result<Child> {
     let mut cmd = Command::new(exe);
+    cmd.arg("replay");
     if let Some(e) = enclave {
-        cmd.args(["replay", "--enclave", e]);
-    } else {
-        cmd.arg("replay");
+        cmd.args(["--enclave", e]);
     }
     cmd.arg(bag)
         .args([

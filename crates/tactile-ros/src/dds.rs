@@ -104,7 +104,6 @@ pub fn secured_participant(opts: &DdsOptions) -> Result<(DomainParticipant, Secu
         }
         b
     };
-    let what = || format!("participant in domain {id}");
     let mut security = Security::resolve(opts.enclave.as_deref())?;
     if let Security::Enclave(enclave) = &security {
         let files = rustdds::DomainParticipantSecurityConfigFiles::with_ros_default_names(
@@ -128,7 +127,9 @@ pub fn secured_participant(opts: &DdsOptions) -> Result<(DomainParticipant, Secu
     if let Security::Unsecured { .. } = &security {
         tracing::warn!("{security}");
     }
-    let dp = builder().build().map_err(|e| RosError::dds(what(), e))?;
+    let dp = builder()
+        .build()
+        .map_err(|e| RosError::dds(format!("participant in domain {id}"), e))?;
     Ok((dp, security))
 }
 

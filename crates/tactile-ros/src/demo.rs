@@ -140,6 +140,14 @@ pub async fn demo(opts: &DemoOptions, out: &mut (dyn Write + Send)) -> Result<De
     }
 
     let (replay_dp, replay_security) = dds::secured_participant(&dds_opts)?;
+    let replay_opts = ReplayOptions {
+        rate: opts.rate,
+        // The node's two input readers.
+        wait_for_subscribers: 2,
+        wait_timeout: Duration::from_secs(20),
+        ..ReplayOptions::default()
+    }
+    .settled_for(&replay_security);
     // One set of writers for every trial (replay::ReplayWriters says why).
     let mut writers = replay::ReplayWriters::default();
     let mut trials = Vec::new();
@@ -152,16 +160,8 @@ pub async fn demo(opts: &DemoOptions, out: &mut (dyn Write + Send)) -> Result<De
             });
         }
         let bag = manifest.folder.join(&trial.bag);
-        let (outs, messages, kept) = play_trial(
-            &replay_dp,
-            &replay_security,
-            writers,
-            bag,
-            opts,
-            &dds_opts,
-            &outputs,
-        )
-        .await?;
+        let (outs, messages, kept) =
+            play_trial(&replay_dp, writers, bag, &replay_opts, &outputs).await?;
         writers = kept;
         let r = summarise(&trial.bag, &trial.label, &outs);
         latencies.extend(outs.iter().map(|o| o.receive_to_publish_ns));
@@ -292,26 +292,17 @@ async fn wait_for_the_node(
     Ok(())
 }
 
-/// Replays one trial's bag to the node with `writers` and collects its outputs, until none
-/// has come for 300 ms; also the number of tactile messages played, and the writers.
+/// Replays one trial's bag to the node with `writers` and `ropts` and collects its outputs,
+/// until none has come for 300 ms; also the number of tactile messages played, and the
+/// writers.
 async fn play_trial(
     participant: &ros2_client::dds::rustdds::DomainParticipant,
-    security: &crate::security::Security,
     mut writers: replay::ReplayWriters,
     bag: PathBuf,
-    opts: &DemoOptions,
-    dds_opts: &DdsOptions,
+    ropts: &ReplayOptions,
     outputs: &Outputs,
 ) -> Result<(Vec<TactileInference>, u64, replay::ReplayWriters)> {
-    let ropts = ReplayOptions {
-        rate: opts.rate,
-        // The node's two input readers.
-        wait_for_subscribers: 2,
-        wait_timeout: Duration::from_secs(20),
-        dds: dds_opts.clone(),
-        ..ReplayOptions::default()
-    }
-    .settled_for(security);
+    let ropts = ropts.clone();
     let before = outputs.count();
     let sd = Shutdown::new();
     let rdp = participant.clone();

@@ -19,12 +19,17 @@ fn keystore_script() -> PathBuf {
     repo_root().join("launch-scripts/sros2-keystore.sh")
 }
 
-/// `sros2-keystore.sh ARGS...`, which must succeed.
-fn keystore(args: &[&str]) {
-    let out = Command::new(keystore_script())
+/// What `sros2-keystore.sh ARGS...` did.
+fn keystore_run(args: &[&str]) -> std::process::Output {
+    Command::new(keystore_script())
         .args(args)
         .output()
-        .expect("run sros2-keystore.sh");
+        .expect("run sros2-keystore.sh")
+}
+
+/// `sros2-keystore.sh ARGS...`, which must succeed.
+fn keystore(args: &[&str]) {
+    let out = keystore_run(args);
     assert!(
         out.status.success(),
         "sros2-keystore.sh {args:?}: {}",
@@ -242,10 +247,7 @@ fn the_keystore_script_writes_what_sros2_writes() {
     ] {
         assert!(gov.contains(want), "{want}: {gov}");
     }
-    let check = Command::new(keystore_script())
-        .args(["check", ks.to_str().unwrap()])
-        .output()
-        .unwrap();
+    let check = keystore_run(&["check", ks.to_str().unwrap()]);
     assert!(
         check.status.success(),
         "{}",
@@ -274,10 +276,7 @@ fn the_keystore_script_writes_what_sros2_writes() {
         .unwrap()
         .replace("DENY", "ALLOW");
     std::fs::write(&p7s, tampered).unwrap();
-    let check = Command::new(keystore_script())
-        .args(["check", ks.to_str().unwrap()])
-        .output()
-        .unwrap();
+    let check = keystore_run(&["check", ks.to_str().unwrap()]);
     let err = String::from_utf8_lossy(&check.stderr);
     assert!(!check.status.success(), "{err}");
     assert!(
@@ -319,10 +318,7 @@ fn the_keystore_script_refuses_what_sros2_refuses() {
             "expected NONE, SIGN or ENCRYPT",
         ),
     ] {
-        let out = Command::new(keystore_script())
-            .args(&args)
-            .output()
-            .unwrap();
+        let out = keystore_run(&args);
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(!out.status.success(), "{args:?}");
         assert!(err.contains(want), "{args:?}: {err}");
