@@ -26,8 +26,10 @@ root=$(cd "$(dirname "$0")/.." && pwd)
 cd "$root"
 work=${1:-target/bundled}
 backend=${TRAIN_BACKEND:-fast}
+tasks=${TASKS:-object properties}
 object_hands="1 7 8 9 10"
 property_hands="1 7 8 9 10 11 12 13 14 15"
+drawn=${DRAWN_OBJECTS:-1000}
 # TACTILE names a prebuilt binary to use instead of building target/release/tactile.
 if [ -n "${TACTILE:-}" ]; then
     t=$TACTILE
@@ -36,7 +38,7 @@ else
     t=target/release/tactile
 fi
 mkdir -p "$work"
-for task in object properties; do
+for task in $tasks; do
     if [ ! -f "$work/$task.safetensors" ]; then
         dirs=()
         if [ "$task" = object ]; then hands=$object_hands; else hands=$property_hands; fi
@@ -47,7 +49,8 @@ for task in object properties; do
                 if [ "$task" = object ]; then
                     "$t" sim --task object --out "$d" --seed "$h" --hand-seed "$h"
                 else
-                    "$t" sim --task properties --out "$d" --seed "$h" --hand-seed "$h" --trials 6
+                    "$t" sim --task properties --out "$d" --seed "$h" --hand-seed "$h" \
+                        --drawn-objects "$drawn" --trials 1
                 fi
             fi
             dirs+=("$d")
@@ -56,16 +59,25 @@ for task in object properties; do
             "$t" dataset "${dirs[@]}" --out "$work/$task.safetensors" --seed 1
         else
             "$t" dataset "${dirs[@]}" --out "$work/$task.safetensors" --seed 1 \
-                --samples-per-trial 30
+                --samples-per-trial 20
+            # About 4 MB of bags per trial: the dataset is all that training needs.
+            [ -n "${KEEP_BAGS:-}" ] || rm -rf "${dirs[@]}"
         fi
     fi
 done
 [ -n "${STOP_AFTER_DATA:-}" ] && exit 0
-"$t" train --arch IV --task object --data "$work/object.safetensors" \
-    --out models/ms-cnn-iv-object.safetensors --seed 1 --lr 1e-3 \
-    --standardize joints --epochs 40 --patience 8 --backend "$backend"
-"$t" train --arch IV --task properties --data "$work/properties.safetensors" \
-    --out models/ms-cnn-iv-properties.safetensors --seed 1 --lr 1e-3 \
-    --standardize joints --epochs 40 --patience 8 --backend "$backend"
-"$t" eval --model models/ms-cnn-iv-object.safetensors --data "$work/object.safetensors"
-"$t" eval --model models/ms-cnn-iv-properties.safetensors --data "$work/properties.safetensors"
+for task in $tasks; do
+    if [ "$task" = object ]; then
+        "$t" train --arch IV --task object --data "$work/object.safetensors" \
+            --out models/ms-cnn-iv-object.safetensors --seed 1 --lr 1e-3 \
+            --standardize joints --epochs 40 --patience 8 --backend "$backend"
+        "$t" eval --model models/ms-cnn-iv-object.safetensors --data "$work/object.safetensors"
+    else
+        "$t" train --arch IV --task properties --data "$work/properties.safetensors" \
+            --out models/ms-cnn-iv-properties.safetensors --seed 1 --lr 3e-4 \
+            --standardize joints --epochs 60 --patience 6 --backend "$backend" \
+            --property-head "${PROPERTY_HEAD:-softmax}"
+        "$t" eval --model models/ms-cnn-iv-properties.safetensors \
+            --data "$work/properties.safetensors"
+    fi
+done

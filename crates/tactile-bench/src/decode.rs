@@ -35,8 +35,8 @@ pub fn simulate_bag(
     opts.objects = Some(vec![match task {
         Task::Object => "baseball".to_string(),
         Task::Properties => tactile_sim::object_names(task)
-            .first()
-            .map(|s| s.to_string())
+            .into_iter()
+            .next()
             .ok_or(BenchError::NoPropertiesObject)?,
     }]);
     opts.steps = Some(steps);

@@ -303,7 +303,11 @@ pub fn plan_json(plan: &Plan, task: Task) -> Value {
     json!({
         "arch": plan.config.arch.name(),
         "task": task.as_str(),
-        "output": if task == Task::Object { "softmax" } else { "sigmoid" },
+        "output": match tactile_model::Output::of(task, &plan.config) {
+            tactile_model::Output::Softmax => "softmax",
+            tactile_model::Output::Sigmoid => "sigmoid",
+            tactile_model::Output::GroupSoftmax { .. } => "softmax per property",
+        },
         "standardize": plan.config.standardize,
         "frame_len": plan.frame_len,
         "map_len": plan.map_len,

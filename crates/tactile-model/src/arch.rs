@@ -189,6 +189,10 @@ pub struct NetConfig {
     /// standardises the joint values by default (see `train::Standardize`).
     #[serde(default)]
     pub standardize: bool,
+    /// Properties task: how the nine outputs become scores. Absent in files from before it
+    /// was recorded, which are the paper's nine sigmoids.
+    #[serde(default)]
+    pub property_head: PropertyHead,
 }
 
 impl Default for NetConfig {
@@ -199,7 +203,91 @@ impl Default for NetConfig {
             fc1: 256,
             outputs: 20,
             standardize: false,
+            property_head: PropertyHead::Sigmoid,
         }
+    }
+}
+
+/// How a property network's nine outputs become scores, and which loss trains them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PropertyHead {
+    /// Nine independent sigmoids with binary cross-entropy: the paper's.
+    #[default]
+    Sigmoid,
+    /// One softmax over the three levels of each property (its low, medium, high outputs),
+    /// with one cross-entropy per property: the three scores of a property sum to 1.
+    Softmax,
+}
+
+impl PropertyHead {
+    pub fn parse(s: &str) -> Option<PropertyHead> {
+        match s {
+            "sigmoid" => Some(PropertyHead::Sigmoid),
+            "softmax" => Some(PropertyHead::Softmax),
+            _ => None,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            PropertyHead::Sigmoid => "sigmoid",
+            PropertyHead::Softmax => "softmax",
+        }
+    }
+}
+
+/// The function from a network's logits to its scores.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Output {
+    /// One softmax over every output (the object task).
+    Softmax,
+    /// Every output its own sigmoid (the paper's properties).
+    Sigmoid,
+    /// A softmax over each run of `group` consecutive outputs (the levels of one property).
+    GroupSoftmax { group: usize },
+}
+
+impl Output {
+    /// The output function of a network of `task` built with `config`.
+    pub fn of(task: crate::Task, config: &NetConfig) -> Output {
+        match (task, config.property_head) {
+            (crate::Task::Object, _) => Output::Softmax,
+            (crate::Task::Properties, PropertyHead::Sigmoid) => Output::Sigmoid,
+            (crate::Task::Properties, PropertyHead::Softmax) => Output::GroupSoftmax {
+                group: tactile_core::PROPERTY_LEVELS.len(),
+            },
+        }
+    }
+
+    /// Logits into scores, in place, one sample of outputs at a time. Allocates nothing.
+    pub fn apply(self, values: &mut [f32]) {
+        match self {
+            Output::Softmax => softmax_in_place(values),
+            Output::Sigmoid => {
+                for v in values {
+                    *v = 1.0 / (1.0 + (-*v).exp());
+                }
+            }
+            Output::GroupSoftmax { group } => {
+                for g in values.chunks_mut(group.max(1)) {
+                    softmax_in_place(g);
+                }
+            }
+        }
+    }
+}
+
+/// Softmax of `v` in place, shifted by its largest value.
+fn softmax_in_place(v: &mut [f32]) {
+    let max = v.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let mut sum = 0.0;
+    for x in v.iter_mut() {
+        *x = (*x - max).exp();
+        sum += *x;
+    }
+    for x in v.iter_mut() {
+        *x /= sum;
     }
 }
 

@@ -57,7 +57,9 @@ pub mod train;
 
 use std::path::PathBuf;
 
-pub use arch::{arch_table, Arch, ArchTable, Level, NetConfig, ParamId, ParamKind, Plan};
+pub use arch::{
+    arch_table, Arch, ArchTable, Level, NetConfig, Output, ParamId, ParamKind, Plan, PropertyHead,
+};
 pub use eval::{evaluate, roc_auc, Evaluation};
 pub use model::{Expect, Model, ModelInfo, FORMAT};
 pub use models::{argmax, LoadedModel, Models, ModelsError, Predictions};

@@ -29,7 +29,7 @@ use tactile_core::safetensors_io::{self, TensorOut};
 use tactile_core::CalibrationConfig;
 use tactile_layout::Layout;
 
-use crate::arch::{Arch, NetConfig, ParamId, Plan};
+use crate::arch::{Arch, NetConfig, Output, ParamId, Plan};
 use crate::net::{const_builder, MsCnn};
 use crate::packed::{Backend, PackedNet, PackedScratch, WeightFormat};
 use crate::{ModelError, Result, Task};
@@ -295,7 +295,7 @@ impl Model {
                 })?;
             Ok(t.flatten_all()?.to_vec1::<f32>()?)
         };
-        PackedNet::new(plan, param, task == Task::Object, format)
+        PackedNet::new(plan, param, Output::of(task, &plan.config), format)
     }
 
     /// The same model running `backend` for [`Model::predict`] and
@@ -584,8 +584,9 @@ impl Model {
             .forward_shared(&other.packed, frame, a, probs, b, other_probs)
     }
 
-    /// Probabilities for one frame (`frame_len` values): softmax over the objects or the
-    /// nine sigmoid property scores, in label order.
+    /// Probabilities for one frame (`frame_len` values): softmax over the objects, or the
+    /// nine property scores in label order (nine sigmoids, or a softmax per property with
+    /// the softmax head).
     pub fn predict(&self, frame: &[f32]) -> Result<Vec<f32>> {
         if self.backend != Backend::Candle {
             let mut probs = vec![0.0; self.packed.outputs()];
@@ -626,7 +627,9 @@ impl Model {
         let batch = frames.len() / n;
         let _span = tracing::trace_span!("forward", arch = self.info.arch.name(), batch).entered();
         let x = Tensor::from_slice(frames, (batch, n), &self.device)?;
-        let p = self.net.probabilities(&x, self.info.task == Task::Object)?;
+        let p = self
+            .net
+            .probabilities(&x, Output::of(self.info.task, &self.info.config))?;
         Ok(p.to_vec2::<f32>()?)
     }
 

@@ -19,7 +19,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
-use crate::arch::{ParamId, ParamKind, Plan, PAD};
+use crate::arch::{Output, ParamId, ParamKind, Plan, PAD};
 use crate::Result;
 
 /// Standard deviation of the truncated normal initialisation (paper, section III-B1).
@@ -342,13 +342,17 @@ impl MsCnn {
         self.out.forward(&h)
     }
 
-    /// Softmax or sigmoid of the logits.
-    pub fn probabilities(&self, xs: &Tensor, softmax: bool) -> candle_core::Result<Tensor> {
+    /// The scores of the logits: softmax, sigmoid or a softmax per property.
+    pub fn probabilities(&self, xs: &Tensor, output: Output) -> candle_core::Result<Tensor> {
         let logits = self.forward(xs)?;
-        if softmax {
-            candle_nn::ops::softmax_last_dim(&logits)
-        } else {
-            candle_nn::ops::sigmoid(&logits)
+        match output {
+            Output::Softmax => candle_nn::ops::softmax_last_dim(&logits),
+            Output::Sigmoid => candle_nn::ops::sigmoid(&logits),
+            Output::GroupSoftmax { group } => {
+                let (batch, outputs) = logits.dims2()?;
+                let grouped = logits.reshape((batch, outputs / group, group))?;
+                candle_nn::ops::softmax_last_dim(&grouped)?.reshape((batch, outputs))
+            }
         }
     }
 }

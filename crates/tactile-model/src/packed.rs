@@ -29,7 +29,7 @@
 //! the whole net, against the candle path.
 
 use crate::arch::ParamKind::{Bias, Weight};
-use crate::arch::{pack_conv_weight, Arch, ParamId, Plan, PAD};
+use crate::arch::{pack_conv_weight, Arch, Output, ParamId, Plan, PAD};
 use crate::{ModelError, Result};
 
 /// Most outputs one panel holds: 8 AVX2 registers of accumulators.
@@ -766,7 +766,7 @@ pub struct PackedNet {
     map_len: usize,
     plane_len: usize,
     map_channels: usize,
-    softmax: bool,
+    output: Output,
     format: WeightFormat,
     kernel: Kernel,
     /// Fingerprint of the standardisation and the convolution layers.
@@ -791,12 +791,12 @@ pub struct PackedScratch {
 
 impl PackedNet {
     /// Packs the network of `plan` from its parameters; `param(id)` gives a parameter's
-    /// values flattened row-major (the shapes of [`Plan::params`]). `softmax` picks the
-    /// output function (object task) over sigmoid (properties).
+    /// values flattened row-major (the shapes of [`Plan::params`]). `output` is the output
+    /// function ([`Output::of`] the task and the network's config).
     pub fn new(
         plan: &Plan,
         param: impl Fn(&ParamId) -> Result<Vec<f32>>,
-        softmax: bool,
+        output: Output,
         format: WeightFormat,
     ) -> Result<PackedNet> {
         let sized = |id: ParamId, len: usize| -> Result<Vec<f32>> {
@@ -846,7 +846,7 @@ impl PackedNet {
             map_len: plan.map_len,
             plane_len: plan.plane_len,
             map_channels: plan.map_channels,
-            softmax,
+            output,
             format,
             kernel: Kernel::detect(),
         })
@@ -1030,27 +1030,13 @@ impl PackedNet {
         features[conv_len..].copy_from_slice(&input[self.map_len..]);
     }
 
-    /// FC1, the output layer and softmax or sigmoid, from FC1's input `features`.
+    /// FC1, the output layer and the output function, from FC1's input `features`.
     fn head(&self, features: &[f32], hidden: &mut [f32], nonzero: &mut [u32], probs: &mut [f32]) {
         self.fc1
             .apply_nonzero(features, nonzero, hidden, true, self.kernel);
         self.out
             .apply_nonzero(hidden, nonzero, probs, false, self.kernel);
-        if self.softmax {
-            let max = probs.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-            let mut sum = 0.0;
-            for p in probs.iter_mut() {
-                *p = (*p - max).exp();
-                sum += *p;
-            }
-            for p in probs.iter_mut() {
-                *p /= sum;
-            }
-        } else {
-            for p in probs.iter_mut() {
-                *p = 1.0 / (1.0 + (-*p).exp());
-            }
-        }
+        self.output.apply(probs);
     }
 }
 

@@ -28,7 +28,9 @@ use candle_core::{Device, Tensor};
 use gemm::{gemm, Parallelism};
 
 use crate::arch::ParamKind::{Bias, Weight};
-use crate::arch::{pack_conv_weight, unpack_conv_weight, ParamId, ParamSpec, Plan, PAD};
+use crate::arch::{
+    pack_conv_weight, unpack_conv_weight, ParamId, ParamSpec, Plan, PropertyHead, PAD,
+};
 use crate::Result;
 
 /// The targets of a mini-batch.
@@ -211,6 +213,8 @@ pub struct PackedTrainer {
     fc1: usize,
     fc1_in: usize,
     outputs: usize,
+    /// How property outputs are scored and trained (sigmoids, or a softmax per property).
+    property_head: PropertyHead,
     max_batch: usize,
     /// Whether the convolution layers get gradients (not when they were transferred).
     train_convs: bool,
@@ -297,6 +301,7 @@ impl PackedTrainer {
             0
         };
         Ok(PackedTrainer {
+            property_head: plan.config.property_head,
             fc1_w: id(ParamId::Fc1(Weight))?,
             fc1_b: id(ParamId::Fc1(Bias))?,
             out_w: id(ParamId::Out(Weight))?,
@@ -543,17 +548,42 @@ impl PackedTrainer {
                         reason: format!("{} property targets for {batch} frames of {k}", t.len()),
                     });
                 }
-                let inv = 1.0 / (batch * k) as f32;
                 let mut ok = 0usize;
-                for ((&z, &y), d) in logits.iter().zip(t).zip(dl.iter_mut()) {
-                    // max(z, 0) - z y + log(1 + exp(-|z|)), as the candle path computes it.
-                    loss += (z.max(0.0) - z * y + (-z.abs()).exp().ln_1p()) as f64;
-                    ok += (((z > 0.0) as u8 as f32) == y) as usize;
-                    if grad {
-                        *d = (1.0 / (1.0 + (-z).exp()) - y) * inv;
+                match self.property_head {
+                    PropertyHead::Sigmoid => {
+                        let inv = 1.0 / (batch * k) as f32;
+                        for ((&z, &y), d) in logits.iter().zip(t).zip(dl.iter_mut()) {
+                            // max(z, 0) - z y + log(1 + exp(-|z|)), as the candle path
+                            // computes it.
+                            loss += (z.max(0.0) - z * y + (-z.abs()).exp().ln_1p()) as f64;
+                            ok += (((z > 0.0) as u8 as f32) == y) as usize;
+                            if grad {
+                                *d = (1.0 / (1.0 + (-z).exp()) - y) * inv;
+                            }
+                        }
+                        loss /= (batch * k) as f64;
+                    }
+                    PropertyHead::Softmax => {
+                        // One cross-entropy per property over its three levels, averaged
+                        // over the batch's properties; the gradient is softmax - target.
+                        let g = tactile_core::PROPERTY_LEVELS.len();
+                        let groups = batch * k / g;
+                        let inv = 1.0 / groups as f32;
+                        for ((z, y), d) in logits.chunks(g).zip(t.chunks(g)).zip(dl.chunks_mut(g)) {
+                            let max = z.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                            let lse = max + z.iter().map(|&v| (v - max).exp()).sum::<f32>().ln();
+                            for ((&zj, &yj), dj) in z.iter().zip(y).zip(d.iter_mut()) {
+                                let p = (zj - lse).exp();
+                                loss -= (yj * (zj - lse)) as f64;
+                                ok += (((p > 0.5) as u8 as f32) == yj) as usize;
+                                if grad {
+                                    *dj = (p - yj) * inv;
+                                }
+                            }
+                        }
+                        loss /= groups as f64;
                     }
                 }
-                loss /= (batch * k) as f64;
                 correct = ok as f64 / 9.0;
             }
         }
@@ -854,7 +884,7 @@ fn matmul(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::arch::{Arch, NetConfig};
+    use crate::arch::{Arch, NetConfig, Output};
     use crate::net::{const_builder, init_varmap, MsCnn};
     use crate::packed::tests::values;
     use crate::train::loss;
@@ -882,10 +912,16 @@ mod tests {
     /// A network of `arch` with seeded initial weights, a non-trivial standardisation, and a
     /// batch of frames with zeros (so ReLUs clip and padding matters) and targets.
     fn case(arch: Arch, outputs: usize, batch: usize, seed: u32) -> Case {
+        case_with(arch, outputs, batch, seed, PropertyHead::Sigmoid)
+    }
+
+    /// [`case`] with a property head; the softmax head's targets are one level per property.
+    fn case_with(arch: Arch, outputs: usize, batch: usize, seed: u32, head: PropertyHead) -> Case {
         let layout = Layout::default_layout().expect("default layout");
         let config = NetConfig {
             // Every other case without the standardisation.
             standardize: seed % 2 == 1,
+            property_head: head,
             ..NetConfig::new(arch, outputs)
         };
         let plan = Plan::generate(&config, &layout).expect("plan");
@@ -919,10 +955,19 @@ mod tests {
         let classes = (0..batch as u32)
             .map(|i| (i * 7 + seed) % outputs as u32)
             .collect();
-        let properties = values(batch * outputs, seed + 4)
-            .into_iter()
-            .map(|v| (v > 0.0) as u8 as f32)
-            .collect();
+        let properties = match head {
+            PropertyHead::Sigmoid => values(batch * outputs, seed + 4)
+                .into_iter()
+                .map(|v| (v > 0.0) as u8 as f32)
+                .collect(),
+            PropertyHead::Softmax => values(batch * outputs / 3, seed + 4)
+                .into_iter()
+                .flat_map(|v| {
+                    let level = ((v + 1.0) * 1.5).clamp(0.0, 2.0) as usize;
+                    (0..3).map(move |j| (j == level) as u8 as f32)
+                })
+                .collect(),
+        };
         Case {
             plan,
             tensors,
@@ -978,7 +1023,8 @@ mod tests {
             }
         }
         .expect("y");
-        let l = loss(task, &net.forward(&x).expect("forward"), &y).expect("loss");
+        let output = Output::of(task, &c.plan.config);
+        let l = loss(output, &net.forward(&x).expect("forward"), &y).expect("loss");
         let grads = l.backward().expect("backward");
         let data = varmap.data().lock().expect("varmap");
         let g = data
@@ -1015,8 +1061,12 @@ mod tests {
     }
 
     fn check(arch: Arch, task: Task, transfer: bool) {
+        check_head(arch, task, transfer, PropertyHead::Sigmoid);
+    }
+
+    fn check_head(arch: Arch, task: Task, transfer: bool, head: PropertyHead) {
         let outputs = if task == Task::Object { 20 } else { 9 };
-        let c = case(arch, outputs, 13, arch as u32 + 5);
+        let c = case_with(arch, outputs, 13, arch as u32 + 5, head);
         let trainable = |id: &ParamId| !(transfer && id.is_feature());
         let (want_loss, want) = candle_gradients(&c, task, trainable);
         let mut t =
@@ -1067,6 +1117,14 @@ mod tests {
     fn property_gradients_match_candle() {
         check(Arch::IV, Task::Properties, false);
         check(Arch::VIII, Task::Properties, false);
+    }
+
+    /// The softmax-per-property head: its cross-entropy and gradients against candle's
+    /// log-softmax and autograd, with and without transfer.
+    #[test]
+    fn softmax_head_gradients_match_candle() {
+        check_head(Arch::IV, Task::Properties, false, PropertyHead::Softmax);
+        check_head(Arch::II, Task::Properties, true, PropertyHead::Softmax);
     }
 
     /// Transfer learning: the conv layers are constants and get no gradient; the head's

@@ -24,7 +24,7 @@ use serde::Serialize;
 use tactile_core::{Dataset, Standardisation, StandardiseRule};
 use tactile_layout::Layout;
 
-use crate::arch::{Arch, NetConfig, ParamId, Plan};
+use crate::arch::{Arch, NetConfig, Output, ParamId, Plan};
 use crate::model::{normalisation_json, Model, ModelInfo};
 use crate::net::{const_builder, init_varmap, MsCnn, DEFAULT_SEED};
 use crate::packed_train::{AdamSettings, PackedTrainer, Targets};
@@ -272,33 +272,53 @@ pub(crate) fn batch(data: &Dataset, idx: &[usize], dev: &Device) -> Result<(Tens
 }
 
 /// Mean loss of a batch of logits.
-pub(crate) fn loss(task: Task, logits: &Tensor, y: &Tensor) -> candle_core::Result<Tensor> {
-    match task {
-        Task::Object => candle_nn::loss::cross_entropy(logits, y),
+pub(crate) fn loss(output: Output, logits: &Tensor, y: &Tensor) -> candle_core::Result<Tensor> {
+    match output {
+        Output::Softmax => candle_nn::loss::cross_entropy(logits, y),
         // Stable binary cross-entropy on logits: max(x, 0) - x t + log(1 + exp(-|x|)).
-        Task::Properties => {
+        Output::Sigmoid => {
             let a = logits.relu()?;
             let b = (logits * y)?;
             let c = ((logits.abs()?.neg()?.exp()? + 1.0)?).log()?;
             ((a - b)? + c)?.mean_all()
+        }
+        // One cross-entropy per property over its levels, averaged over batch and properties.
+        Output::GroupSoftmax { group } => {
+            let (batch, outputs) = logits.dims2()?;
+            let z = logits.reshape((batch * outputs / group, group))?;
+            let t = y.reshape((batch * outputs / group, group))?;
+            let logp = candle_nn::ops::log_softmax(&z, D::Minus1)?;
+            (logp * t)?.sum(D::Minus1)?.neg()?.mean_all()
         }
     }
 }
 
 /// Correct predictions in a batch: object, count of correct argmax; properties, count of
 /// correct thresholded outputs divided by 9.
-pub(crate) fn correct(task: Task, logits: &Tensor, y: &Tensor) -> candle_core::Result<f64> {
-    match task {
-        Task::Object => {
+pub(crate) fn correct(output: Output, logits: &Tensor, y: &Tensor) -> candle_core::Result<f64> {
+    match output {
+        Output::Softmax => {
             let p = logits.argmax(D::Minus1)?;
             Ok(p.eq(y)?
                 .to_dtype(DType::F32)?
                 .sum_all()?
                 .to_scalar::<f32>()? as f64)
         }
-        Task::Properties => {
-            // logit > 0 <=> sigmoid > 0.5
-            let p = logits.gt(0.0)?.to_dtype(DType::F32)?;
+        Output::Sigmoid | Output::GroupSoftmax { .. } => {
+            let p = match output {
+                // logit > 0 <=> sigmoid > 0.5
+                Output::Sigmoid => logits.gt(0.0)?.to_dtype(DType::F32)?,
+                _ => {
+                    let (batch, outputs) = logits.dims2()?;
+                    let mut scores = logits.flatten_all()?.to_vec1::<f32>()?;
+                    for row in scores.chunks_mut(outputs.max(1)) {
+                        output.apply(row);
+                    }
+                    Tensor::from_vec(scores, (batch, outputs), logits.device())?
+                        .gt(0.5)?
+                        .to_dtype(DType::F32)?
+                }
+            };
             let ok = p
                 .eq(y)?
                 .to_dtype(DType::F32)?
@@ -432,6 +452,7 @@ pub fn common_taxel_scale(
 /// Mean loss and accuracy of `net` over `idx`.
 fn evaluate_net(
     net: &MsCnn,
+    output: Output,
     data: &Dataset,
     idx: &[usize],
     batch_size: usize,
@@ -441,8 +462,8 @@ fn evaluate_net(
     for chunk in idx.chunks(batch_size.max(1)) {
         let (x, y) = batch(data, chunk, dev)?;
         let logits = net.forward(&x)?.detach();
-        loss_sum += loss(data.task, &logits, &y)?.to_scalar::<f32>()? as f64 * chunk.len() as f64;
-        ok += correct(data.task, &logits, &y)?;
+        loss_sum += loss(output, &logits, &y)?.to_scalar::<f32>()? as f64 * chunk.len() as f64;
+        ok += correct(output, &logits, &y)?;
     }
     let n = idx.len().max(1) as f64;
     Ok((loss_sum / n, ok / n))
@@ -456,6 +477,7 @@ enum Engine {
 
 struct CandleEngine {
     net: MsCnn,
+    output: Output,
     varmap: candle_nn::VarMap,
     opt: Adam,
 }
@@ -508,6 +530,7 @@ impl Engine {
         let opt = Adam::new(named.into_iter().map(|(_, v)| v).collect(), opts)?;
         Ok(Engine::Candle(Box::new(CandleEngine {
             net,
+            output: Output::of(spec.data.task, &plan.config),
             varmap: varmap.clone(),
             opt,
         })))
@@ -560,11 +583,11 @@ impl Engine {
                 let dev = Device::Cpu;
                 let (x, y) = batch(data, idx, &dev)?;
                 let logits = e.net.forward(&x)?;
-                let l = loss(data.task, &logits, &y)?;
+                let l = loss(e.output, &logits, &y)?;
                 e.opt.step(&l.backward()?)?;
                 Ok((
                     l.to_scalar::<f32>()? as f64,
-                    correct(data.task, &logits.detach(), &y)?,
+                    correct(e.output, &logits.detach(), &y)?,
                 ))
             }
             Engine::Packed(e) => {
@@ -581,7 +604,7 @@ impl Engine {
     fn evaluate(&mut self, data: &Dataset, idx: &[usize], batch_size: usize) -> Result<(f64, f64)> {
         let dev = Device::Cpu;
         match self {
-            Engine::Candle(e) => evaluate_net(&e.net, data, idx, batch_size, &dev),
+            Engine::Candle(e) => evaluate_net(&e.net, e.output, data, idx, batch_size, &dev),
             Engine::Packed(e) => {
                 let (mut loss_sum, mut ok) = (0.0, 0.0);
                 for chunk in idx.chunks(batch_size.clamp(1, e.trainer.max_batch())) {

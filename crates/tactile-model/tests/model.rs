@@ -11,7 +11,8 @@ use tactile_core::{Dataset, Provenance, Task, PROPERTY_LABELS};
 use tactile_layout::Layout;
 use tactile_model::arch::{Arch, NetConfig, Plan};
 use tactile_model::{
-    evaluate, train, Expect, Model, ModelError, Standardize, TrainBackend, TrainOptions, TrainSpec,
+    evaluate, train, Expect, Model, ModelError, PropertyHead, Standardize, TrainBackend,
+    TrainOptions, TrainSpec,
 };
 
 fn layout() -> Layout {
@@ -608,4 +609,34 @@ fn fast_and_candle_training_agree_over_whole_runs() {
         &run(&spec, TrainBackend::Fast, 3),
         &run(&spec, TrainBackend::Candle, 3),
     );
+
+    // The softmax-per-property head: both backends train the same network, the file keeps
+    // the head, and both forwards give three scores per property that sum to 1.
+    let (tr, te) = TrainSpec::default_splits(&props, false);
+    let mut spec = TrainSpec::new(Arch::IV, &props, tr, te);
+    spec.net.property_head = PropertyHead::Softmax;
+    let fast = run(&spec, TrainBackend::Fast, 3);
+    compare(&fast, &run(&spec, TrainBackend::Candle, 3));
+    let reloaded = Model::from_bytes(
+        &fast.model.to_bytes().unwrap(),
+        std::path::Path::new("softmax-head.safetensors"),
+        &layout,
+        Expect::default(),
+        &Device::Cpu,
+    )
+    .unwrap();
+    assert_eq!(reloaded.info.config.property_head, PropertyHead::Softmax);
+    let batch = reloaded
+        .predict_batch_candle(&props.frames[..4 * 880])
+        .unwrap();
+    for (i, p) in batch.iter().enumerate() {
+        let one = reloaded.predict(props.frame(i)).unwrap();
+        for g in 0..3 {
+            let sum: f32 = p[g * 3..g * 3 + 3].iter().sum();
+            assert!((sum - 1.0).abs() < 1e-4, "property {g}: {sum}");
+        }
+        for (a, b) in one.iter().zip(p) {
+            assert!((a - b).abs() < 1e-4, "packed {a} against candle {b}");
+        }
+    }
 }

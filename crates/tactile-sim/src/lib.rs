@@ -11,6 +11,7 @@
 //! See `objects` for the objects, `trial` for the physics and `sensor` for the raw counts.
 //! The same seed gives byte-identical output.
 
+pub mod drawn;
 pub mod hand;
 pub mod objects;
 pub mod sensor;
@@ -51,6 +52,9 @@ pub enum SimError {
     OutputNotEmpty(PathBuf),
     #[error("unknown object {name:?} (known: {known})")]
     UnknownObject { name: String, known: String },
+    /// Drawn objects asked for where they do not apply.
+    #[error("drawn objects: {0}")]
+    DrawnObjects(&'static str),
     #[error("{0}")]
     Bag(#[from] tactile_bag::BagError),
     #[error("layout {layout}: {reason}")]
@@ -80,6 +84,8 @@ pub struct SimOptions {
     pub trials_per_object: Option<usize>,
     /// Only these objects (names), in catalogue order.
     pub objects: Option<Vec<String>>,
+    /// Property objects drawn at random instead of the catalogue's ([`drawn`]).
+    pub drawn_objects: Option<DrawnObjects>,
     /// Shorten every trial to at most this many tactile messages (for quick tests).
     pub max_steps: Option<usize>,
     /// Make every trial exactly this many tactile messages long (long recordings: the motion
@@ -98,6 +104,7 @@ impl SimOptions {
             hand_seed: 1,
             trials_per_object: None,
             objects: None,
+            drawn_objects: None,
             max_steps: None,
             steps: None,
             layout,
@@ -112,6 +119,13 @@ pub struct SimReport {
     pub trials: usize,
     pub tactile_messages: u64,
     pub joint_messages: u64,
+}
+
+/// How many property objects to draw, and from which seed ([`drawn::drawn_property_objects`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DrawnObjects {
+    pub count: usize,
+    pub seed: u64,
 }
 
 /// One object with its label, as the simulator runs it.
@@ -143,8 +157,11 @@ fn subjects(task: Task) -> Result<Vec<Subject>> {
 /// Names of the objects of a task, in catalogue order. Empty if the bundled property table
 /// does not parse, which the tests rule out; [`simulate`] reports that as
 /// [`SimError::ObjectTable`].
-pub fn object_names(task: Task) -> Vec<&'static str> {
-    subjects(task).map_or_else(|_| Vec::new(), |s| s.iter().map(|s| s.spec.name).collect())
+pub fn object_names(task: Task) -> Vec<String> {
+    subjects(task).map_or_else(
+        |_| Vec::new(),
+        |s| s.into_iter().map(|s| s.spec.name).collect(),
+    )
 }
 
 /// Derives an independent stream seed.
@@ -220,9 +237,28 @@ fn prepare_output(out: &Path) -> Result<()> {
 
 /// The task's objects, only those `opts.objects` names if it names any.
 fn chosen_subjects(opts: &SimOptions) -> Result<Vec<Subject>> {
+    if let Some(drawn) = opts.drawn_objects {
+        if opts.task != Task::Properties {
+            return Err(SimError::DrawnObjects(
+                "only the properties task draws objects",
+            ));
+        }
+        if opts.objects.is_some() {
+            return Err(SimError::DrawnObjects(
+                "named catalogue objects and drawn objects do not mix",
+            ));
+        }
+        return Ok(drawn::drawn_property_objects(drawn.count, drawn.seed)
+            .into_iter()
+            .map(|p| Subject {
+                label: TrialLabel::Properties(p.levels),
+                spec: p.spec,
+            })
+            .collect());
+    }
     let mut subjects = subjects(opts.task)?;
     if let Some(names) = &opts.objects {
-        let known: Vec<&str> = subjects.iter().map(|s| s.spec.name).collect();
+        let known: Vec<&str> = subjects.iter().map(|s| s.spec.name.as_str()).collect();
         for n in names {
             if !known.contains(&n.as_str()) {
                 return Err(SimError::UnknownObject {
@@ -231,7 +267,7 @@ fn chosen_subjects(opts: &SimOptions) -> Result<Vec<Subject>> {
                 });
             }
         }
-        subjects.retain(|s| names.iter().any(|n| n == s.spec.name));
+        subjects.retain(|s| names.iter().any(|n| *n == s.spec.name));
     }
     Ok(subjects)
 }
@@ -259,7 +295,7 @@ fn finish(out: &Path, opts: &SimOptions, jobs: &[Job], results: Vec<Slot>) -> Re
             label: subject.label.clone(),
             line: i + 2,
             // Object and hand identity (an object task's label already is the object).
-            object: (opts.task == Task::Properties).then(|| subject.spec.name.to_string()),
+            object: (opts.task == Task::Properties).then(|| subject.spec.name.clone()),
             hand: Some(hand_name(opts.hand_seed)),
         });
     }
@@ -538,7 +574,7 @@ impl<'a> Ctx<'a> {
             ),
         );
         custom.insert("task".to_string(), opts.task.to_string());
-        custom.insert("object".to_string(), subject.spec.name.to_string());
+        custom.insert("object".to_string(), subject.spec.name.clone());
         custom.insert("seed".to_string(), opts.seed.to_string());
         custom.insert("hand_seed".to_string(), opts.hand_seed.to_string());
         let path = out.join(bag_name(subject, k));

@@ -174,7 +174,7 @@ pub struct Material {
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct ObjectSpec {
-    pub name: &'static str,
+    pub name: String,
     pub body: Body,
     pub mass_g: f32,
     pub material: Material,
@@ -197,7 +197,7 @@ pub fn recognition_objects() -> Vec<ObjectSpec> {
     use Profile::*;
     use Texture::{Bumps, Cubes, Lumps, Ridges, Seam};
     let side = |profile, length, waist, texture| Elongated { profile, length, waist, texture };
-    let o = |name, body, mass_g, material| ObjectSpec { name, body, mass_g, material };
+    let o = |name: &str, body, mass_g, material| ObjectSpec { name: name.to_string(), body, mass_g, material };
     vec![
         // Empty plastic bottles: thin walls that give under the fingers.
         o("bottle_l_spheric", side(Circle { r: 45.0 }, 220.0, 0.0, NONE), 62.0, mat(0.3, 1.2, 0.45)),
@@ -346,7 +346,7 @@ fn parse_property_row(row: &'static str) -> std::result::Result<PropertyObject, 
     let body = parse_body(body, parse_texture(texture)?)?;
     Ok(PropertyObject {
         spec: ObjectSpec {
-            name,
+            name: name.to_string(),
             body,
             mass_g: MASS[h][usize::from(variant)],
             material: mat(SOFT[s].0, SOFT[s].1, MU[sl]),
@@ -1140,7 +1140,7 @@ mod tests {
         list.iter()
             .map(|&(name, body, h, s, sl, variant)| PropertyObject {
                 spec: ObjectSpec {
-                    name,
+                    name: name.to_string(),
                     body,
                     mass_g: MASS[h as usize][variant],
                     material: mat(SOFT[s as usize].0, SOFT[s as usize].1, MU[sl as usize]),
@@ -1154,7 +1154,7 @@ mod tests {
     fn twenty_recognition_objects_with_distinct_names() {
         let objs = recognition_objects();
         assert_eq!(objs.len(), 20);
-        let mut names: Vec<_> = objs.iter().map(|o| o.name).collect();
+        let mut names: Vec<_> = objs.iter().map(|o| o.name.as_str()).collect();
         names.sort();
         names.dedup();
         assert_eq!(names.len(), 20);
@@ -1336,12 +1336,12 @@ mod tests {
         let objs = property_objects().unwrap();
         // The count the module doc and the paper's properties task give.
         assert_eq!(objs.len(), 45);
-        let mut names: Vec<_> = objs.iter().map(|o| o.spec.name).collect();
+        let mut names: Vec<_> = objs.iter().map(|o| o.spec.name.as_str()).collect();
         names.sort();
         names.dedup();
         assert_eq!(names.len(), 45, "names are unique");
         for o in objs {
-            let name = o.spec.name;
+            let name = &o.spec.name;
             // Names become bag folder names (`<name>_<k>`) and `--objects` arguments.
             assert!(
                 name.chars()

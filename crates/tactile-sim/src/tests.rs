@@ -55,13 +55,7 @@ fn trials_decode_into_frames_without_rejections() {
     for task in [Task::Object, Task::Properties] {
         let dir = tempfile::tempdir().unwrap();
         let mut o = opts(task);
-        o.objects = Some(
-            object_names(task)
-                .into_iter()
-                .take(3)
-                .map(String::from)
-                .collect(),
-        );
+        o.objects = Some(object_names(task).into_iter().take(3).collect());
         o.max_steps = Some(if task == Task::Object { 60 } else { 700 });
         let report = simulate(dir.path(), &o, &|_| {}).unwrap();
         assert_eq!(report.trials, 3);
@@ -93,4 +87,30 @@ fn trials_decode_into_frames_without_rejections() {
             assert!(max > 0.2 && max < 1.0, "{} max z {max}", t.bag);
         }
     }
+}
+
+#[test]
+fn drawn_objects_make_a_labelled_corpus_and_are_refused_where_they_do_not_apply() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut o = opts(Task::Properties);
+    o.drawn_objects = Some(DrawnObjects { count: 3, seed: 5 });
+    o.max_steps = Some(30);
+    let report = simulate(dir.path(), &o, &|_| {}).unwrap();
+    assert_eq!(report.trials, 3);
+    let manifest = tactile_dataset::Manifest::load(dir.path()).unwrap();
+    let drawn = drawn::drawn_property_objects(3, 5);
+    for (trial, object) in manifest.trials.iter().zip(&drawn) {
+        assert_eq!(trial.object.as_deref(), Some(object.spec.name.as_str()));
+        assert_eq!(trial.label, TrialLabel::Properties(object.levels));
+        assert_eq!(trial.bag, format!("{}_00", object.spec.name));
+    }
+
+    let mut wrong_task = opts(Task::Object);
+    wrong_task.drawn_objects = o.drawn_objects;
+    let empty = tempfile::tempdir().unwrap();
+    let e = simulate(empty.path(), &wrong_task, &|_| {}).unwrap_err();
+    assert!(matches!(e, SimError::DrawnObjects(_)), "{e}");
+    o.objects = Some(vec!["sponge".into()]);
+    let e = simulate(empty.path(), &o, &|_| {}).unwrap_err();
+    assert!(e.to_string().starts_with("drawn objects: "), "{e}");
 }

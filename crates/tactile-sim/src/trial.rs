@@ -319,17 +319,18 @@ pub fn plan(
     // Recognition grasps are position-controlled with a constant gain (the paper's section
     // II-C): the fingers close until the object stops them, so a soft object, squeezed, lets
     // them close further, and the force follows from the object, not from an operator.
-    // Property grasps are teleoperated: the operator's grip varies from trial to trial.
-    let squeeze = match motion {
-        Motion::Squish => 1.0 - 0.15 * object.material.conform,
-        Motion::PinchToPower => 1.0,
-    };
-    let r = body.grasp_radius() * squeeze;
-    let nf = hand.fingers.len();
+    // Property grasps are teleoperated: the operator's grip varies from trial to trial, and
+    // a soft object gives way the more, the harder it is squeezed.
     let grip = match motion {
         Motion::Squish => u(rng, 0.95, 1.05),
         Motion::PinchToPower => u(rng, 0.8, 1.25),
     };
+    let squeeze = match motion {
+        Motion::Squish => 1.0 - 0.15 * object.material.conform,
+        Motion::PinchToPower => 1.0 - 0.15 * object.material.conform * grip,
+    };
+    let r = body.grasp_radius() * squeeze;
+    let nf = hand.fingers.len();
     let roll = u(rng, 0.0, TAU);
     let x0 = gauss(rng, 16.0);
     let grasp = Grasp {

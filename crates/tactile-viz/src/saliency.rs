@@ -23,7 +23,7 @@
 //! positive) times the Grad-CAM++ map, per taxel and axis, scaled to -1..1.
 
 use candle_core::{CpuStorage, CustomOp1, DType, Layout as TensorLayout, Shape, Tensor, Var};
-use tactile_model::{Level, Model, MsCnn, Plan, Task};
+use tactile_model::{Level, Model, MsCnn, Output, Plan};
 
 use crate::{Result, VizError};
 
@@ -159,7 +159,8 @@ pub fn grad_cam_pp(model: &Model, frame: &[f32], class: Option<usize>) -> Result
     let acts = net.last_conv_activations(&x, &relu)?.detach();
     let a = Var::from_tensor(&acts)?;
     let logits = net.logits_from_last_conv(a.as_tensor(), &x, &relu)?;
-    let probs = probabilities(model.task(), &logits.flatten_all()?.to_vec1::<f32>()?);
+    let mut probs = logits.flatten_all()?.to_vec1::<f32>()?;
+    Output::of(model.task(), &plan.config).apply(&mut probs);
     let predicted = probs
         .iter()
         .enumerate()
@@ -229,19 +230,6 @@ fn check_inputs(model: &Model, frame: &[f32], class: Option<usize>) -> Result<()
         }
     }
     Ok(())
-}
-
-/// The output probabilities of `logits`: softmax for objects, sigmoid for properties.
-fn probabilities(task: Task, logits: &[f32]) -> Vec<f32> {
-    match task {
-        Task::Object => {
-            let m = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-            let e: Vec<f32> = logits.iter().map(|v| (v - m).exp()).collect();
-            let s: f32 = e.iter().sum();
-            e.iter().map(|v| v / s).collect()
-        }
-        Task::Properties => logits.iter().map(|v| 1.0 / (1.0 + (-v).exp())).collect(),
-    }
 }
 
 /// The Grad-CAM++ map `L` on the last layer's regions from its activations `acts` and their
@@ -359,7 +347,7 @@ mod tests {
     use super::*;
     use candle_core::Device;
     use tactile_layout::Layout;
-    use tactile_model::{Arch, NetConfig};
+    use tactile_model::{Arch, NetConfig, Task};
 
     fn labels(n: usize) -> Vec<String> {
         (0..n).map(|i| format!("object{i}")).collect()

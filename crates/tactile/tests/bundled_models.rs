@@ -33,10 +33,7 @@ fn bundled_models_load_and_describe_themselves() {
     assert_eq!(obj.task(), Task::Object);
     assert_eq!(obj.info.arch, Arch::parse("IV").unwrap());
     assert_eq!(obj.info.layout_hash, layout.hash());
-    let names: Vec<String> = tactile_sim::object_names(Task::Object)
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
+    let names: Vec<String> = tactile_sim::object_names(Task::Object);
     assert_eq!(obj.labels(), &names[..]);
     assert!(
         recorded_accuracy(&obj) >= TARGET_PERCENT,

@@ -12,8 +12,8 @@ use tactile_dataset::{Dataset, Protocol, Task, PROPERTY_LABELS};
 use tactile_driver::{Driver, DriverConfig, HandFrame};
 use tactile_model::model::log_path_for;
 use tactile_model::{
-    arch_table, argmax, evaluate, train, Arch, EpochReport, Expect, Model, Models, Standardize,
-    TrainBackend, TrainOptions, TrainSpec,
+    arch_table, argmax, evaluate, train, Arch, EpochReport, Expect, Model, Models, PropertyHead,
+    Standardize, TrainBackend, TrainOptions, TrainSpec,
 };
 
 use super::sim::parse_task;
@@ -118,8 +118,17 @@ pub struct TrainArgs {
     /// backward) or `candle` (candle's autograd); they differ by rounding only.
     #[arg(long, default_value = "fast", value_parser = parse_train_backend)]
     backend: TrainBackend,
+    /// Properties task: `sigmoid`, the paper's nine independent outputs with binary
+    /// cross-entropy, or `softmax`, one softmax over the three levels of each property with a
+    /// cross-entropy per property (recorded in the model file).
+    #[arg(long, value_parser = parse_property_head, default_value = "sigmoid")]
+    property_head: PropertyHead,
     #[command(flatten)]
     layout: LayoutArgs,
+}
+
+pub fn parse_property_head(s: &str) -> std::result::Result<PropertyHead, String> {
+    PropertyHead::parse(s).ok_or_else(|| format!("{s:?}: expected sigmoid or softmax"))
 }
 
 pub fn parse_train_backend(s: &str) -> std::result::Result<TrainBackend, String> {
@@ -135,6 +144,14 @@ pub fn train_cmd(args: TrainArgs) -> Result<ExitCode> {
     let model_out = Output::check(&args.out, &inputs)?;
     let log_path = log_path_for(&args.out);
     let log_out = Output::check(&log_path, &inputs)?;
+    if args.property_head != PropertyHead::Sigmoid && args.task != Task::Properties {
+        bail!(
+            "--property-head {} is how a properties model scores its nine outputs: it needs \
+             --task properties, not --task {}",
+            args.property_head.name(),
+            args.task
+        );
+    }
     if args.transfer_from.is_some() && args.task != Task::Properties {
         bail!(
             "--transfer-from trains a properties model on a recognition model's convolutions: \
@@ -180,6 +197,7 @@ pub fn train_cmd(args: TrainArgs) -> Result<ExitCode> {
     spec.transfer_from = source.as_ref();
     spec.transfer_name = args.transfer_from.as_deref().map(file_name);
     spec.net.standardize = args.standardize != StandardizeArg::None;
+    spec.net.property_head = args.property_head;
     spec.standardize_values = match args.standardize {
         StandardizeArg::All => Standardize::All,
         StandardizeArg::TaxelScale => Standardize::JointsAndTaxelScale,

@@ -3,7 +3,7 @@ use std::process::ExitCode;
 
 use anyhow::{bail, Result};
 use tactile_dataset::Task;
-use tactile_sim::{simulate, SimOptions};
+use tactile_sim::{simulate, DrawnObjects, SimOptions};
 
 use super::progress::Progress;
 use super::LayoutArgs;
@@ -31,6 +31,14 @@ pub struct Args {
     /// Comma-separated object names (default: all of the task's).
     #[arg(long, value_delimiter = ',')]
     objects: Option<Vec<String>>,
+    /// Properties task: this many objects drawn at random instead of the 45 of the catalogue,
+    /// each with its own body and its mass, stiffness and friction drawn inside its classes
+    /// (docs/data.md), named drawn_SEED_INDEX
+    #[arg(long, value_parser = super::count, allow_negative_numbers = true, conflicts_with = "objects")]
+    drawn_objects: Option<usize>,
+    /// Seeds the drawn objects (default: --seed)
+    #[arg(long, requires = "drawn_objects")]
+    object_seed: Option<u64>,
     /// Cut every trial to at most this many tactile messages (quick tests).
     #[arg(long, value_parser = super::count, allow_negative_numbers = true)]
     max_steps: Option<usize>,
@@ -62,10 +70,11 @@ fn check_size(args: &Args) -> Result<()> {
     if args.allow_large {
         return Ok(());
     }
-    let objects =
-        args.objects
-            .as_ref()
-            .map_or_else(|| tactile_sim::object_names(args.task).len(), Vec::len) as u64;
+    let objects = match (&args.objects, args.drawn_objects) {
+        (_, Some(n)) => n,
+        (Some(names), None) => names.len(),
+        (None, None) => tactile_sim::object_names(args.task).len(),
+    } as u64;
     let per_object = args.trials.map_or(
         match args.task {
             Task::Object => 30,
@@ -97,9 +106,34 @@ pub fn parse_task(s: &str) -> std::result::Result<Task, String> {
 }
 
 pub fn run(args: Args) -> Result<ExitCode> {
+    if args.drawn_objects.is_some() && args.task != Task::Properties {
+        bail!("--drawn-objects draws property objects: give --task properties");
+    }
+    let drawn = args.drawn_objects.map(|count| DrawnObjects {
+        count,
+        seed: args.object_seed.unwrap_or(args.seed),
+    });
     if args.list {
-        for name in tactile_sim::object_names(args.task) {
-            outln!("{name}");
+        match drawn {
+            Some(d) => {
+                for o in tactile_sim::drawn::drawn_property_objects(d.count, d.seed) {
+                    let [h, s, sl] = o.levels;
+                    let m = &o.spec.material;
+                    outln!(
+                        "{} heaviness {h} softness {s} slipperiness {sl}: {:.0} g, conform {:.2}, mu {:.2}, {:?}",
+                        o.spec.name,
+                        o.spec.mass_g,
+                        m.conform,
+                        m.mu,
+                        o.spec.body
+                    );
+                }
+            }
+            None => {
+                for name in tactile_sim::object_names(args.task) {
+                    outln!("{name}");
+                }
+            }
         }
         return Ok(ExitCode::SUCCESS);
     }
@@ -110,6 +144,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
     opts.hand_seed = args.hand_seed;
     opts.trials_per_object = args.trials;
     opts.objects = args.objects;
+    opts.drawn_objects = drawn;
     opts.max_steps = args.max_steps;
     opts.steps = args.steps;
     if let Some(t) = args.threads {
