@@ -1,26 +1,33 @@
 #!/usr/bin/env bash
-# Rebuilds the bundled models from scratch on synthetic data, for grasps and hands they have
-# not seen (docs/results.md):
+# Rebuilds the bundled models from scratch on synthetic data, for grasps, objects and hands
+# they have not seen (docs/results.md):
 # - corpora from several simulated hands (`--hand-seed`: every taxel's baseline, gain and
-#   crosstalk drawn anew, the trials' `--seed` equal to it): recognition on hands 1, 7, 8, 9
-#   and 10, 30 trials per object each; properties on those and 11-15, 6 trials per object
-#   each, 30 samples a trial (many short-sampled trials generalise where the paper's two
-#   long-sampled trials per object are memorised);
+#   crosstalk drawn anew, the trials' `--seed` equal to it):
+#   - recognition on hands 1, 7, 8, 9 and 10, 30 trials per object each, one dataset;
+#   - properties on those and 11-15, 1 000 drawn objects a hand (`--drawn-objects`: each its
+#     own body, mass, stiffness and friction inside its classes; docs/data.md), one trial and
+#     20 samples each. None of the 45 catalogue objects is trained on, so every catalogue
+#     trial is an object the model never saw. A hand at a time, its bags deleted once its
+#     dataset is written, the hands' datasets then merged (`tactile dataset --merge`);
 # - datasets with the driver's tare calibration (`--calibration tare`, the default);
 # - the architecture IV recognition model and the property model, each trained from a fresh
 #   initialisation, both selecting their epoch on whole held-out trials (the default
 #   `--protocol trial`). The paper's transfer (convolutions copied from the recognition model
-#   and frozen) scored 4-7 points lower on fresh trials (docs/results.md);
+#   and frozen) scored 4-7 points lower on fresh trials (docs/results.md). The property
+#   model has one softmax per property (`--property-head softmax`; PROPERTY_HEAD=sigmoid for
+#   the paper's nine sigmoids) and a learning rate of 3e-4;
 # - evaluation on the held-out trials.
-# Everything is seeded: the same commit gives the same files. The learning rate is 1e-3, not
-# the paper's 1e-4: both reach the same held-out plateau here (docs/results.md), and a
-# 2-core CPU affords the first. Fresh trials and fresh hands are measured by
+# Everything is seeded: the same commit gives the same files. Recognition's learning rate is
+# 1e-3, not the paper's 1e-4: both reach the same held-out plateau here (docs/results.md),
+# and a 2-core CPU affords the first. Fresh trials and fresh hands are measured by
 # crates/tactile/tests/bundled_models.rs and the commands in docs/results.md.
 #
-# usage: models/train-bundled.sh [WORK_DIR]   (default target/bundled; needs about 9.2 GB and,
-#        on 2 cores, about 45 minutes)
-# STOP_AFTER_DATA=1 stops once the datasets exist; TRAIN_BACKEND (default fast) is
-# `tactile train --backend`; TACTILE names a prebuilt binary.
+# usage: models/train-bundled.sh [WORK_DIR]   (default target/bundled; needs about 6 GB and,
+#        on 2 cores, about 60 minutes; the property corpus alone about 25)
+# TASKS (default "object properties") picks the models to rebuild; STOP_AFTER_DATA=1 stops
+# once the datasets exist; KEEP_BAGS=1 keeps the property bags; DRAWN_OBJECTS (default 1000)
+# is the drawn objects per hand; TRAIN_BACKEND (default fast) is `tactile train --backend`;
+# TACTILE names a prebuilt binary.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 cd "$root"
@@ -39,30 +46,37 @@ else
 fi
 mkdir -p "$work"
 for task in $tasks; do
-    if [ ! -f "$work/$task.safetensors" ]; then
+    [ -f "$work/$task.safetensors" ] && continue
+    if [ "$task" = object ]; then
         dirs=()
-        if [ "$task" = object ]; then hands=$object_hands; else hands=$property_hands; fi
-        for h in $hands; do
-            d="$work/$task-hand$h"
+        for h in $object_hands; do
+            d="$work/object-hand$h"
             if [ ! -f "$d/trials.csv" ]; then
                 rm -rf "$d"
-                if [ "$task" = object ]; then
-                    "$t" sim --task object --out "$d" --seed "$h" --hand-seed "$h"
-                else
-                    "$t" sim --task properties --out "$d" --seed "$h" --hand-seed "$h" \
-                        --drawn-objects "$drawn" --trials 1
-                fi
+                "$t" sim --task object --out "$d" --seed "$h" --hand-seed "$h"
             fi
             dirs+=("$d")
         done
-        if [ "$task" = object ]; then
-            "$t" dataset "${dirs[@]}" --out "$work/$task.safetensors" --seed 1
-        else
-            "$t" dataset "${dirs[@]}" --out "$work/$task.safetensors" --seed 1 \
-                --samples-per-trial 20
-            # About 4 MB of bags per trial: the dataset is all that training needs.
-            [ -n "${KEEP_BAGS:-}" ] || rm -rf "${dirs[@]}"
-        fi
+        "$t" dataset "${dirs[@]}" --out "$work/object.safetensors" --seed 1
+    else
+        # A hand at a time: its bags (about 4 MB a trial, 4 GB a hand) go once its samples
+        # are drawn, so the work folder never holds more than one hand's; the hands' datasets
+        # are then merged, with the splits drawn over the whole.
+        parts=()
+        for h in $property_hands; do
+            d="$work/properties-hand$h"
+            part="$work/properties-hand$h.safetensors"
+            parts+=("$part")
+            [ -f "$part" ] && continue
+            if [ ! -f "$d/trials.csv" ]; then
+                rm -rf "$d"
+                "$t" sim --task properties --out "$d" --seed "$h" --hand-seed "$h" \
+                    --drawn-objects "$drawn" --trials 1
+            fi
+            "$t" dataset "$d" --out "$part" --seed 1 --samples-per-trial 20
+            [ -n "${KEEP_BAGS:-}" ] || rm -rf "$d"
+        done
+        "$t" dataset --merge "${parts[@]}" --out "$work/properties.safetensors" --seed 1
     fi
 done
 [ -n "${STOP_AFTER_DATA:-}" ] && exit 0

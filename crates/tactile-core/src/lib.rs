@@ -25,7 +25,7 @@ use std::fmt;
 
 pub use calibration::{CalibrationConfig, CalibrationMode};
 pub use dataset::{Dataset, DatasetFileError, Provenance, FORMAT, SPLITS};
-pub use split::{Protocol, Split, SplitChoice};
+pub use split::{Protocol, Split, SplitChoice, ALL_SAMPLES};
 pub use standardise::{Spread, Standardisation, StandardiseRule};
 
 /// The three property groups, in order.

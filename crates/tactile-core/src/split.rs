@@ -11,6 +11,10 @@ use std::fmt;
 use crate::dataset::{DatasetFileError, Result};
 use crate::{Dataset, Task};
 
+/// The name that selects every sample of a dataset ([`Dataset::split`]): for scoring a model
+/// on a fresh corpus, none of which it was trained on.
+pub const ALL_SAMPLES: &str = "all";
+
 /// A split the builder writes. Each `*_train` / `*_test` pair is disjoint and covers the
 /// dataset.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -215,13 +219,16 @@ impl Dataset {
         self.splits.keys().map(String::as_str).collect()
     }
 
-    /// Indices of the samples in split `name`; an error listing the dataset's splits when it
-    /// has no such split.
+    /// Indices of the samples in split `name` ([`ALL_SAMPLES`]: every sample); an error
+    /// listing the dataset's splits when it has no such split.
     pub fn split(&self, name: &str) -> Result<Vec<usize>> {
+        if name == ALL_SAMPLES && !self.splits.contains_key(name) {
+            return Ok((0..self.len()).collect());
+        }
         let Some(m) = self.splits.get(name) else {
             return Err(DatasetFileError::UnknownSplit {
                 name: name.to_string(),
-                known: self.split_names().join(", "),
+                known: format!("{}, {ALL_SAMPLES}", self.split_names().join(", ")),
             });
         };
         Ok((0..m.len()).filter(|&i| m[i]).collect())
@@ -230,6 +237,9 @@ impl Dataset {
     /// What split `name` holds, in words (a few words for the builder's splits; "a split of
     /// this dataset" for others).
     pub fn describe_split(&self, name: &str) -> &'static str {
+        if name == ALL_SAMPLES && !self.splits.contains_key(name) {
+            return "every sample: a fresh corpus, none of it trained on";
+        }
         Split::parse(name).map_or("a split of this dataset", |s| s.describe(self.task))
     }
 }
@@ -249,6 +259,7 @@ mod tests {
             }
         }
         assert_eq!(Split::parse("valid"), None);
+        assert_eq!(Split::parse(ALL_SAMPLES), None);
         assert_eq!(
             Split::TrialTest.describe(Task::Object),
             "whole trials held out"

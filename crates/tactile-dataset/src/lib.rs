@@ -15,7 +15,7 @@ pub mod manifest;
 
 use std::path::PathBuf;
 
-pub use build::{build, build_many, BuildOptions, BuildReport};
+pub use build::{build, build_many, merge, BuildOptions, BuildReport};
 pub use manifest::{Manifest, Trial, TrialLabel};
 pub use tactile_core::{
     safetensors_io, split, Dataset, DatasetFileError, Protocol, Provenance, Split, SplitChoice,

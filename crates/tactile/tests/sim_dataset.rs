@@ -376,6 +376,53 @@ fn several_corpus_folders_make_one_dataset_with_a_held_out_hand() {
         err.contains(&s(&a)) && err.contains(&s(&c)) && err.contains("one task"),
         "{err}"
     );
+
+    // The same corpus a folder at a time, then merged: the parts' samples in order, and the
+    // splits the builder draws over both folders at once.
+    let two = tmp.path().join("two.safetensors");
+    run_ok(&["dataset", &s(&b), "--out", &s(&two)]);
+    let merged = tmp.path().join("merged.safetensors");
+    let one_path = tmp.path().join("one.safetensors");
+    let err = run_ok(&[
+        "dataset",
+        "--merge",
+        &s(&one_path),
+        &s(&two),
+        "--out",
+        &s(&merged),
+    ]);
+    assert!(err.contains("from 9 trials (merged from 2 files)"), "{err}");
+    let two = Dataset::load(&two).unwrap();
+    let m = Dataset::load(&merged).unwrap();
+    assert_eq!(m.len(), one.len() + two.len());
+    assert_eq!(&m.frames[..n * m.frame_len], &one.frames[..]);
+    assert_eq!(&m.frames[n * m.frame_len..], &two.frames[..]);
+    assert_eq!(m.trials[0], "one/plastic_apple_00");
+    assert_eq!(m.trials[6], "two/plastic_apple_00");
+    assert_eq!(m.trial_objects, ds.trial_objects);
+    assert_eq!(m.trial_hands, ds.trial_hands);
+    assert_eq!(m.splits, ds.splits);
+    // Parts of different tasks: one line naming the part and what differs.
+    let objects_file = tmp.path().join("objects.safetensors");
+    run_ok(&["dataset", &s(&c), "--out", &s(&objects_file)]);
+    let out = common::tactile()
+        .args([
+            "dataset",
+            "--merge",
+            &s(&one_path),
+            &s(&objects_file),
+            "--out",
+        ])
+        .arg(tmp.path().join("x.safetensors"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8(out.stderr).unwrap();
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(
+        err.contains("objects: task object, but one has properties"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -467,4 +514,110 @@ fn training_and_eval_default_to_held_out_trials() {
         .next()
         .unwrap()
         .contains("(test: "));
+}
+
+#[test]
+fn drawn_objects_make_a_corpus_that_eval_scores_whole() {
+    let tmp = tempfile::tempdir().unwrap();
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    let corpus = tmp.path().join("drawn");
+    let drawn = [
+        "--task",
+        "properties",
+        "--drawn-objects",
+        "4",
+        "--object-seed",
+        "9",
+    ];
+    let err = run_ok(
+        &[
+            &["sim", "--out", &s(&corpus)][..],
+            &drawn,
+            &["--trials", "1", "--max-steps", "1000", "--seed", "5"],
+        ]
+        .concat(),
+    );
+    assert!(err.contains("wrote 4 synthetic properties trials"), "{err}");
+    let csv = std::fs::read_to_string(corpus.join("trials.csv")).unwrap();
+    let objects: Vec<&str> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(4).unwrap())
+        .collect();
+    assert_eq!(
+        objects,
+        [
+            "drawn_9_0000",
+            "drawn_9_0001",
+            "drawn_9_0002",
+            "drawn_9_0003"
+        ]
+    );
+    // --list names the same objects, with what they are made of.
+    let out = common::tactile()
+        .args([&["sim", "--list"][..], &drawn].concat())
+        .output()
+        .unwrap();
+    let list = String::from_utf8(out.stdout).unwrap();
+    assert_eq!(list.lines().count(), 4, "{list}");
+    for (line, name) in list.lines().zip(&objects) {
+        assert!(line.starts_with(&format!("{name} heaviness ")), "{line}");
+        assert!(line.contains(" g, conform "), "{line}");
+    }
+
+    let data = tmp.path().join("drawn.safetensors");
+    run_ok(&[
+        "dataset",
+        &s(&corpus),
+        "--out",
+        &s(&data),
+        "--samples-per-trial",
+        "5",
+    ]);
+    let model = common::repo_root().join("models/ms-cnn-iv-properties.safetensors");
+    let out = common::tactile()
+        .args(["eval", "--model", &s(&model), "--data", &s(&data)])
+        .args(["--split", "all", "--json"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let j: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(j["split"], "all");
+    assert_eq!(
+        j["split_description"],
+        "every sample: a fresh corpus, none of it trained on"
+    );
+    assert_eq!(j["samples"], 20, "{j}");
+
+    // Drawn objects are property objects, and do not mix with named ones.
+    for bad in [
+        vec!["sim", "--task", "object", "--drawn-objects", "3"],
+        vec![
+            "sim",
+            "--task",
+            "properties",
+            "--drawn-objects",
+            "3",
+            "--objects",
+            "sponge",
+        ],
+    ] {
+        let out = common::tactile()
+            .args(&bad)
+            .arg("--out")
+            .arg(tmp.path().join("refused"))
+            .output()
+            .unwrap();
+        assert!(!out.status.success(), "{bad:?}");
+        let err = String::from_utf8(out.stderr).unwrap();
+        assert!(
+            err.contains("--task properties") || err.contains("cannot be used with"),
+            "{err}"
+        );
+    }
+    assert!(!tmp.path().join("refused").exists());
 }

@@ -2,7 +2,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{Context, Result};
-use tactile_dataset::{build_many, BuildOptions, Dataset, Protocol};
+use tactile_dataset::{build_many, merge, BuildOptions, Dataset, Protocol};
 
 use super::progress::Progress;
 use super::LayoutArgs;
@@ -11,9 +11,15 @@ use super::LayoutArgs;
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// The corpus folders: bags and trials.csv, all of one task; their trials go into one
-    /// dataset in this order (named `<folder name>/<bag>` when there are several).
+    /// dataset in this order (named `<folder name>/<bag>` when there are several). With
+    /// --merge, dataset files instead.
     #[arg(required = true, num_args = 1..)]
     dirs: Vec<PathBuf>,
+    /// Merge dataset files (of one task, layout, calibration and sampling) into one: their
+    /// samples in order, each trial named `<file stem>/<trial>`, every split drawn anew over
+    /// the whole with --seed. Builds a corpus a folder at a time, its bags deleted as it goes.
+    #[arg(long, conflicts_with_all = ["samples_per_trial", "tactile_topic", "joint_topic", "calibration"])]
+    merge: bool,
     /// The dataset file to write (safetensors).
     #[arg(long)]
     out: PathBuf,
@@ -60,20 +66,36 @@ pub fn run(args: Args) -> Result<ExitCode> {
     if let Some(t) = args.threads {
         opts.threads = t.max(1);
     }
-    let progress = Progress::new("dataset", "trials");
-    let (ds, report) = build_many(&dirs, &opts, &|d, t| progress.update(d, t))?;
+    let (ds, report) = if args.merge {
+        let mut parts = Vec::with_capacity(dirs.len());
+        for path in &dirs {
+            let name = path.file_stem().map_or_else(
+                || path.display().to_string(),
+                |s| s.to_string_lossy().into_owned(),
+            );
+            parts.push((name, Dataset::load(path)?));
+        }
+        merge(&parts, &opts)?
+    } else {
+        let progress = Progress::new("dataset", "trials");
+        build_many(&dirs, &opts, &|d, t| progress.update(d, t))?
+    };
     out.write(&ds.to_bytes())?;
     let splits: Vec<String> = report
         .split_sizes
         .iter()
         .map(|(k, v)| format!("{k} {v}"))
         .collect();
+    let decoded = if args.merge {
+        format!("merged from {} files", dirs.len())
+    } else {
+        format!("{} frames decoded", report.frames_decoded)
+    };
     eprintln!(
-        "dataset: {} {} samples from {} trials ({} frames decoded) -> {}; splits: {}; synthetic: {}",
+        "dataset: {} {} samples from {} trials ({decoded}) -> {}; splits: {}; synthetic: {}",
         report.samples,
         ds.task,
         report.trials,
-        report.frames_decoded,
         args.out.display(),
         splits.join(", "),
         ds.provenance.synthetic

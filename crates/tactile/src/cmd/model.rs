@@ -319,7 +319,8 @@ pub struct EvalArgs {
     /// The dataset file to evaluate on.
     #[arg(long)]
     data: PathBuf,
-    /// Split to evaluate on (default: the held-out split of --protocol).
+    /// Split to evaluate on (default: the held-out split of --protocol); `all`, every sample,
+    /// for a fresh corpus none of which the model was trained on.
     #[arg(long)]
     split: Option<String>,
     /// Default split: `trial` (default), trial_test, whole trials held out (test for a
