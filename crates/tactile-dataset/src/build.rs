@@ -785,6 +785,170 @@ fn held_out_hand(hands: &[String]) -> Option<Vec<bool>> {
     (seen.len() >= 2).then(|| hands.iter().map(|h| h == last).collect())
 }
 
+/// One dataset from several dataset files of one task, layout, calibration and sampling rule
+/// (`tactile dataset --merge`): their samples in the order given, each trial named
+/// `<name>/<trial>` by its part's name, the object task's labels in order of first appearance,
+/// and every split drawn anew over the whole with `opts.seed` by the builder's rules (so a
+/// corpus can be built a folder at a time, its bags deleted as it goes, then merged).
+/// Trials without samples are left out.
+pub fn merge(parts: &[(String, Dataset)], opts: &BuildOptions) -> Result<(Dataset, BuildReport)> {
+    let refuse = |name: &str, reason: String| DatasetError::Corpora(format!("{name}: {reason}"));
+    let Some((first_name, first)) = parts.first() else {
+        return Err(DatasetError::Corpora("no datasets to merge".into()));
+    };
+    let mut names: Vec<&str> = Vec::new();
+    for (name, d) in parts {
+        if names.contains(&name.as_str()) {
+            return Err(refuse(
+                name,
+                "named twice: the parts name their trials".into(),
+            ));
+        }
+        names.push(name);
+        let differs = |what: &str, a: &dyn std::fmt::Display, b: &dyn std::fmt::Display| {
+            refuse(name, format!("{what} {a}, but {first_name} has {b}"))
+        };
+        if d.task != first.task {
+            return Err(differs("task", &d.task, &first.task));
+        }
+        if d.layout_hash != first.layout_hash || d.frame_len != first.frame_len {
+            return Err(differs("layout", &d.layout_name, &first.layout_name));
+        }
+        if d.provenance.calibration.recorded() != first.provenance.calibration.recorded() {
+            return Err(differs(
+                "calibration",
+                &d.provenance.calibration.describe(),
+                &first.provenance.calibration.describe(),
+            ));
+        }
+        if d.provenance.sampling != first.provenance.sampling {
+            return Err(differs(
+                "sampling",
+                &d.provenance.sampling,
+                &first.provenance.sampling,
+            ));
+        }
+        if d.trial_objects.len() != d.trials.len() || d.trial_hands.len() != d.trials.len() {
+            return Err(refuse(
+                name,
+                "has no objects and hands per trial (built before they were kept): rebuild it"
+                    .into(),
+            ));
+        }
+    }
+    let task = first.task;
+    let mut ds = Dataset {
+        task,
+        layout_name: first.layout_name.clone(),
+        layout_hash: first.layout_hash.clone(),
+        frame_len: first.frame_len,
+        frames: Vec::new(),
+        classes: Vec::new(),
+        property_levels: Vec::new(),
+        label_names: match task {
+            Task::Object => Vec::new(),
+            Task::Properties => first.label_names.clone(),
+        },
+        trial: Vec::new(),
+        step: Vec::new(),
+        trials: Vec::new(),
+        trial_objects: Vec::new(),
+        trial_hands: Vec::new(),
+        splits: BTreeMap::new(),
+        provenance: Provenance {
+            source: names.join(", "),
+            seed: opts.seed,
+            sampling: first.provenance.sampling.clone(),
+            synthetic: parts.iter().all(|(_, d)| d.provenance.synthetic),
+            calibration: first.provenance.calibration,
+        },
+    };
+    let mut labels: Vec<TrialLabel> = Vec::new();
+    for (name, d) in parts {
+        let consistent = match task {
+            Task::Object => {
+                d.classes.len() == d.len()
+                    && d.classes
+                        .iter()
+                        .all(|&c| (c as usize) < d.label_names.len())
+            }
+            Task::Properties => d.property_levels.len() == d.len(),
+        };
+        if !consistent || d.step.len() != d.len() || d.frames.len() != d.len() * d.frame_len {
+            return Err(refuse(
+                name,
+                "its samples, labels and frames do not line up".into(),
+            ));
+        }
+        // The merged index of each of this part's trials that has samples.
+        let mut index: Vec<Option<u32>> = vec![None; d.trials.len()];
+        for i in 0..d.len() {
+            let t = d.trial[i] as usize;
+            let Some(slot) = index.get_mut(t) else {
+                return Err(refuse(
+                    name,
+                    format!("sample {i} names trial {t} of {}", d.trials.len()),
+                ));
+            };
+            let merged = match *slot {
+                Some(m) => m,
+                None => {
+                    let m = ds.trials.len() as u32;
+                    *slot = Some(m);
+                    ds.trials.push(format!("{name}/{}", d.trials[t]));
+                    ds.trial_objects.push(d.trial_objects[t].clone());
+                    ds.trial_hands.push(d.trial_hands[t].clone());
+                    labels.push(match task {
+                        Task::Object => TrialLabel::Object(d.trial_objects[t].clone()),
+                        Task::Properties => TrialLabel::Properties(d.property_levels[i]),
+                    });
+                    m
+                }
+            };
+            ds.frames.extend_from_slice(d.frame(i));
+            ds.trial.push(merged);
+            ds.step.push(d.step[i]);
+            match task {
+                Task::Object => {
+                    let label = &d.label_names[d.classes[i] as usize];
+                    let class = match ds.label_names.iter().position(|l| l == label) {
+                        Some(c) => c,
+                        None => {
+                            ds.label_names.push(label.clone());
+                            ds.label_names.len() - 1
+                        }
+                    };
+                    ds.classes.push(class as u32);
+                }
+                Task::Properties => ds.property_levels.push(d.property_levels[i]),
+            }
+        }
+    }
+    let label_refs: Vec<&TrialLabel> = labels.iter().collect();
+    ds.splits = make_splits(
+        &SplitInput {
+            task,
+            labels: &label_refs,
+            object_labels: &ds.label_names,
+            objects: &ds.trial_objects,
+            hands: &ds.trial_hands,
+            sample_trial: &ds.trial,
+        },
+        opts,
+    );
+    let mut report = BuildReport {
+        trials: ds.trials.len(),
+        samples: ds.len(),
+        ..BuildReport::default()
+    };
+    for (k, m) in &ds.splits {
+        report
+            .split_sizes
+            .insert(k.clone(), m.iter().filter(|b| **b).count());
+    }
+    Ok((ds, report))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1055,168 +1219,4 @@ mod tests {
             "corpus folder x/a is given twice"
         );
     }
-}
-
-/// One dataset from several dataset files of one task, layout, calibration and sampling rule
-/// (`tactile dataset --merge`): their samples in the order given, each trial named
-/// `<name>/<trial>` by its part's name, the object task's labels in order of first appearance,
-/// and every split drawn anew over the whole with `opts.seed` by the builder's rules (so a
-/// corpus can be built a folder at a time, its bags deleted as it goes, then merged).
-/// Trials without samples are left out.
-pub fn merge(parts: &[(String, Dataset)], opts: &BuildOptions) -> Result<(Dataset, BuildReport)> {
-    let refuse = |name: &str, reason: String| DatasetError::Corpora(format!("{name}: {reason}"));
-    let Some((first_name, first)) = parts.first() else {
-        return Err(DatasetError::Corpora("no datasets to merge".into()));
-    };
-    let mut names: Vec<&str> = Vec::new();
-    for (name, d) in parts {
-        if names.contains(&name.as_str()) {
-            return Err(refuse(
-                name,
-                "named twice: the parts name their trials".into(),
-            ));
-        }
-        names.push(name);
-        let differs = |what: &str, a: &dyn std::fmt::Display, b: &dyn std::fmt::Display| {
-            refuse(name, format!("{what} {a}, but {first_name} has {b}"))
-        };
-        if d.task != first.task {
-            return Err(differs("task", &d.task, &first.task));
-        }
-        if d.layout_hash != first.layout_hash || d.frame_len != first.frame_len {
-            return Err(differs("layout", &d.layout_name, &first.layout_name));
-        }
-        if d.provenance.calibration.recorded() != first.provenance.calibration.recorded() {
-            return Err(differs(
-                "calibration",
-                &d.provenance.calibration.describe(),
-                &first.provenance.calibration.describe(),
-            ));
-        }
-        if d.provenance.sampling != first.provenance.sampling {
-            return Err(differs(
-                "sampling",
-                &d.provenance.sampling,
-                &first.provenance.sampling,
-            ));
-        }
-        if d.trial_objects.len() != d.trials.len() || d.trial_hands.len() != d.trials.len() {
-            return Err(refuse(
-                name,
-                "has no objects and hands per trial (built before they were kept): rebuild it"
-                    .into(),
-            ));
-        }
-    }
-    let task = first.task;
-    let mut ds = Dataset {
-        task,
-        layout_name: first.layout_name.clone(),
-        layout_hash: first.layout_hash.clone(),
-        frame_len: first.frame_len,
-        frames: Vec::new(),
-        classes: Vec::new(),
-        property_levels: Vec::new(),
-        label_names: match task {
-            Task::Object => Vec::new(),
-            Task::Properties => first.label_names.clone(),
-        },
-        trial: Vec::new(),
-        step: Vec::new(),
-        trials: Vec::new(),
-        trial_objects: Vec::new(),
-        trial_hands: Vec::new(),
-        splits: BTreeMap::new(),
-        provenance: Provenance {
-            source: names.join(", "),
-            seed: opts.seed,
-            sampling: first.provenance.sampling.clone(),
-            synthetic: parts.iter().all(|(_, d)| d.provenance.synthetic),
-            calibration: first.provenance.calibration.clone(),
-        },
-    };
-    let mut labels: Vec<TrialLabel> = Vec::new();
-    for (name, d) in parts {
-        let consistent = match task {
-            Task::Object => {
-                d.classes.len() == d.len()
-                    && d.classes
-                        .iter()
-                        .all(|&c| (c as usize) < d.label_names.len())
-            }
-            Task::Properties => d.property_levels.len() == d.len(),
-        };
-        if !consistent || d.step.len() != d.len() || d.frames.len() != d.len() * d.frame_len {
-            return Err(refuse(
-                name,
-                "its samples, labels and frames do not line up".into(),
-            ));
-        }
-        // The merged index of each of this part's trials that has samples.
-        let mut index: Vec<Option<u32>> = vec![None; d.trials.len()];
-        for i in 0..d.len() {
-            let t = d.trial[i] as usize;
-            let Some(slot) = index.get_mut(t) else {
-                return Err(refuse(
-                    name,
-                    format!("sample {i} names trial {t} of {}", d.trials.len()),
-                ));
-            };
-            let merged = match *slot {
-                Some(m) => m,
-                None => {
-                    let m = ds.trials.len() as u32;
-                    *slot = Some(m);
-                    ds.trials.push(format!("{name}/{}", d.trials[t]));
-                    ds.trial_objects.push(d.trial_objects[t].clone());
-                    ds.trial_hands.push(d.trial_hands[t].clone());
-                    labels.push(match task {
-                        Task::Object => TrialLabel::Object(d.trial_objects[t].clone()),
-                        Task::Properties => TrialLabel::Properties(d.property_levels[i]),
-                    });
-                    m
-                }
-            };
-            ds.frames.extend_from_slice(d.frame(i));
-            ds.trial.push(merged);
-            ds.step.push(d.step[i]);
-            match task {
-                Task::Object => {
-                    let label = &d.label_names[d.classes[i] as usize];
-                    let class = match ds.label_names.iter().position(|l| l == label) {
-                        Some(c) => c,
-                        None => {
-                            ds.label_names.push(label.clone());
-                            ds.label_names.len() - 1
-                        }
-                    };
-                    ds.classes.push(class as u32);
-                }
-                Task::Properties => ds.property_levels.push(d.property_levels[i]),
-            }
-        }
-    }
-    let label_refs: Vec<&TrialLabel> = labels.iter().collect();
-    ds.splits = make_splits(
-        &SplitInput {
-            task,
-            labels: &label_refs,
-            object_labels: &ds.label_names,
-            objects: &ds.trial_objects,
-            hands: &ds.trial_hands,
-            sample_trial: &ds.trial,
-        },
-        opts,
-    );
-    let mut report = BuildReport {
-        trials: ds.trials.len(),
-        samples: ds.len(),
-        ..BuildReport::default()
-    };
-    for (k, m) in &ds.splits {
-        report
-            .split_sizes
-            .insert(k.clone(), m.iter().filter(|b| **b).count());
-    }
-    Ok((ds, report))
 }

@@ -267,7 +267,7 @@ fn chosen_subjects(opts: &SimOptions) -> Result<Vec<Subject>> {
                 });
             }
         }
-        subjects.retain(|s| names.iter().any(|n| *n == s.spec.name));
+        subjects.retain(|s| names.contains(&s.spec.name));
     }
     Ok(subjects)
 }
