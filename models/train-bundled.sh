@@ -4,9 +4,9 @@
 # - corpora from several simulated hands (`--hand-seed`: every taxel's baseline, gain and
 #   crosstalk drawn anew, the trials' `--seed` equal to it):
 #   - recognition on hands 1, 7, 8, 9 and 10, 30 trials per object each, one dataset;
-#   - properties on those and 11-15, 1 000 drawn objects a hand (`--drawn-objects`: each its
+#   - properties on those and 11-25, 1 000 drawn objects a hand (`--drawn-objects`: each its
 #     own body, mass, stiffness and friction inside its classes; docs/data.md), one trial and
-#     20 samples each. None of the 45 catalogue objects is trained on, so every catalogue
+#     20 samples each (20 000 objects, 400 000 samples). None of the 45 catalogue objects is trained on, so every catalogue
 #     trial is an object the model never saw. A hand at a time, its bags deleted once its
 #     dataset is written, the hands' datasets then merged (`tactile dataset --merge`);
 # - datasets with the driver's tare calibration (`--calibration tare`, the default);
@@ -14,8 +14,9 @@
 #   initialisation, both selecting their epoch on whole held-out trials (the default
 #   `--protocol trial`). The paper's transfer (convolutions copied from the recognition model
 #   and frozen) scored 4-7 points lower on fresh trials (docs/results.md). The property
-#   model has one softmax per property (`--property-head softmax`; PROPERTY_HEAD=sigmoid for
-#   the paper's nine sigmoids) and a learning rate of 3e-4;
+#   model keeps the paper's nine sigmoids (PROPERTY_HEAD=softmax for one softmax per
+#   property, which scored as well on held-out trials and 0.3-3 points lower on fresh
+#   corpora) and learns at 3e-4;
 # - evaluation on the held-out trials.
 # Everything is seeded: the same commit gives the same files. Recognition's learning rate is
 # 1e-3, not the paper's 1e-4: both reach the same held-out plateau here (docs/results.md),
@@ -35,7 +36,7 @@ work=${1:-target/bundled}
 backend=${TRAIN_BACKEND:-fast}
 tasks=${TASKS:-object properties}
 object_hands="1 7 8 9 10"
-property_hands="1 7 8 9 10 11 12 13 14 15"
+property_hands="1 7 8 9 10 11 12 13 14 15 16 17 18 19 20 21 22 23 24 25"
 drawn=${DRAWN_OBJECTS:-1000}
 # TACTILE names a prebuilt binary to use instead of building target/release/tactile.
 if [ -n "${TACTILE:-}" ]; then
@@ -90,7 +91,7 @@ for task in $tasks; do
         "$t" train --arch IV --task properties --data "$work/properties.safetensors" \
             --out models/ms-cnn-iv-properties.safetensors --seed 1 --lr 3e-4 \
             --standardize joints --epochs 60 --patience 6 --backend "$backend" \
-            --property-head "${PROPERTY_HEAD:-softmax}"
+            --property-head "${PROPERTY_HEAD:-sigmoid}"
         "$t" eval --model models/ms-cnn-iv-properties.safetensors \
             --data "$work/properties.safetensors"
     fi

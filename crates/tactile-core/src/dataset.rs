@@ -550,7 +550,7 @@ mod tests {
         let e = d.split("tset").unwrap_err().to_string();
         assert_eq!(
             e,
-            "no split \"tset\" in this dataset (its splits: test, train)"
+            "no split \"tset\" in this dataset (its splits: test, train; or all, every sample)"
         );
         assert_eq!(SPLITS[5], "trial_test");
         // No trial_* pair: the trial protocol falls back to the paper's, saying so.

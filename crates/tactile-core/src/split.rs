@@ -228,7 +228,10 @@ impl Dataset {
         let Some(m) = self.splits.get(name) else {
             return Err(DatasetFileError::UnknownSplit {
                 name: name.to_string(),
-                known: format!("{}, {ALL_SAMPLES}", self.split_names().join(", ")),
+                known: format!(
+                    "{}; or {ALL_SAMPLES}, every sample",
+                    self.split_names().join(", ")
+                ),
             });
         };
         Ok((0..m.len()).filter(|&i| m[i]).collect())
@@ -238,7 +241,7 @@ impl Dataset {
     /// this dataset" for others).
     pub fn describe_split(&self, name: &str) -> &'static str {
         if name == ALL_SAMPLES && !self.splits.contains_key(name) {
-            return "every sample: a fresh corpus, none of it trained on";
+            return "every sample, for a fresh corpus none of which was trained on";
         }
         Split::parse(name).map_or("a split of this dataset", |s| s.describe(self.task))
     }

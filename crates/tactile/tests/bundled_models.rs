@@ -20,6 +20,10 @@ const TARGET_PERCENT: f64 = 95.0;
 /// trials (answering "no" to every label scores 66.7 %).
 const PROPERTIES_TARGET_PERCENT: f64 = 85.0;
 
+/// The nine-output accuracy the bundled property model must reach on objects drawn anew
+/// (the model trained on the catalogue objects scored 71-73 % on such objects).
+const DRAWN_THRESHOLD: f64 = 80.0;
+
 fn recorded_accuracy(m: &Model) -> f64 {
     m.info.metrics["accuracy_percent"]
         .as_f64()
@@ -69,11 +73,13 @@ fn fresh_dataset(
     hand_seed: u64,
     seed: u64,
     trials: usize,
+    sim_args: &[&str],
     model: &Model,
 ) -> Dataset {
     let corpus = tmp.join(format!("{task}-hand{hand_seed}-seed{seed}"));
     let out = common::tactile()
         .args(["sim", "--task", task])
+        .args(sim_args)
         .args(["--trials", &trials.to_string()])
         .args(["--seed", &seed.to_string()])
         .args(["--hand-seed", &hand_seed.to_string()])
@@ -109,9 +115,11 @@ fn fresh_accuracy(model: &Model, data: &Dataset) -> tactile_model::Evaluation {
     evaluate(model, data, &all, 1).unwrap()
 }
 
-/// The training hands of models/train-bundled.sh (recognition; properties also 11-15); the
-/// other hands below are none of them.
-const TRAINING_HANDS: [u64; 10] = [1, 7, 8, 9, 10, 11, 12, 13, 14, 15];
+/// The training hands of models/train-bundled.sh (recognition 1 and 7-10; properties 1 and
+/// 7-25); the other hands below are none of them.
+const TRAINING_HANDS: [u64; 20] = [
+    1, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25,
+];
 
 #[test]
 fn bundled_object_model_recognises_fresh_trials_of_a_training_hand() {
@@ -119,7 +127,7 @@ fn bundled_object_model_recognises_fresh_trials_of_a_training_hand() {
     let layout = Layout::default_layout().unwrap();
     let model = Model::load(&bundled("ms-cnn-iv-object.safetensors"), &layout).unwrap();
     // One trial per object (20 trials): each misread trial costs 5 points.
-    let data = fresh_dataset(tmp.path(), "object", 1, 20261218, 1, &model);
+    let data = fresh_dataset(tmp.path(), "object", 1, 20261218, 1, &[], &model);
     let fresh = fresh_accuracy(&model, &data).accuracy_percent();
     eprintln!("bundled object model, fresh trials of hand 1: {fresh:.2} %");
     assert!(fresh >= 90.0, "fresh trials of hand 1: {fresh:.2} %");
@@ -134,7 +142,7 @@ fn bundled_object_model_recognises_hands_it_never_saw() {
     // models trained on one hand with the raw normalisation scored 30-60 % here.
     for hand in [3u64, 5] {
         assert!(!TRAINING_HANDS.contains(&hand));
-        let data = fresh_dataset(tmp.path(), "object", hand, 20261218 + hand, 1, &model);
+        let data = fresh_dataset(tmp.path(), "object", hand, 20261218 + hand, 1, &[], &model);
         let acc = fresh_accuracy(&model, &data).accuracy_percent();
         eprintln!("bundled object model, hand {hand}: {acc:.2} %");
         assert!(acc >= 90.0, "hand {hand}: {acc:.2} %");
@@ -146,15 +154,47 @@ fn bundled_properties_model_recognises_properties_of_fresh_trials_and_hands() {
     let tmp = tempfile::tempdir().unwrap();
     let layout = Layout::default_layout().unwrap();
     let model = Model::load(&bundled("ms-cnn-iv-properties.safetensors"), &layout).unwrap();
-    // One trial of each of the 45 objects, on a training hand and on a hand never seen. The
-    // models trained on the paper's per-sample split scored 70 % and 55 % here, where
-    // answering "no" to all nine labels scores 66.7 %.
+    // One trial of each of the 45 catalogue objects, on a training hand and on a hand never
+    // seen. The model was trained on drawn objects only (models/train-bundled.sh), so every
+    // one of them is an object it never saw. The models trained on the paper's per-sample
+    // split scored 70 % and 55 % here, and the model trained on 37 catalogue objects 71-73 %
+    // on the other 8, where answering "no" to all nine labels scores 66.7 %.
     for hand in [1u64, 4] {
         assert!(hand == 1 || !TRAINING_HANDS.contains(&hand));
-        let data = fresh_dataset(tmp.path(), "properties", hand, 20261218 + hand, 1, &model);
+        let data = fresh_dataset(
+            tmp.path(),
+            "properties",
+            hand,
+            20261218 + hand,
+            1,
+            &[],
+            &model,
+        );
         let e = fresh_accuracy(&model, &data);
         let acc = e.accuracy_percent();
         eprintln!("bundled properties model, fresh trials of hand {hand}: {acc:.2} %");
         assert!(acc >= 80.0, "hand {hand}: {acc:.2} %");
     }
+}
+
+#[test]
+fn bundled_properties_model_recognises_properties_of_objects_never_drawn_before() {
+    let tmp = tempfile::tempdir().unwrap();
+    let layout = Layout::default_layout().unwrap();
+    let model = Model::load(&bundled("ms-cnn-iv-properties.safetensors"), &layout).unwrap();
+    // 30 objects drawn from a seed no training corpus used, each with its own shape and its
+    // mass, stiffness and friction inside its classes, on a hand never trained on: only what
+    // the model learnt of weight, stiffness and friction carries over. The model trained on
+    // the 45 catalogue objects scored 71-73 % on such objects.
+    let hand = 3;
+    assert!(!TRAINING_HANDS.contains(&hand));
+    let drawn = ["--drawn-objects", "30", "--object-seed", "20261218"];
+    let data = fresh_dataset(tmp.path(), "properties", hand, 20261230, 1, &drawn, &model);
+    let e = fresh_accuracy(&model, &data);
+    let acc = e.accuracy_percent();
+    eprintln!("bundled properties model, 30 new drawn objects on hand {hand}: {acc:.2} %");
+    assert!(
+        acc >= DRAWN_THRESHOLD,
+        "new objects, hand {hand}: {acc:.2} %"
+    );
 }

@@ -589,7 +589,7 @@ fn drawn_objects_make_a_corpus_that_eval_scores_whole() {
     assert_eq!(j["split"], "all");
     assert_eq!(
         j["split_description"],
-        "every sample: a fresh corpus, none of it trained on"
+        "every sample, for a fresh corpus none of which was trained on"
     );
     assert_eq!(j["samples"], 20, "{j}");
 

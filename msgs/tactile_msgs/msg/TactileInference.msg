@@ -25,9 +25,11 @@ float32 object_confidence
 
 # Object properties, in the fixed order heaviness_low, heaviness_medium, heaviness_high,
 # softness_low, softness_medium, softness_high, slipperiness_low, slipperiness_medium,
-# slipperiness_high. property_probabilities[i] (a sigmoid probability in [0, 1]) belongs
-# to property_labels[i]. These are the model's nine independent outputs, as they are: the
-# three of a property need not sum to 1 (two levels can both be likely).
+# slipperiness_high. property_probabilities[i] (a score in [0, 1]) belongs to
+# property_labels[i]. These are the model's nine outputs, as they are: nine independent
+# sigmoids, whose three of a property need not sum to 1 (two levels can both be likely), or,
+# for a model with a softmax per property (the model file's config.property_head), three
+# scores per property that sum to 1.
 # Both are empty when no properties model is loaded.
 string[] property_labels
 float32[] property_probabilities
