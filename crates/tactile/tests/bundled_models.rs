@@ -20,8 +20,7 @@ const TARGET_PERCENT: f64 = 95.0;
 /// trials (answering "no" to every label scores 66.7 %).
 const PROPERTIES_TARGET_PERCENT: f64 = 85.0;
 
-/// The nine-output accuracy the bundled property model must reach on objects drawn anew
-/// (the model trained on the catalogue objects scored 71-73 % on such objects).
+/// The nine-output accuracy the bundled property model must reach on objects drawn anew.
 const DRAWN_THRESHOLD: f64 = 80.0;
 
 fn recorded_accuracy(m: &Model) -> f64 {
@@ -50,6 +49,11 @@ fn bundled_models_load_and_describe_themselves() {
     assert_eq!(props.labels(), PROPERTY_LABELS.map(String::from));
     // Trained from a fresh initialisation: the paper's transfer scored lower on fresh trials.
     assert_eq!(props.info.transfer_from, None);
+    // The paper's nine sigmoids (a softmax per property scored as well: docs/results.md).
+    assert_eq!(
+        props.info.config.property_head,
+        tactile_model::PropertyHead::Sigmoid
+    );
     // Both were selected on, and record, whole held-out trials.
     for m in [&obj, &props] {
         assert_eq!(m.info.metrics["split"], "trial_test", "{}", m.info.metrics);
@@ -185,7 +189,8 @@ fn bundled_properties_model_recognises_properties_of_objects_never_drawn_before(
     // 30 objects drawn from a seed no training corpus used, each with its own shape and its
     // mass, stiffness and friction inside its classes, on a hand never trained on: only what
     // the model learnt of weight, stiffness and friction carries over. The model trained on
-    // the 45 catalogue objects scored 71-73 % on such objects.
+    // the 45 catalogue objects (bundled until 2026-12-18) scored 76.10 % on this corpus and
+    // 71-73 % on others like it; the drawn-object model 85.94 %.
     let hand = 3;
     assert!(!TRAINING_HANDS.contains(&hand));
     let drawn = ["--drawn-objects", "30", "--object-seed", "20261218"];
