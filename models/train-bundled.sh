@@ -23,8 +23,9 @@
 # and a 2-core CPU affords the first. Fresh trials and fresh hands are measured by
 # crates/tactile/tests/bundled_models.rs and the commands in docs/results.md.
 #
-# usage: models/train-bundled.sh [WORK_DIR]   (default target/bundled; needs about 6 GB and,
-#        on 2 cores, about 60 minutes; the property corpus alone about 25)
+# usage: models/train-bundled.sh [WORK_DIR]   (default target/bundled; needs about 9 GB at
+#        most, and on 2 cores about 80 minutes: the property corpus about 28 (one hand's
+#        bags, 4 GB, at a time), the property training 8)
 # TASKS (default "object properties") picks the models to rebuild; STOP_AFTER_DATA=1 stops
 # once the datasets exist; KEEP_BAGS=1 keeps the property bags; DRAWN_OBJECTS (default 1000)
 # is the drawn objects per hand; TRAIN_BACKEND (default fast) is `tactile train --backend`;
