@@ -792,9 +792,80 @@ fn held_out_hand(hands: &[String]) -> Option<Vec<bool>> {
 /// corpus can be built a folder at a time, its bags deleted as it goes, then merged).
 /// Trials without samples are left out.
 pub fn merge(parts: &[(String, Dataset)], opts: &BuildOptions) -> Result<(Dataset, BuildReport)> {
-    let refuse = |name: &str, reason: String| DatasetError::Corpora(format!("{name}: {reason}"));
-    let Some((first_name, first)) = parts.first() else {
+    let Some((_, first)) = parts.first() else {
         return Err(DatasetError::Corpora("no datasets to merge".into()));
+    };
+    check_mergeable(parts)?;
+    let task = first.task;
+    let mut ds = Dataset {
+        task,
+        layout_name: first.layout_name.clone(),
+        layout_hash: first.layout_hash.clone(),
+        frame_len: first.frame_len,
+        frames: Vec::new(),
+        classes: Vec::new(),
+        property_levels: Vec::new(),
+        label_names: match task {
+            Task::Object => Vec::new(),
+            Task::Properties => first.label_names.clone(),
+        },
+        trial: Vec::new(),
+        step: Vec::new(),
+        trials: Vec::new(),
+        trial_objects: Vec::new(),
+        trial_hands: Vec::new(),
+        splits: BTreeMap::new(),
+        provenance: Provenance {
+            source: parts
+                .iter()
+                .map(|(n, _)| n.as_str())
+                .collect::<Vec<_>>()
+                .join(", "),
+            seed: opts.seed,
+            sampling: first.provenance.sampling.clone(),
+            synthetic: parts.iter().all(|(_, d)| d.provenance.synthetic),
+            calibration: first.provenance.calibration,
+        },
+    };
+    let mut labels: Vec<TrialLabel> = Vec::new();
+    for (name, d) in parts {
+        append_part(&mut ds, &mut labels, name, d)?;
+    }
+    let label_refs: Vec<&TrialLabel> = labels.iter().collect();
+    ds.splits = make_splits(
+        &SplitInput {
+            task,
+            labels: &label_refs,
+            object_labels: &ds.label_names,
+            objects: &ds.trial_objects,
+            hands: &ds.trial_hands,
+            sample_trial: &ds.trial,
+        },
+        opts,
+    );
+    let mut report = BuildReport {
+        trials: ds.trials.len(),
+        samples: ds.len(),
+        ..BuildReport::default()
+    };
+    for (k, m) in &ds.splits {
+        report
+            .split_sizes
+            .insert(k.clone(), m.iter().filter(|b| **b).count());
+    }
+    Ok((ds, report))
+}
+
+/// A merge error naming the part.
+fn refuse(name: &str, reason: String) -> DatasetError {
+    DatasetError::Corpora(format!("{name}: {reason}"))
+}
+
+/// Refuses parts that cannot go into one dataset: a name given twice, another task, layout,
+/// calibration or sampling rule than the first part's, or no objects and hands per trial.
+fn check_mergeable(parts: &[(String, Dataset)]) -> Result<()> {
+    let Some((first_name, first)) = parts.first() else {
+        return Ok(());
     };
     let mut names: Vec<&str> = Vec::new();
     for (name, d) in parts {
@@ -835,37 +906,7 @@ pub fn merge(parts: &[(String, Dataset)], opts: &BuildOptions) -> Result<(Datase
                     .into(),
             ));
         }
-    }
-    let task = first.task;
-    let mut ds = Dataset {
-        task,
-        layout_name: first.layout_name.clone(),
-        layout_hash: first.layout_hash.clone(),
-        frame_len: first.frame_len,
-        frames: Vec::new(),
-        classes: Vec::new(),
-        property_levels: Vec::new(),
-        label_names: match task {
-            Task::Object => Vec::new(),
-            Task::Properties => first.label_names.clone(),
-        },
-        trial: Vec::new(),
-        step: Vec::new(),
-        trials: Vec::new(),
-        trial_objects: Vec::new(),
-        trial_hands: Vec::new(),
-        splits: BTreeMap::new(),
-        provenance: Provenance {
-            source: names.join(", "),
-            seed: opts.seed,
-            sampling: first.provenance.sampling.clone(),
-            synthetic: parts.iter().all(|(_, d)| d.provenance.synthetic),
-            calibration: first.provenance.calibration,
-        },
-    };
-    let mut labels: Vec<TrialLabel> = Vec::new();
-    for (name, d) in parts {
-        let consistent = match task {
+        let labelled = match d.task {
             Task::Object => {
                 d.classes.len() == d.len()
                     && d.classes
@@ -874,79 +915,81 @@ pub fn merge(parts: &[(String, Dataset)], opts: &BuildOptions) -> Result<(Datase
             }
             Task::Properties => d.property_levels.len() == d.len(),
         };
-        if !consistent || d.step.len() != d.len() || d.frames.len() != d.len() * d.frame_len {
+        let trials_known = d.trial.iter().all(|&t| (t as usize) < d.trials.len());
+        if !labelled
+            || !trials_known
+            || d.step.len() != d.len()
+            || d.frames.len() != d.len() * d.frame_len
+        {
             return Err(refuse(
                 name,
-                "its samples, labels and frames do not line up".into(),
+                "its samples, trials, labels and frames do not line up".into(),
             ));
         }
-        // The merged index of each of this part's trials that has samples.
-        let mut index: Vec<Option<u32>> = vec![None; d.trials.len()];
-        for i in 0..d.len() {
-            let t = d.trial[i] as usize;
-            let Some(slot) = index.get_mut(t) else {
-                return Err(refuse(
-                    name,
-                    format!("sample {i} names trial {t} of {}", d.trials.len()),
-                ));
-            };
-            let merged = match *slot {
-                Some(m) => m,
-                None => {
-                    let m = ds.trials.len() as u32;
-                    *slot = Some(m);
-                    ds.trials.push(format!("{name}/{}", d.trials[t]));
-                    ds.trial_objects.push(d.trial_objects[t].clone());
-                    ds.trial_hands.push(d.trial_hands[t].clone());
-                    labels.push(match task {
-                        Task::Object => TrialLabel::Object(d.trial_objects[t].clone()),
-                        Task::Properties => TrialLabel::Properties(d.property_levels[i]),
-                    });
-                    m
-                }
-            };
-            ds.frames.extend_from_slice(d.frame(i));
-            ds.trial.push(merged);
-            ds.step.push(d.step[i]);
-            match task {
-                Task::Object => {
-                    let label = &d.label_names[d.classes[i] as usize];
-                    let class = match ds.label_names.iter().position(|l| l == label) {
-                        Some(c) => c,
-                        None => {
-                            ds.label_names.push(label.clone());
-                            ds.label_names.len() - 1
-                        }
-                    };
-                    ds.classes.push(class as u32);
-                }
-                Task::Properties => ds.property_levels.push(d.property_levels[i]),
+    }
+    Ok(())
+}
+
+/// Appends part `d`'s samples to `ds` (checked by [`check_mergeable`]), its trials with samples
+/// to `ds`'s trials as `<name>/<trial>` and their labels to `labels`.
+fn append_part(
+    ds: &mut Dataset,
+    labels: &mut Vec<TrialLabel>,
+    name: &str,
+    d: &Dataset,
+) -> Result<()> {
+    let broken = || {
+        refuse(
+            name,
+            "its samples, trials, labels and frames do not line up".into(),
+        )
+    };
+    // The merged index of each of this part's trials that has samples.
+    let mut index: Vec<Option<u32>> = vec![None; d.trials.len()];
+    for i in 0..d.len() {
+        let t = d.trial[i] as usize;
+        let slot = index.get_mut(t).ok_or_else(broken)?;
+        let merged = match *slot {
+            Some(m) => m,
+            None => {
+                let m = ds.trials.len() as u32;
+                *slot = Some(m);
+                let object = d.trial_objects.get(t).ok_or_else(broken)?;
+                ds.trials.push(format!("{name}/{}", d.trials[t]));
+                ds.trial_objects.push(object.clone());
+                ds.trial_hands
+                    .push(d.trial_hands.get(t).ok_or_else(broken)?.clone());
+                labels.push(match ds.task {
+                    Task::Object => TrialLabel::Object(object.clone()),
+                    Task::Properties => {
+                        TrialLabel::Properties(*d.property_levels.get(i).ok_or_else(broken)?)
+                    }
+                });
+                m
             }
+        };
+        ds.frames.extend_from_slice(d.frame(i));
+        ds.trial.push(merged);
+        ds.step.push(*d.step.get(i).ok_or_else(broken)?);
+        match ds.task {
+            Task::Object => {
+                let class = *d.classes.get(i).ok_or_else(broken)? as usize;
+                let label = d.label_names.get(class).ok_or_else(broken)?;
+                let merged_class = match ds.label_names.iter().position(|l| l == label) {
+                    Some(c) => c,
+                    None => {
+                        ds.label_names.push(label.clone());
+                        ds.label_names.len() - 1
+                    }
+                };
+                ds.classes.push(merged_class as u32);
+            }
+            Task::Properties => ds
+                .property_levels
+                .push(*d.property_levels.get(i).ok_or_else(broken)?),
         }
     }
-    let label_refs: Vec<&TrialLabel> = labels.iter().collect();
-    ds.splits = make_splits(
-        &SplitInput {
-            task,
-            labels: &label_refs,
-            object_labels: &ds.label_names,
-            objects: &ds.trial_objects,
-            hands: &ds.trial_hands,
-            sample_trial: &ds.trial,
-        },
-        opts,
-    );
-    let mut report = BuildReport {
-        trials: ds.trials.len(),
-        samples: ds.len(),
-        ..BuildReport::default()
-    };
-    for (k, m) in &ds.splits {
-        report
-            .split_sizes
-            .insert(k.clone(), m.iter().filter(|b| **b).count());
-    }
-    Ok((ds, report))
+    Ok(())
 }
 
 #[cfg(test)]
