@@ -24,7 +24,7 @@
 # crates/tactile/tests/bundled_models.rs and the commands in docs/results.md.
 #
 # usage: models/train-bundled.sh [WORK_DIR]   (default target/bundled; needs about 9 GB at
-#        most; on 2 cores the property corpus took 28 minutes (one hand's bags, 4 GB, at a
+#        most; on 2 cores the property corpus took about 30 minutes (one hand's bags, 4 GB, at a
 #        time) and its training 8; the recognition corpus and training come on top)
 # TASKS (default "object properties") picks the models to rebuild; STOP_AFTER_DATA=1 stops
 # once the datasets exist; KEEP_BAGS=1 keeps the property bags; DRAWN_OBJECTS (default 1000)
