@@ -342,17 +342,22 @@ impl MsCnn {
         self.out.forward(&h)
     }
 
-    /// The scores of the logits: softmax, sigmoid or a softmax per property.
+    /// The scores of `xs`: softmax, sigmoid or a softmax per property ([`scores`]).
     pub fn probabilities(&self, xs: &Tensor, output: Output) -> candle_core::Result<Tensor> {
-        let logits = self.forward(xs)?;
-        match output {
-            Output::Softmax => candle_nn::ops::softmax_last_dim(&logits),
-            Output::Sigmoid => candle_nn::ops::sigmoid(&logits),
-            Output::GroupSoftmax { group } => {
-                let (batch, outputs) = logits.dims2()?;
-                let grouped = logits.reshape((batch, outputs / group, group))?;
-                candle_nn::ops::softmax_last_dim(&grouped)?.reshape((batch, outputs))
-            }
+        scores(output, &self.forward(xs)?)
+    }
+}
+
+/// A batch of logits `(batch, outputs)` into scores by `output`: the graph form of
+/// [`Output::apply`].
+pub(crate) fn scores(output: Output, logits: &Tensor) -> candle_core::Result<Tensor> {
+    match output {
+        Output::Softmax => candle_nn::ops::softmax_last_dim(logits),
+        Output::Sigmoid => candle_nn::ops::sigmoid(logits),
+        Output::GroupSoftmax { group } => {
+            let (batch, outputs) = logits.dims2()?;
+            let grouped = logits.reshape((batch, outputs / group, group))?;
+            candle_nn::ops::softmax_last_dim(&grouped)?.reshape((batch, outputs))
         }
     }
 }

@@ -308,16 +308,9 @@ pub(crate) fn correct(output: Output, logits: &Tensor, y: &Tensor) -> candle_cor
             let p = match output {
                 // logit > 0 <=> sigmoid > 0.5
                 Output::Sigmoid => logits.gt(0.0)?.to_dtype(DType::F32)?,
-                _ => {
-                    let (batch, outputs) = logits.dims2()?;
-                    let mut scores = logits.flatten_all()?.to_vec1::<f32>()?;
-                    for row in scores.chunks_mut(outputs.max(1)) {
-                        output.apply(row);
-                    }
-                    Tensor::from_vec(scores, (batch, outputs), logits.device())?
-                        .gt(0.5)?
-                        .to_dtype(DType::F32)?
-                }
+                _ => crate::net::scores(output, logits)?
+                    .gt(0.5)?
+                    .to_dtype(DType::F32)?,
             };
             let ok = p
                 .eq(y)?
