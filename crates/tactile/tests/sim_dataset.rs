@@ -9,14 +9,32 @@ use std::path::Path;
 use serde_json::Value;
 use tactile_dataset::{Dataset, Task};
 
-fn run_ok(args: &[&str]) -> String {
+/// Runs `tactile args`, which must succeed; its stdout and stderr.
+fn run_ok_output(args: &[&str]) -> (String, String) {
     let out = common::tactile().args(args).output().unwrap();
     assert!(
         out.status.success(),
         "tactile {args:?}: {}",
         String::from_utf8_lossy(&out.stderr)
     );
-    String::from_utf8(out.stderr).unwrap()
+    (
+        String::from_utf8(out.stdout).unwrap(),
+        String::from_utf8(out.stderr).unwrap(),
+    )
+}
+
+/// Runs `tactile args`, which must succeed; its stderr.
+fn run_ok(args: &[&str]) -> String {
+    run_ok_output(args).1
+}
+
+/// Runs `tactile args`, which must fail with a one-line message; that line.
+fn run_refused(args: &[&str]) -> String {
+    let out = common::tactile().args(args).output().unwrap();
+    assert!(!out.status.success(), "tactile {args:?} succeeded");
+    let err = String::from_utf8(out.stderr).unwrap();
+    assert_eq!(err.lines().count(), 1, "{err}");
+    err
 }
 
 fn sim(dir: &Path, task: &str, objects: &str, trials: &str, extra: &[&str]) {
@@ -364,14 +382,8 @@ fn several_corpus_folders_make_one_dataset_with_a_held_out_hand() {
     // Folders of different tasks: one line naming both.
     let c = tmp.path().join("objects");
     sim(&c, "object", "bowl", "1", &["--max-steps", "30"]);
-    let out = common::tactile()
-        .args(["dataset", &s(&a), &s(&c), "--out"])
-        .arg(tmp.path().join("x.safetensors"))
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    let err = String::from_utf8(out.stderr).unwrap();
-    assert_eq!(err.lines().count(), 1, "{err}");
+    let x = s(&tmp.path().join("x.safetensors"));
+    let err = run_refused(&["dataset", &s(&a), &s(&c), "--out", &x]);
     assert!(
         err.contains(&s(&a)) && err.contains(&s(&c)) && err.contains("one task"),
         "{err}"
@@ -405,20 +417,14 @@ fn several_corpus_folders_make_one_dataset_with_a_held_out_hand() {
     // Parts of different tasks: one line naming the part and what differs.
     let objects_file = tmp.path().join("objects.safetensors");
     run_ok(&["dataset", &s(&c), "--out", &s(&objects_file)]);
-    let out = common::tactile()
-        .args([
-            "dataset",
-            "--merge",
-            &s(&one_path),
-            &s(&objects_file),
-            "--out",
-        ])
-        .arg(tmp.path().join("x.safetensors"))
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    let err = String::from_utf8(out.stderr).unwrap();
-    assert_eq!(err.lines().count(), 1, "{err}");
+    let err = run_refused(&[
+        "dataset",
+        "--merge",
+        &s(&one_path),
+        &s(&objects_file),
+        "--out",
+        &x,
+    ]);
     assert!(
         err.contains("objects: task object, but one has properties"),
         "{err}"
@@ -554,11 +560,7 @@ fn drawn_objects_make_a_corpus_that_eval_scores_whole() {
         ]
     );
     // --list names the same objects, with what they are made of.
-    let out = common::tactile()
-        .args([&["sim", "--list"][..], &drawn].concat())
-        .output()
-        .unwrap();
-    let list = String::from_utf8(out.stdout).unwrap();
+    let (list, _) = run_ok_output(&[&["sim", "--list"][..], &drawn].concat());
     assert_eq!(list.lines().count(), 4, "{list}");
     for (line, name) in list.lines().zip(&objects) {
         assert!(line.starts_with(&format!("{name} heaviness ")), "{line}");
@@ -575,17 +577,17 @@ fn drawn_objects_make_a_corpus_that_eval_scores_whole() {
         "5",
     ]);
     let model = common::repo_root().join("models/ms-cnn-iv-properties.safetensors");
-    let out = common::tactile()
-        .args(["eval", "--model", &s(&model), "--data", &s(&data)])
-        .args(["--split", "all", "--json"])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let j: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let (json, _) = run_ok_output(&[
+        "eval",
+        "--model",
+        &s(&model),
+        "--data",
+        &s(&data),
+        "--split",
+        "all",
+        "--json",
+    ]);
+    let j: Value = serde_json::from_str(&json).unwrap();
     assert_eq!(j["split"], "all");
     assert_eq!(
         j["split_description"],
