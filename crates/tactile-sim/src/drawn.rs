@@ -36,6 +36,9 @@ pub fn drawn_name(seed: u64, index: usize) -> String {
 pub fn drawn_property_objects(count: usize, seed: u64) -> Vec<PropertyObject> {
     (0..count)
         .map(|i| {
+            // Its own mix rather than the crate's `stream_seed`, and its own `u` rather than
+            // the trial's: the bundled property corpus was drawn with these, and changing either
+            // would draw other objects.
             let mut rng = ChaCha8Rng::seed_from_u64(
                 seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ (i as u64).wrapping_add(0x5eed),
             );
