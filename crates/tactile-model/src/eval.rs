@@ -4,7 +4,9 @@
 //!   samples; per-class error rates (IV-B, Fig. 7); the confusion matrix.
 //! - Properties (IV-D, IV-G): accuracy averaged over the nine outputs at threshold 0.5; ROC
 //!   AUC per label (Fig. 11), which is exactly 0.500 when a network gives every sample the
-//!   same score for a label (the degenerate case the paper explains).
+//!   same score for a label (the degenerate case the paper explains). Beside them, not the
+//!   paper's: the answers the daemon publishes, one level per property, scored against each
+//!   sample's levels, with what always answering the most frequent level scores.
 //!
 //! Percentages are in percent (0..100) as in the paper's tables; variances in percent².
 
@@ -15,6 +17,7 @@ use serde::Serialize;
 use tactile_core::Dataset;
 
 use crate::model::Model;
+use crate::properties::{property_answer, PROPERTY_GROUPS, PROPERTY_LEVELS};
 use crate::{ModelError, Result, Task};
 
 /// Draws and draw size of the paper's recognition accuracy.
@@ -123,14 +126,33 @@ pub struct LabelEval {
     pub auc: Option<f64>,
 }
 
+/// One property's answers as the daemon publishes them
+/// ([`crate::properties::property_answer`]: the level whose output is the largest of the
+/// three) against each sample's level.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct AnswerEval {
+    /// `heaviness`, `softness` or `slipperiness`.
+    pub property: String,
+    /// Percent of samples answered with their level.
+    pub accuracy_percent: f64,
+    /// Percent of samples at the most frequent level: what always answering it scores.
+    pub majority_percent: f64,
+    /// `confusion[level][answered]`, low / medium / high.
+    pub confusion: [[u32; 3]; 3],
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct PropertyEval {
     pub samples: usize,
-    /// Accuracy averaged over the nine outputs at threshold 0.5, percent.
+    /// Accuracy averaged over the nine outputs at threshold 0.5, percent (the paper's).
     pub accuracy_percent: f64,
     /// The same over 10 draws of 1 500 samples.
     pub draws: Draws,
     pub per_label: Vec<LabelEval>,
+    /// Per property, the published answers.
+    pub answers: Vec<AnswerEval>,
+    /// Percent of samples whose three answers are all their levels.
+    pub all_answers_percent: f64,
 }
 
 /// The evaluation of a model on a dataset split.
@@ -208,6 +230,32 @@ impl std::fmt::Display for Evaluation {
                         f,
                         "  {:<20} {:>9} {:>7.2} % {:>6}",
                         l.label, l.positives, l.accuracy_percent, auc
+                    )?;
+                }
+                writeln!(
+                    f,
+                    "answers (one level per property, as published): all three right {:.2} %",
+                    e.all_answers_percent
+                )?;
+                writeln!(
+                    f,
+                    "  {:<13} {:>9} {:>9}  level: answered low / medium / high",
+                    "property", "right", "majority"
+                )?;
+                for a in &e.answers {
+                    let rows: Vec<String> = a
+                        .confusion
+                        .iter()
+                        .zip(PROPERTY_LEVELS)
+                        .map(|(r, level)| format!("{level}: {} {} {}", r[0], r[1], r[2]))
+                        .collect();
+                    writeln!(
+                        f,
+                        "  {:<13} {:>7.2} % {:>7.2} %  {}",
+                        a.property,
+                        a.accuracy_percent,
+                        a.majority_percent,
+                        rows.join(", ")
                     )?;
                 }
                 Ok(())
@@ -374,12 +422,55 @@ pub fn property_eval(
             }
         })
         .collect();
+    let (answers, all_answers_percent) = answer_eval(&probs[..n], &targets[..n]);
     PropertyEval {
         samples: n,
         accuracy_percent: 100.0 * scores.iter().sum::<f64>() / n.max(1) as f64,
         draws: draw_accuracy(&scores, DRAWS, DRAW_SIZE, seed),
         per_label,
+        answers,
+        all_answers_percent,
     }
+}
+
+/// The published answers ([`property_answer`]) against the targets' levels: per property,
+/// and the percent of samples with all three right.
+fn answer_eval(probs: &[Vec<f32>], targets: &[[f32; 9]]) -> (Vec<AnswerEval>, f64) {
+    let mut confusion = [[[0u32; 3]; 3]; 3];
+    let mut all_right = 0usize;
+    let mut counted = 0usize;
+    for (p, t) in probs.iter().zip(targets) {
+        let Some(answer) = property_answer(p) else {
+            continue;
+        };
+        counted += 1;
+        let mut right = 0;
+        for (g, cm) in confusion.iter_mut().enumerate() {
+            let level = (0..3)
+                .max_by(|&a, &b| t[g * 3 + a].total_cmp(&t[g * 3 + b]))
+                .unwrap_or(0);
+            let answered = answer.levels[g].min(2);
+            cm[level][answered] += 1;
+            right += usize::from(level == answered);
+        }
+        all_right += usize::from(right == 3);
+    }
+    let pct = |k: usize| 100.0 * k as f64 / counted.max(1) as f64;
+    let answers = confusion
+        .iter()
+        .zip(PROPERTY_GROUPS)
+        .map(|(cm, property)| {
+            let right: u32 = (0..3).map(|k| cm[k][k]).sum();
+            let majority = cm.iter().map(|r| r.iter().sum::<u32>()).max().unwrap_or(0);
+            AnswerEval {
+                property: property.to_string(),
+                accuracy_percent: pct(right as usize),
+                majority_percent: pct(majority as usize),
+                confusion: *cm,
+            }
+        })
+        .collect();
+    (answers, pct(all_right))
 }
 
 #[cfg(test)]
@@ -441,5 +532,43 @@ mod tests {
         assert!((e.accuracy_percent - 100.0 * 8.0 / 9.0).abs() < 1e-9);
         assert_eq!(e.per_label[6].accuracy_percent, 0.0);
         assert_eq!(e.per_label[0].auc, None, "one sample: a single class");
+    }
+
+    /// The published answers: the largest output of each property, scored against the
+    /// level; the nine-output measure can be high where the answers are wrong.
+    #[test]
+    fn answers_are_the_largest_output_of_each_property() {
+        let labels: Vec<String> = (0..9).map(|i| format!("l{i}")).collect();
+        let target = |levels: [usize; 3]| {
+            let mut t = [0.0f32; 9];
+            for (g, l) in levels.iter().enumerate() {
+                t[g * 3 + l] = 1.0;
+            }
+            t
+        };
+        let targets = [target([0, 1, 2]), target([2, 1, 0]), target([0, 0, 0])];
+        let probs = vec![
+            // All three right, though no output of slipperiness is above 0.5.
+            vec![0.9, 0.1, 0.0, 0.2, 0.7, 0.1, 0.1, 0.2, 0.4],
+            // Heaviness answered medium for high; the rest right.
+            vec![0.0, 0.6, 0.5, 0.0, 0.8, 0.0, 0.9, 0.0, 0.0],
+            // Every output below 0.5: seven of nine outputs right, one of three answers.
+            vec![0.3, 0.4, 0.0, 0.1, 0.2, 0.0, 0.2, 0.1, 0.0],
+        ];
+        let e = property_eval(&probs, &targets, &labels, 1);
+        let h = &e.answers[0];
+        assert_eq!(h.property, "heaviness");
+        assert_eq!(h.confusion, [[1, 1, 0], [0, 0, 0], [0, 1, 0]]);
+        assert!((h.accuracy_percent - 100.0 / 3.0).abs() < 1e-9);
+        assert!((h.majority_percent - 200.0 / 3.0).abs() < 1e-9);
+        assert_eq!(e.answers[1].confusion, [[0, 1, 0], [0, 2, 0], [0, 0, 0]]);
+        assert_eq!(e.answers[2].confusion, [[2, 0, 0], [0, 0, 0], [0, 0, 1]]);
+        assert!((e.all_answers_percent - 100.0 / 3.0).abs() < 1e-9);
+        let text = Evaluation::Properties(e).to_string();
+        assert!(text.contains("all three right 33.33 %"), "{text}");
+        assert!(
+            text.contains("heaviness       33.33 %   66.67 %  low: 1 1 0"),
+            "{text}"
+        );
     }
 }

@@ -46,6 +46,7 @@
 //! ```
 
 pub mod arch;
+pub mod augment;
 pub mod eval;
 pub mod model;
 pub mod models;
@@ -60,6 +61,7 @@ use std::path::PathBuf;
 pub use arch::{
     arch_table, Arch, ArchTable, Level, NetConfig, Output, ParamId, ParamKind, Plan, PropertyHead,
 };
+pub use augment::Augment;
 pub use eval::{evaluate, roc_auc, Evaluation};
 pub use model::{Expect, Model, ModelInfo, FORMAT};
 pub use models::{argmax, LoadedModel, Models, ModelsError, Predictions};

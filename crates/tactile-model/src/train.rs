@@ -25,6 +25,7 @@ use tactile_core::{Dataset, Standardisation, StandardiseRule};
 use tactile_layout::Layout;
 
 use crate::arch::{Arch, NetConfig, Output, ParamId, Plan};
+use crate::augment::{Augment, VirtualHands};
 use crate::model::{normalisation_json, Model, ModelInfo};
 use crate::net::{const_builder, init_varmap, MsCnn, DEFAULT_SEED};
 use crate::packed_train::{AdamSettings, PackedTrainer, Targets};
@@ -51,6 +52,8 @@ pub struct TrainOptions {
     pub eval_batch: usize,
     /// Which implementation computes the steps.
     pub backend: TrainBackend,
+    /// Virtual hands the training samples are seen through ([`Augment`]); off by default.
+    pub augment: Augment,
 }
 
 /// Which implementation computes forward, backward and the Adam step. Both train the same
@@ -102,6 +105,7 @@ impl Default for TrainOptions {
             seed: DEFAULT_SEED,
             eval_batch: 500,
             backend: TrainBackend::Fast,
+            augment: Augment::default(),
         }
     }
 }
@@ -252,10 +256,23 @@ pub(crate) fn check_dataset(data: &Dataset, layout: &Layout) -> Result<()> {
 /// A mini-batch as tensors: frames `(n, frame_len)` and targets (object: `u32 (n)`,
 /// properties: `f32 (n, 9)`).
 pub(crate) fn batch(data: &Dataset, idx: &[usize], dev: &Device) -> Result<(Tensor, Tensor)> {
+    batch_seen(data, idx, None, dev)
+}
+
+/// [`batch`], its frames seen through `hands` when given.
+fn batch_seen(
+    data: &Dataset,
+    idx: &[usize],
+    hands: Option<&mut VirtualHands>,
+    dev: &Device,
+) -> Result<(Tensor, Tensor)> {
     let n = data.frame_len;
     let mut frames = Vec::with_capacity(idx.len() * n);
     for &i in idx {
         frames.extend_from_slice(data.frame(i));
+    }
+    if let Some(h) = hands {
+        h.apply(&mut frames);
     }
     let x = Tensor::from_vec(frames, (idx.len(), n), dev)?;
     let y = match data.task {
@@ -569,12 +586,18 @@ impl Engine {
         })))
     }
 
-    /// One training step on the samples `idx`: their mean loss and correct count.
-    fn step(&mut self, data: &Dataset, idx: &[usize]) -> Result<(f64, f64)> {
+    /// One training step on the samples `idx`, seen through `hands` when given: their mean
+    /// loss and correct count.
+    fn step(
+        &mut self,
+        data: &Dataset,
+        idx: &[usize],
+        hands: Option<&mut VirtualHands>,
+    ) -> Result<(f64, f64)> {
         match self {
             Engine::Candle(e) => {
                 let dev = Device::Cpu;
-                let (x, y) = batch(data, idx, &dev)?;
+                let (x, y) = batch_seen(data, idx, hands, &dev)?;
                 let logits = e.net.forward(&x)?;
                 let l = loss(e.output, &logits, &y)?;
                 e.opt.step(&l.backward()?)?;
@@ -585,6 +608,9 @@ impl Engine {
             }
             Engine::Packed(e) => {
                 e.batch.load(data, idx);
+                if let Some(h) = hands {
+                    h.apply(&mut e.batch.frames);
+                }
                 let r = e
                     .trainer
                     .step(&e.batch.frames, e.batch.targets(data.task))?;
@@ -681,7 +707,8 @@ pub fn train(
         TrainBackend::Candle => Engine::candle(&plan, &varmap, &frozen, spec, opts, &dev)?,
         TrainBackend::Fast => Engine::packed(&plan, &varmap, &frozen, spec, opts)?,
     };
-    let run = run_epochs(&mut engine, spec, opts, progress, log)?;
+    let hands = VirtualHands::new(opts.augment, layout.map_len(), data.frame_len, opts.seed);
+    let run = run_epochs(&mut engine, spec, opts, hands, progress, log)?;
     let mut tensors = run.best_tensors;
     tensors.extend(frozen);
     let info = ModelInfo {
@@ -738,6 +765,9 @@ fn check_spec(spec: &TrainSpec, opts: &TrainOptions, layout: &Layout) -> Result<
         return Err(ModelError::Train {
             reason: "batch size and epochs must be positive".into(),
         });
+    }
+    if let Some(reason) = opts.augment.problem() {
+        return Err(ModelError::Train { reason });
     }
     Ok(())
 }
@@ -840,6 +870,7 @@ fn run_epochs(
     engine: &mut Engine,
     spec: &TrainSpec,
     opts: &TrainOptions,
+    mut hands: Option<VirtualHands>,
     progress: &mut dyn FnMut(&EpochReport),
     mut log: Option<&mut dyn Write>,
 ) -> Result<Run> {
@@ -856,7 +887,7 @@ fn run_epochs(
         let t0 = Instant::now();
         let (mut loss_sum, mut ok) = (0.0, 0.0);
         for chunk in order.chunks(opts.batch_size) {
-            let (l, c) = engine.step(data, chunk)?;
+            let (l, c) = engine.step(data, chunk, hands.as_mut())?;
             loss_sum += l * chunk.len() as f64;
             ok += c;
         }

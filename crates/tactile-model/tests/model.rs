@@ -11,7 +11,7 @@ use tactile_core::{Dataset, Provenance, Task, PROPERTY_LABELS};
 use tactile_layout::Layout;
 use tactile_model::arch::{Arch, NetConfig, Plan};
 use tactile_model::{
-    evaluate, train, Expect, Model, ModelError, PropertyHead, Standardize, TrainBackend,
+    evaluate, train, Augment, Expect, Model, ModelError, PropertyHead, Standardize, TrainBackend,
     TrainOptions, TrainSpec,
 };
 
@@ -639,4 +639,69 @@ fn fast_and_candle_training_agree_over_whole_runs() {
             assert!((a - b).abs() < 1e-4, "packed {a} against candle {b}");
         }
     }
+}
+
+/// Virtual hands ([`Augment`]): the training samples are seen through drawn sensitivities and
+/// crosstalks, the same ones for both backends (their runs agree), so the run differs from one
+/// on frames as recorded; the held-out loss that selects the epoch is of frames as recorded, so
+/// the kept model scores on them what its epoch reported.
+#[test]
+fn virtual_hands_change_the_training_samples_and_not_the_heldout_ones() {
+    let layout = layout();
+    let objects = synthetic(&layout, Task::Object, 300, 4, 31);
+    let (tr, te) = TrainSpec::default_splits(&objects, false);
+    let mut spec = TrainSpec::new(Arch::IV, &objects, tr, te.clone());
+    spec.net.standardize = true;
+    let augment = Augment {
+        gain_sigma: 0.3,
+        crosstalk_sigma: 0.06,
+    };
+    let run = |backend, augment| {
+        let opts = TrainOptions {
+            backend,
+            augment,
+            ..quick(3)
+        };
+        train(&layout, &spec, &opts, &mut |_| {}, None).unwrap()
+    };
+    let plain = run(TrainBackend::Fast, Augment::default());
+    let fast = run(TrainBackend::Fast, augment);
+    let candle = run(TrainBackend::Candle, augment);
+    for (f, c) in fast.history.iter().zip(&candle.history) {
+        let rel = (f.train_loss - c.train_loss).abs() / c.train_loss.max(1e-3);
+        assert!(
+            rel < 1e-3,
+            "train loss: fast {}, candle {}",
+            f.train_loss,
+            c.train_loss
+        );
+    }
+    let differs = plain
+        .history
+        .iter()
+        .zip(&fast.history)
+        .any(|(p, a)| (p.train_loss - a.train_loss).abs() > 1e-4 * p.train_loss);
+    assert!(differs, "augmented training saw the frames as recorded");
+
+    let reported = fast.history[fast.best_epoch - 1].heldout_accuracy * 100.0;
+    let measured = evaluate(&fast.model, &objects, &te, 1)
+        .unwrap()
+        .accuracy_percent();
+    let one_sample = 100.0 / te.len() as f64;
+    assert!(
+        (reported - measured).abs() <= one_sample,
+        "held-out accuracy {reported} % at its epoch, {measured} % on the frames as recorded"
+    );
+
+    let bad = TrainOptions {
+        augment: Augment {
+            gain_sigma: f32::NAN,
+            crosstalk_sigma: 0.0,
+        },
+        ..quick(1)
+    };
+    let Err(err) = train(&layout, &spec, &bad, &mut |_| {}, None) else {
+        panic!("a NaN gain sigma was accepted");
+    };
+    assert!(err.to_string().contains("gain sigma"), "{err}");
 }

@@ -199,6 +199,24 @@ impl Report<'_> {
                     ));
                 }
                 h.push_str("</table>\n");
+                h.push_str(&format!(
+                    "<p id=\"answers\">Answers as published (one level per property, the largest of its three outputs): all three right for <b>{:.2} %</b> of the samples.</p>\n",
+                    e.all_answers_percent
+                ));
+                h.push_str("<table id=\"per-property\"><tr><th>property</th><th>right</th><th>always the most frequent level</th><th>low answered low / medium / high</th><th>medium</th><th>high</th></tr>\n");
+                for a in &e.answers {
+                    let row = |r: &[u32; 3]| format!("{} / {} / {}", r[0], r[1], r[2]);
+                    h.push_str(&format!(
+                        "<tr><td>{}</td><td class=\"n\">{:.2} %</td><td class=\"n\">{:.2} %</td><td class=\"n\">{}</td><td class=\"n\">{}</td><td class=\"n\">{}</td></tr>\n",
+                        escape(&a.property),
+                        a.accuracy_percent,
+                        a.majority_percent,
+                        row(&a.confusion[0]),
+                        row(&a.confusion[1]),
+                        row(&a.confusion[2])
+                    ));
+                }
+                h.push_str("</table>\n");
             }
         }
     }

@@ -8,7 +8,7 @@ use std::path::PathBuf;
 
 use tactile_dataset::{Dataset, Task, PROPERTY_LABELS};
 use tactile_layout::Layout;
-use tactile_model::{evaluate, Arch, Model};
+use tactile_model::{evaluate, Arch, Evaluation, Model};
 
 fn bundled(name: &str) -> PathBuf {
     common::repo_root().join("models").join(name)
@@ -22,6 +22,10 @@ const PROPERTIES_TARGET_PERCENT: f64 = 85.0;
 
 /// The nine-output accuracy the bundled property model must reach on objects drawn anew.
 const DRAWN_THRESHOLD: f64 = 80.0;
+/// Points by which each property's published answers must beat always answering its most
+/// frequent level, on those objects. The model bundled until 2026-12-18 beat it by 21-22
+/// points on every property there, the drawn-object model by 28-46.
+const ANSWER_MARGIN: f64 = 25.0;
 
 fn recorded_accuracy(m: &Model) -> f64 {
     m.info.metrics["accuracy_percent"]
@@ -202,4 +206,22 @@ fn bundled_properties_model_recognises_properties_of_objects_never_drawn_before(
         acc >= DRAWN_THRESHOLD,
         "new objects, hand {hand}: {acc:.2} %"
     );
+    // The answers the daemon publishes, one level per property, beat answering every object
+    // with the property's most frequent level, by at least ANSWER_MARGIN points.
+    let Evaluation::Properties(p) = &e else {
+        panic!("a properties model gave a recognition evaluation");
+    };
+    for a in &p.answers {
+        eprintln!(
+            "  {} answered right {:.2} % (the most frequent level {:.2} %)",
+            a.property, a.accuracy_percent, a.majority_percent
+        );
+        assert!(
+            a.accuracy_percent >= a.majority_percent + ANSWER_MARGIN,
+            "{}: answers right {:.2} %, always the most frequent level {:.2} %",
+            a.property,
+            a.accuracy_percent,
+            a.majority_percent
+        );
+    }
 }

@@ -12,8 +12,8 @@ use tactile_dataset::{Dataset, Protocol, Task, PROPERTY_LABELS};
 use tactile_driver::{Driver, DriverConfig, HandFrame};
 use tactile_model::model::log_path_for;
 use tactile_model::{
-    arch_table, argmax, evaluate, train, Arch, EpochReport, Expect, Model, Models, PropertyHead,
-    Standardize, TrainBackend, TrainOptions, TrainSpec,
+    arch_table, argmax, evaluate, train, Arch, Augment, EpochReport, Expect, Model, Models,
+    PropertyHead, Standardize, TrainBackend, TrainOptions, TrainSpec,
 };
 
 use super::sim::parse_task;
@@ -123,6 +123,15 @@ pub struct TrainArgs {
     /// cross-entropy per property (recorded in the model file).
     #[arg(long, value_parser = parse_property_head, default_value = "sigmoid")]
     property_head: PropertyHead,
+    /// See each training sample through a virtual hand, one of 256 drawn per run: every taxel
+    /// axis's value times a log-normal factor of this log standard deviation (e.g. 0.3; 0, the
+    /// default, is none). Held-out samples are left as recorded.
+    #[arg(long, default_value_t = 0.0)]
+    augment_gain: f32,
+    /// With the virtual hands: add to each taxel's shear axes a share of its normal value,
+    /// drawn with this standard deviation (e.g. 0.06; 0, the default, is none).
+    #[arg(long, default_value_t = 0.0)]
+    augment_crosstalk: f32,
     #[command(flatten)]
     layout: LayoutArgs,
 }
@@ -190,6 +199,10 @@ pub fn train_cmd(args: TrainArgs) -> Result<ExitCode> {
         seed: args.seed,
         learning_rate: args.lr,
         backend: args.backend,
+        augment: Augment {
+            gain_sigma: args.augment_gain,
+            crosstalk_sigma: args.augment_crosstalk,
+        },
         ..TrainOptions::default()
     };
     let mut spec = TrainSpec::new(arch, &data, tr.clone(), te.clone());
