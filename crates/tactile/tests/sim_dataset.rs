@@ -520,6 +520,22 @@ fn training_and_eval_default_to_held_out_trials() {
         .next()
         .unwrap()
         .contains("(test: "));
+    // `all` (every sample) overlaps any other split: training on it, or stopping on it, is
+    // refused in one line naming a sample in both.
+    for pair in [["all", "trial_test"], ["trial_train", "all"]] {
+        let err = run_refused(
+            &[
+                &train[..],
+                &[&s(&data), "--out", &s(&model)],
+                &["--split-train", pair[0], "--split-heldout", pair[1]],
+            ]
+            .concat(),
+        );
+        assert!(
+            err.contains(&format!("is in both {} and {}", pair[0], pair[1])),
+            "{err}"
+        );
+    }
 }
 
 #[test]

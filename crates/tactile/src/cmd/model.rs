@@ -279,7 +279,17 @@ fn train_splits(
             te.len()
         );
     }
-    if let Some(t) = te.iter().find(|&&i| data.splits[&train_split][i]) {
+    // From the indices, not the stored masks: `all` is no stored split.
+    let mut in_train = vec![false; data.len()];
+    for &i in &tr {
+        if let Some(m) = in_train.get_mut(i) {
+            *m = true;
+        }
+    }
+    if let Some(t) = te
+        .iter()
+        .find(|&&i| in_train.get(i).copied().unwrap_or(false))
+    {
         bail!(
             "{}: sample {t} is in both {train_split} and {heldout_split}",
             args.data.display()
