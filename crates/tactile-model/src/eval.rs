@@ -139,6 +139,26 @@ pub struct AnswerEval {
     pub majority_percent: f64,
     /// `confusion[level][answered]`, low / medium / high.
     pub confusion: [[u32; 3]; 3],
+    /// Expected calibration error of the published confidence, percent: over
+    /// [`CONFIDENCE_BINS`] equal bins of confidence, the sample-weighted gap between the mean
+    /// confidence and the share right. 0 when "80 %" answers are right 80 % of the time.
+    pub calibration_error_percent: f64,
+    /// The bins behind it (a reliability diagram), those with samples.
+    pub reliability: Vec<ReliabilityBin>,
+}
+
+/// Bins of [`AnswerEval::reliability`].
+pub const CONFIDENCE_BINS: usize = 10;
+
+/// Published answers whose confidence fell in `[lower, lower + 1 / CONFIDENCE_BINS)`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ReliabilityBin {
+    pub lower: f64,
+    pub samples: usize,
+    /// Mean confidence of its answers, percent.
+    pub confidence_percent: f64,
+    /// Percent of its answers that are right.
+    pub accuracy_percent: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -239,8 +259,8 @@ impl std::fmt::Display for Evaluation {
                 )?;
                 writeln!(
                     f,
-                    "  {:<13} {:>9} {:>9}  level: answered low / medium / high",
-                    "property", "right", "majority"
+                    "  {:<13} {:>9} {:>9} {:>10}  level: answered low / medium / high",
+                    "property", "right", "majority", "conf. err"
                 )?;
                 for a in &e.answers {
                     let rows: Vec<String> = a
@@ -251,10 +271,11 @@ impl std::fmt::Display for Evaluation {
                         .collect();
                     writeln!(
                         f,
-                        "  {:<13} {:>7.2} % {:>7.2} %  {}",
+                        "  {:<13} {:>7.2} % {:>7.2} % {:>8.2} %  {}",
                         a.property,
                         a.accuracy_percent,
                         a.majority_percent,
+                        a.calibration_error_percent,
                         rows.join(", ")
                     )?;
                 }
@@ -437,6 +458,8 @@ pub fn property_eval(
 /// and the percent of samples with all three right.
 fn answer_eval(probs: &[Vec<f32>], targets: &[[f32; 9]]) -> (Vec<AnswerEval>, f64) {
     let mut confusion = [[[0u32; 3]; 3]; 3];
+    // Per property and bin: answers, their confidences summed, right answers.
+    let mut bins = [[(0usize, 0f64, 0usize); CONFIDENCE_BINS]; 3];
     let mut all_right = 0usize;
     let mut counted = 0usize;
     for (p, t) in probs.iter().zip(targets) {
@@ -452,6 +475,12 @@ fn answer_eval(probs: &[Vec<f32>], targets: &[[f32; 9]]) -> (Vec<AnswerEval>, f6
             let answered = answer.levels[g].min(2);
             cm[level][answered] += 1;
             right += usize::from(level == answered);
+            let c = f64::from(answer.confidences[g]).clamp(0.0, 1.0);
+            let b = ((c * CONFIDENCE_BINS as f64) as usize).min(CONFIDENCE_BINS - 1);
+            let bin = &mut bins[g][b];
+            bin.0 += 1;
+            bin.1 += c;
+            bin.2 += usize::from(level == answered);
         }
         all_right += usize::from(right == 3);
     }
@@ -459,14 +488,33 @@ fn answer_eval(probs: &[Vec<f32>], targets: &[[f32; 9]]) -> (Vec<AnswerEval>, f6
     let answers = confusion
         .iter()
         .zip(PROPERTY_GROUPS)
-        .map(|(cm, property)| {
+        .zip(&bins)
+        .map(|((cm, property), bins)| {
             let right: u32 = (0..3).map(|k| cm[k][k]).sum();
             let majority = cm.iter().map(|r| r.iter().sum::<u32>()).max().unwrap_or(0);
+            let reliability: Vec<ReliabilityBin> = bins
+                .iter()
+                .enumerate()
+                .filter(|(_, b)| b.0 > 0)
+                .map(|(k, &(n, conf, ok))| ReliabilityBin {
+                    lower: k as f64 / CONFIDENCE_BINS as f64,
+                    samples: n,
+                    confidence_percent: 100.0 * conf / n as f64,
+                    accuracy_percent: 100.0 * ok as f64 / n as f64,
+                })
+                .collect();
+            let calibration_error_percent = reliability
+                .iter()
+                .map(|b| b.samples as f64 * (b.confidence_percent - b.accuracy_percent).abs())
+                .sum::<f64>()
+                / counted.max(1) as f64;
             AnswerEval {
                 property: property.to_string(),
                 accuracy_percent: pct(right as usize),
                 majority_percent: pct(majority as usize),
                 confusion: *cm,
+                calibration_error_percent,
+                reliability,
             }
         })
         .collect();
@@ -564,11 +612,14 @@ mod tests {
         assert_eq!(e.answers[1].confusion, [[0, 1, 0], [0, 2, 0], [0, 0, 0]]);
         assert_eq!(e.answers[2].confusion, [[2, 0, 0], [0, 0, 0], [0, 0, 1]]);
         assert!((e.all_answers_percent - 100.0 / 3.0).abs() < 1e-9);
+        // Heaviness said 90 % (right), 6/11 and 4/7 (both wrong): bins 0.9 and 0.5.
+        let want = 100.0 * ((1.0 - 0.9) + 6.0 / 11.0 + 4.0 / 7.0) / 3.0;
+        assert!((h.calibration_error_percent - want).abs() < 1e-3, "{h:?}");
+        assert_eq!(h.reliability.len(), 2);
+        assert_eq!((h.reliability[0].lower, h.reliability[0].samples), (0.5, 2));
+        assert_eq!(h.reliability[1].accuracy_percent, 100.0);
         let text = Evaluation::Properties(e).to_string();
         assert!(text.contains("all three right 33.33 %"), "{text}");
-        assert!(
-            text.contains("heaviness       33.33 %   66.67 %  low: 1 1 0"),
-            "{text}"
-        );
+        assert!(text.contains("heaviness       33.33 %   66.67 %"), "{text}");
     }
 }

@@ -47,6 +47,7 @@
 
 pub mod arch;
 pub mod augment;
+pub mod confidence;
 pub mod eval;
 pub mod model;
 pub mod models;

@@ -16,6 +16,7 @@
 //! | `config` | JSON [`NetConfig`]: channels, FC1 width, outputs |
 //! | `dataset`, `seed`, `epochs`, `metrics` | provenance; `metrics` is JSON (test results) |
 //! | `transfer_from` | the recognition model whose conv layers were copied, if any |
+//! | `confidence_temperature` | properties: JSON `[T_heaviness, T_softness, T_slipperiness]` folded into the output layer by `tactile calibrate` ([`crate::confidence`]); absent when never calibrated |
 //!
 //! Files are written with sorted metadata keys so that a seed gives identical bytes.
 
@@ -59,6 +60,10 @@ pub struct ModelInfo {
     /// Test metrics (JSON, from [`crate::eval`]); `null` until evaluated.
     pub metrics: serde_json::Value,
     pub transfer_from: Option<String>,
+    /// Properties: the temperatures each property's outputs were divided by to calibrate its
+    /// confidence ([`crate::confidence`]), already folded into the output layer; `None` when
+    /// never calibrated.
+    pub confidence_temperature: Option<[f32; 3]>,
 }
 
 impl ModelInfo {
@@ -77,6 +82,9 @@ impl ModelInfo {
         m.insert("seed".into(), self.seed.to_string());
         m.insert("epochs".into(), self.epochs.to_string());
         m.insert("metrics".into(), j(&self.metrics));
+        if let Some(t) = &self.confidence_temperature {
+            m.insert("confidence_temperature".into(), j(t));
+        }
         if let Some(t) = &self.transfer_from {
             m.insert("transfer_from".into(), t.clone());
         }
@@ -153,6 +161,19 @@ impl ModelInfo {
             epochs: num("epochs")? as usize,
             metrics: json("metrics")?,
             transfer_from: meta.get("transfer_from").cloned(),
+            confidence_temperature: match meta.get("confidence_temperature") {
+                None => None,
+                Some(text) => {
+                    let t: [f32; 3] = serde_json::from_str(text)
+                        .map_err(|e| bad(format!("confidence_temperature: {e}")))?;
+                    if t.iter().any(|v| !v.is_finite() || *v <= 0.0) {
+                        return Err(bad(format!(
+                            "confidence_temperature {t:?}: each must be finite and above 0"
+                        )));
+                    }
+                    Some(t)
+                }
+            },
         })
     }
 }
@@ -369,6 +390,7 @@ impl Model {
             epochs: 0,
             metrics: serde_json::Value::Null,
             transfer_from: None,
+            confidence_temperature: None,
         };
         Model::from_tensors(info, plan, tensors, device)
     }

@@ -727,6 +727,7 @@ pub fn train(
         transfer_from: spec
             .transfer_from
             .map(|_| spec.transfer_name.clone().unwrap_or_default()),
+        confidence_temperature: None,
     };
     let model = Model::from_tensors(info, plan, tensors, &dev)?;
     Ok(Trained {

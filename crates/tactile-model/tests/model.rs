@@ -10,6 +10,8 @@ use rand_chacha::ChaCha8Rng;
 use tactile_core::{Dataset, Provenance, Task, PROPERTY_LABELS};
 use tactile_layout::Layout;
 use tactile_model::arch::{Arch, NetConfig, Plan};
+use tactile_model::confidence;
+use tactile_model::properties::property_answer;
 use tactile_model::{
     evaluate, train, Augment, Expect, Model, ModelError, PropertyHead, Standardize, TrainBackend,
     TrainOptions, TrainSpec,
@@ -704,4 +706,89 @@ fn virtual_hands_change_the_training_samples_and_not_the_heldout_ones() {
         panic!("a NaN gain sigma was accepted");
     };
     assert!(err.to_string().contains("gain sigma"), "{err}");
+}
+
+/// Temperatures folded into the output layer ([`confidence::with_temperatures`]): every
+/// decision stays (each output's side of 0.5, each property's level), the confidences move
+/// the way the temperature says, the file records the product of successive calibrations,
+/// and an object model or a temperature of 0 is refused.
+#[test]
+fn confidence_temperatures_keep_every_decision() {
+    let layout = layout();
+    let dev = Device::Cpu;
+    let model = Model::new_random(
+        &layout,
+        NetConfig::new(Arch::IV, 9),
+        Task::Properties,
+        PROPERTY_LABELS.iter().map(|s| s.to_string()).collect(),
+        5,
+        &dev,
+    )
+    .unwrap();
+    let data = synthetic(&layout, Task::Properties, 40, 27, 3);
+    let idx: Vec<usize> = (0..data.len()).collect();
+    let t = [2.0f32, 1.0, 0.5];
+    let warm = confidence::with_temperatures(&model, t).unwrap();
+    let (a, b) = (
+        model.predict_batch(&data.frames).unwrap(),
+        warm.predict_batch(&data.frames).unwrap(),
+    );
+    let mut moved = [0usize; 3];
+    for (p, q) in a.iter().zip(&b) {
+        let (pa, qa) = (property_answer(p).unwrap(), property_answer(q).unwrap());
+        assert_eq!(pa.levels, qa.levels);
+        for (k, (x, y)) in p.iter().zip(q).enumerate() {
+            assert_eq!(*x > 0.5, *y > 0.5, "output {k}: {x} -> {y}");
+            let g = k / 3;
+            // Logits divided by T: closer to 0.5 for T > 1, farther for T < 1, equal at 1.
+            let (dx, dy) = ((x - 0.5).abs(), (y - 0.5).abs());
+            match g {
+                0 => assert!(dy <= dx + 1e-6, "{x} -> {y}"),
+                1 => assert!((x - y).abs() < 1e-5, "{x} -> {y}"),
+                _ => assert!(dy + 1e-6 >= dx, "{x} -> {y}"),
+            }
+            moved[g] += usize::from((x - y).abs() > 1e-4);
+        }
+    }
+    assert!(moved[0] > 0 && moved[2] > 0 && moved[1] == 0, "{moved:?}");
+    // The held-out figures of the paper's measure do not move.
+    let (ea, eb) = (
+        evaluate(&model, &data, &idx, 1).unwrap(),
+        evaluate(&warm, &data, &idx, 1).unwrap(),
+    );
+    assert_eq!(ea.accuracy_percent(), eb.accuracy_percent());
+
+    let twice = confidence::with_temperatures(&warm, [0.5, 3.0, 2.0]).unwrap();
+    assert_eq!(twice.info.confidence_temperature, Some([1.0, 3.0, 1.0]));
+    let back = Model::from_bytes(
+        &twice.to_bytes().unwrap(),
+        std::path::Path::new("twice.safetensors"),
+        &layout,
+        Expect::default(),
+        &dev,
+    )
+    .unwrap();
+    assert_eq!(back.info.confidence_temperature, Some([1.0, 3.0, 1.0]));
+    assert_eq!(
+        back.predict_batch(&data.frames).unwrap(),
+        twice.predict_batch(&data.frames).unwrap()
+    );
+
+    let Err(zero) = confidence::with_temperatures(&model, [1.0, 0.0, 1.0]) else {
+        panic!("a temperature of 0 was accepted");
+    };
+    assert!(zero.to_string().contains("temperature of 0"), "{zero}");
+    let object = Model::new_random(
+        &layout,
+        NetConfig::new(Arch::IV, 5),
+        Task::Object,
+        labels(5),
+        3,
+        &dev,
+    )
+    .unwrap();
+    let Err(err) = confidence::with_temperatures(&object, [1.0; 3]) else {
+        panic!("an object model was given temperatures");
+    };
+    assert!(err.to_string().contains("per property"), "{err}");
 }

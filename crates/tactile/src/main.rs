@@ -65,6 +65,8 @@ enum Command {
     Train(cmd::model::TrainArgs),
     /// Evaluate a model on a dataset as the paper measured it.
     Eval(cmd::model::EvalArgs),
+    /// Calibrate a properties model's confidence on held-out samples (a temperature per property)
+    Calibrate(cmd::model::CalibrateArgs),
     /// Predictions for every frame of a bag, through the daemon's code path.
     Infer(cmd::model::InferArgs),
     /// Grad-CAM++ and guided Grad-CAM++ saliency of a model, drawn on the hand (PNG).
@@ -108,6 +110,7 @@ fn main() -> ExitCode {
         Command::Arch(args) => cmd::model::arch(args),
         Command::Train(args) => cmd::model::train_cmd(args),
         Command::Eval(args) => cmd::model::eval(args),
+        Command::Calibrate(args) => cmd::model::calibrate(args),
         Command::Infer(args) => cmd::model::infer(args),
         Command::Saliency(args) => cmd::viz::saliency(args),
         Command::Plot(c) => cmd::viz::plot(c),

@@ -225,3 +225,77 @@ fn bundled_properties_model_recognises_properties_of_objects_never_drawn_before(
         );
     }
 }
+
+/// `tactile calibrate` on a fresh corpus: the written model makes every decision the bundled
+/// one makes (nine-output accuracy, every label's AUC, the published levels), records its
+/// temperatures, and a recognition model is refused in one line.
+#[test]
+fn calibrate_fits_the_confidence_and_keeps_every_decision() {
+    let tmp = tempfile::tempdir().unwrap();
+    let layout = Layout::default_layout().unwrap();
+    let path = bundled("ms-cnn-iv-properties.safetensors");
+    let model = Model::load(&path, &layout).unwrap();
+    let drawn = ["--drawn-objects", "12", "--object-seed", "20261219"];
+    let data = fresh_dataset(tmp.path(), "properties", 5, 20261231, 1, &drawn, &model);
+    let data_path = tmp.path().join("properties-hand5-seed20261231.safetensors");
+    assert!(data_path.is_file());
+    let out = tmp.path().join("calibrated.safetensors");
+    let s = |p: &std::path::Path| p.to_str().unwrap().to_string();
+    let run = common::tactile()
+        .args(["calibrate", "--model", &s(&path), "--data", &s(&data_path)])
+        .args(["--split", "all", "--out", &s(&out)])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "{err}");
+    for property in ["heaviness", "softness", "slipperiness"] {
+        assert!(
+            err.lines()
+                .any(|l| l.starts_with(&format!("calibrate: {property}"))
+                    && l.contains("temperature ")),
+            "{err}"
+        );
+    }
+    let calibrated = Model::load(&out, &layout).unwrap();
+    let t = calibrated
+        .info
+        .confidence_temperature
+        .expect("temperatures recorded");
+    assert!(t.iter().all(|v| *v > 0.0), "{t:?}");
+    assert_eq!(model.info.confidence_temperature, None);
+    let all: Vec<usize> = (0..data.len()).collect();
+    let (Evaluation::Properties(a), Evaluation::Properties(b)) = (
+        evaluate(&model, &data, &all, 1).unwrap(),
+        evaluate(&calibrated, &data, &all, 1).unwrap(),
+    ) else {
+        panic!("properties models gave a recognition evaluation");
+    };
+    assert_eq!(a.accuracy_percent, b.accuracy_percent);
+    for (la, lb) in a.per_label.iter().zip(&b.per_label) {
+        let (x, y) = (la.auc.unwrap_or(0.0), lb.auc.unwrap_or(0.0));
+        assert!((x - y).abs() < 1e-3, "{}: AUC {x} -> {y}", la.label);
+    }
+    for (aa, ab) in a.answers.iter().zip(&b.answers) {
+        assert_eq!(aa.confusion, ab.confusion, "{}", aa.property);
+    }
+
+    let object = bundled("ms-cnn-iv-object.safetensors");
+    let refused = common::tactile()
+        .args([
+            "calibrate",
+            "--model",
+            &s(&object),
+            "--data",
+            &s(&data_path),
+        ])
+        .args(["--out", &s(&tmp.path().join("o.safetensors"))])
+        .output()
+        .unwrap();
+    assert!(!refused.status.success());
+    let msg = String::from_utf8_lossy(&refused.stderr);
+    assert_eq!(msg.lines().count(), 1, "{msg}");
+    assert!(
+        msg.contains("calibrate fits the confidence of a properties model"),
+        "{msg}"
+    );
+}

@@ -10,6 +10,8 @@ use tactile_core::output::Output;
 use tactile_dataset::frames::{Event, HandMessages, HandTopics};
 use tactile_dataset::{Dataset, Protocol, Task, PROPERTY_LABELS};
 use tactile_driver::{Driver, DriverConfig, HandFrame};
+use tactile_model::confidence;
+use tactile_model::eval::Evaluation;
 use tactile_model::model::log_path_for;
 use tactile_model::{
     arch_table, argmax, evaluate, train, Arch, Augment, EpochReport, Expect, Model, Models,
@@ -396,6 +398,84 @@ pub fn eval(args: EvalArgs) -> Result<ExitCode> {
             eprintln!("eval: wrote {}", p.display());
         }
     }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `tactile calibrate`: fit one temperature per property on held-out samples and fold it into
+/// a properties model's output layer ([`tactile_model::confidence`]).
+#[derive(Debug, clap::Args)]
+pub struct CalibrateArgs {
+    /// The properties model file to calibrate.
+    #[arg(long)]
+    model: PathBuf,
+    /// The dataset file whose held-out samples it is fitted on.
+    #[arg(long)]
+    data: PathBuf,
+    /// Split to fit on (default: trial_test, the whole trials held out from training).
+    #[arg(long)]
+    split: Option<String>,
+    /// The calibrated model file to write (not the model itself).
+    #[arg(long)]
+    out: PathBuf,
+    #[command(flatten)]
+    layout: LayoutArgs,
+}
+
+pub fn calibrate(args: CalibrateArgs) -> Result<ExitCode> {
+    let model_out = Output::check(&args.out, &[args.model.as_path(), args.data.as_path()])?;
+    let (layout, _) = args.layout.load()?;
+    let model = Model::load(&args.model, &layout)?;
+    if model.task() != Task::Properties {
+        bail!(
+            "{} is {} {} model: calibrate fits the confidence of a properties model's answers",
+            args.model.display(),
+            super::article(model.task().as_str()),
+            model.task()
+        );
+    }
+    let data = Dataset::load(&args.data)?;
+    super::check_task(&args.model, &model, &args.data, &data)?;
+    let (split, idx) = super::heldout_split(
+        &data,
+        &args.data,
+        args.split.as_deref(),
+        Protocol::Trial,
+        model.info.transfer_from.is_some(),
+    )?;
+    let logits = confidence::logits_of(&model, &data, &idx, 500)?;
+    let levels: Vec<[u8; 3]> = idx.iter().map(|&i| data.property_levels[i]).collect();
+    let output = tactile_model::arch::Output::of(model.task(), &model.info.config);
+    let Some(fits) = confidence::fit_temperatures(output, &logits, &levels) else {
+        bail!("{}: split {split} has no samples", args.data.display());
+    };
+    let calibrated = confidence::with_temperatures(&model, fits.map(|f| f.temperature))?;
+    let (before, after) = (
+        evaluate(&model, &data, &idx, 1)?,
+        evaluate(&calibrated, &data, &idx, 1)?,
+    );
+    eprintln!(
+        "calibrate: {} samples of {split} ({}); nine-output accuracy {:.2} % before and {:.2} % after",
+        idx.len(),
+        data.describe_split(&split),
+        before.accuracy_percent(),
+        after.accuracy_percent()
+    );
+    if let (Evaluation::Properties(b), Evaluation::Properties(a)) = (&before, &after) {
+        for ((fit, ab), aa) in fits.iter().zip(&b.answers).zip(&a.answers) {
+            eprintln!(
+                "calibrate: {:<13} temperature {:.3}  log-likelihood loss {:.4} -> {:.4}  confidence error {:.2} % -> {:.2} %  answers right {:.2} %",
+                ab.property,
+                fit.temperature,
+                fit.nll_before,
+                fit.nll_after,
+                ab.calibration_error_percent,
+                aa.calibration_error_percent,
+                aa.accuracy_percent
+            );
+        }
+    }
+    model_out.write(&calibrated.to_bytes()?)?;
+    eprintln!("calibrate: wrote {}", args.out.display());
     Ok(ExitCode::SUCCESS)
 }
 
