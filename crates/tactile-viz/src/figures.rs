@@ -212,14 +212,49 @@ pub fn evaluation_figures(
                     });
                 }
             }
-            Ok(vec![Figure {
-                name: "roc".into(),
-                caption: format!(
-                    "ROC curves per property label, {title}: {} samples, {:.2} % accuracy",
-                    e.samples, e.accuracy_percent
-                ),
-                image: plots::roc_curves(&format!("ROC per property label: {title}"), &curves)?,
-            }])
+            let reliability: Vec<plots::Reliability> = e
+                .answers
+                .iter()
+                .map(|a| plots::Reliability {
+                    property: a.property.clone(),
+                    bins: a
+                        .reliability
+                        .iter()
+                        .map(|b| {
+                            (
+                                b.confidence_percent / 100.0,
+                                b.accuracy_percent / 100.0,
+                                b.samples,
+                            )
+                        })
+                        .collect(),
+                    error_percent: a.calibration_error_percent,
+                })
+                .collect();
+            Ok(vec![
+                Figure {
+                    name: "roc".into(),
+                    caption: format!(
+                        "ROC curves per property label, {title}: {} samples, {:.2} % accuracy",
+                        e.samples, e.accuracy_percent
+                    ),
+                    image: plots::roc_curves(
+                        &format!("ROC per property label: {title}"),
+                        &curves,
+                    )?,
+                },
+                Figure {
+                    name: "reliability".into(),
+                    caption: format!(
+                        "Reliability of the published answers, {title}: {} samples, all three levels right for {:.2} %",
+                        e.samples, e.all_answers_percent
+                    ),
+                    image: plots::reliability_diagram(
+                        &format!("Answers right against confidence: {title}"),
+                        &reliability,
+                    )?,
+                },
+            ])
         }
     }
 }

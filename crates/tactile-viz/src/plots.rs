@@ -4,6 +4,8 @@
 //!   true class's samples, counts in the cells.
 //! - [`error_rates`]: per-object error rates, one row per architecture (the paper's Fig. 7).
 //! - [`roc_curves`]: the ROC curve of each property label with its AUC (Fig. 11).
+//! - [`reliability_diagram`]: per property, how often its published answers are right
+//!   against how sure they say they are, with its confidence error.
 //! - [`training_curves`]: loss and accuracy per epoch, training and held-out, from a
 //!   `.train.jsonl` log.
 //! - [`arch_comparison`]: mean accuracy with one standard deviation per architecture or
@@ -336,6 +338,79 @@ pub fn roc_curves(title: &str, curves: &[RocCurve]) -> Result<Image> {
         chart
             .configure_series_labels()
             .position(SeriesLabelPosition::LowerRight)
+            .label_font((FONT, 13))
+            .background_style(WHITE.mix(0.9))
+            .border_style(RGBColor(200, 200, 200))
+            .draw()
+            .map_err(draw_err)?;
+        Ok(())
+    })
+}
+
+/// One property's reliability: its answers binned by the confidence they were published with.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Reliability {
+    pub property: String,
+    /// Per bin with answers: `(mean confidence, share right, answers)`, fractions of 1.
+    pub bins: Vec<(f64, f64, usize)>,
+    /// Expected calibration error, percent.
+    pub error_percent: f64,
+}
+
+/// The reliability diagram of the properties' answers: share right against confidence, one
+/// line per property, a dot per bin (larger for more answers), the diagonal where what an
+/// answer says is how often it is right.
+pub fn reliability_diagram(title: &str, properties: &[Reliability]) -> Result<Image> {
+    canvas(760, 560, |root| {
+        let mut chart = ChartBuilder::on(root)
+            .caption(title, (FONT, 18))
+            .margin(12)
+            .x_label_area_size(44)
+            .y_label_area_size(54)
+            .build_cartesian_2d(0f64..1f64, 0f64..1.0001f64)
+            .map_err(draw_err)?;
+        chart
+            .configure_mesh()
+            .x_desc("published confidence")
+            .y_desc("share of answers right")
+            .label_style((FONT, 13))
+            .axis_desc_style((FONT, 14))
+            .bold_line_style(RGBColor(222, 222, 222))
+            .light_line_style(RGBColor(246, 246, 246))
+            .draw()
+            .map_err(draw_err)?;
+        chart
+            .draw_series(LineSeries::new(
+                [(0.0, 0.0), (1.0, 1.0)],
+                ShapeStyle::from(&RGBColor(170, 170, 170)).stroke_width(1),
+            ))
+            .map_err(draw_err)?;
+        for (i, r) in properties.iter().enumerate() {
+            let style = ShapeStyle::from(&colour(i)).stroke_width(2);
+            let total = r.bins.iter().map(|b| b.2).sum::<usize>().max(1) as f64;
+            chart
+                .draw_series(LineSeries::new(r.bins.iter().map(|b| (b.0, b.1)), style))
+                .map_err(draw_err)?
+                .label(format!(
+                    "{}  confidence error {:.1} %",
+                    r.property, r.error_percent
+                ))
+                .legend(move |(x, y)| {
+                    PathElement::new(
+                        [(x, y), (x + 18, y)],
+                        ShapeStyle::from(&colour(i)).stroke_width(3),
+                    )
+                });
+            chart
+                .draw_series(r.bins.iter().map(|b| {
+                    let size = (3.0 + 9.0 * (b.2 as f64 / total).sqrt()) as i32;
+                    Circle::new((b.0, b.1), size, colour(i).filled())
+                }))
+                .map_err(draw_err)?;
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
             .label_font((FONT, 13))
             .background_style(WHITE.mix(0.9))
             .border_style(RGBColor(200, 200, 200))
@@ -684,6 +759,26 @@ mod tests {
         // The curve's colour appears.
         let c = PALETTE[0];
         assert!(roc.data.chunks_exact(3).any(|p| p == c));
+        let rel = reliability_diagram(
+            "reliability",
+            &[
+                Reliability {
+                    property: "heaviness".into(),
+                    bins: vec![(0.45, 0.4, 10), (0.95, 0.8, 90)],
+                    error_percent: 13.5,
+                },
+                Reliability {
+                    property: "softness".into(),
+                    bins: vec![(0.6, 0.6, 50), (0.9, 0.9, 50)],
+                    error_percent: 0.0,
+                },
+            ],
+        )
+        .unwrap();
+        assert_eq!((rel.width, rel.height), (760, 560));
+        for c in &PALETTE[..2] {
+            assert!(rel.data.chunks_exact(3).filter(|p| p == c).count() > 100);
+        }
         let log = "{\"epoch\":1,\"train_loss\":2.0,\"train_accuracy\":0.1,\"heldout_loss\":2.1,\"heldout_accuracy\":0.1,\"samples_per_s\":1.0,\"elapsed_s\":1.0,\"best\":true}\n\
                    {\"epoch\":2,\"train_loss\":1.0,\"train_accuracy\":0.5,\"heldout_loss\":1.2,\"heldout_accuracy\":0.4,\"samples_per_s\":1.0,\"elapsed_s\":2.0,\"best\":true}\n";
         let epochs = parse_training_log(log, "log").unwrap();
