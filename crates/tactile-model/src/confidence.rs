@@ -42,10 +42,11 @@ fn published_score(output: Output, z: &[f32], g: usize, t: f32, level: usize) ->
         }
     }
     let sum: f64 = v.iter().map(|&x| f64::from(x.max(0.0))).sum();
-    if sum > 0.0 {
-        f64::from(v[level].max(0.0)) / sum
-    } else {
-        1.0 / 3.0
+    match v.get(level) {
+        // A level past high is never the answer.
+        None => 0.0,
+        Some(_) if sum <= 0.0 => 1.0 / 3.0,
+        Some(&x) => f64::from(x.max(0.0)) / sum,
     }
 }
 

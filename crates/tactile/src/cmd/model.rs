@@ -442,17 +442,19 @@ pub fn calibrate(args: CalibrateArgs) -> Result<ExitCode> {
         Protocol::Trial,
         model.info.transfer_from.is_some(),
     )?;
+    // Evaluated first: it refuses a dataset of another layout or calibration.
+    let before = evaluate(&model, &data, &idx, 1)?;
     let logits = confidence::logits_of(&model, &data, &idx, 500)?;
-    let levels: Vec<[u8; 3]> = idx.iter().map(|&i| data.property_levels[i]).collect();
+    let levels: Vec<[u8; 3]> = idx
+        .iter()
+        .filter_map(|&i| data.property_levels.get(i).copied())
+        .collect();
     let output = tactile_model::arch::Output::of(model.task(), &model.info.config);
     let Some(fits) = confidence::fit_temperatures(output, &logits, &levels) else {
         bail!("{}: split {split} has no samples", args.data.display());
     };
     let calibrated = confidence::with_temperatures(&model, fits.map(|f| f.temperature))?;
-    let (before, after) = (
-        evaluate(&model, &data, &idx, 1)?,
-        evaluate(&calibrated, &data, &idx, 1)?,
-    );
+    let after = evaluate(&calibrated, &data, &idx, 1)?;
     eprintln!(
         "calibrate: {} samples of {split} ({}); nine-output accuracy {:.2} % before and {:.2} % after",
         idx.len(),
