@@ -736,9 +736,18 @@ fn confidence_temperatures_keep_every_decision() {
     let mut moved = [0usize; 3];
     for (p, q) in a.iter().zip(&b) {
         let (pa, qa) = (property_answer(p).unwrap(), property_answer(q).unwrap());
-        assert_eq!(pa.levels, qa.levels);
+        for g in 0..3 {
+            // Unless two outputs are equal to rounding, the level stays.
+            let mut three = [p[g * 3], p[g * 3 + 1], p[g * 3 + 2]];
+            three.sort_by(f32::total_cmp);
+            if three[2] - three[1] > 1e-5 {
+                assert_eq!(pa.levels[g], qa.levels[g], "property {g}");
+            }
+        }
         for (k, (x, y)) in p.iter().zip(q).enumerate() {
-            assert_eq!(*x > 0.5, *y > 0.5, "output {k}: {x} -> {y}");
+            if (x - 0.5).abs() > 1e-5 {
+                assert_eq!(*x > 0.5, *y > 0.5, "output {k}: {x} -> {y}");
+            }
             let g = k / 3;
             // Logits divided by T: closer to 0.5 for T > 1, farther for T < 1, equal at 1.
             let (dx, dy) = ((x - 0.5).abs(), (y - 0.5).abs());
@@ -756,7 +765,9 @@ fn confidence_temperatures_keep_every_decision() {
         evaluate(&model, &data, &idx, 1).unwrap(),
         evaluate(&warm, &data, &idx, 1).unwrap(),
     );
-    assert_eq!(ea.accuracy_percent(), eb.accuracy_percent());
+    // At most an output at 0.5 to rounding could change sides.
+    let one_output = 100.0 / (9.0 * data.len() as f64);
+    assert!((ea.accuracy_percent() - eb.accuracy_percent()).abs() <= one_output);
 
     let twice = confidence::with_temperatures(&warm, [0.5, 3.0, 2.0]).unwrap();
     assert_eq!(twice.info.confidence_temperature, Some([1.0, 3.0, 1.0]));

@@ -270,13 +270,30 @@ fn calibrate_fits_the_confidence_and_keeps_every_decision() {
     ) else {
         panic!("properties models gave a recognition evaluation");
     };
-    assert_eq!(a.accuracy_percent, b.accuracy_percent);
+    // Dividing a logit changes its side of 0 only for one within rounding of it.
+    let one_output = 100.0 / (9.0 * data.len() as f64);
+    assert!(
+        (a.accuracy_percent - b.accuracy_percent).abs() <= one_output,
+        "{} -> {}",
+        a.accuracy_percent,
+        b.accuracy_percent
+    );
     for (la, lb) in a.per_label.iter().zip(&b.per_label) {
         let (x, y) = (la.auc.unwrap_or(0.0), lb.auc.unwrap_or(0.0));
         assert!((x - y).abs() < 1e-3, "{}: AUC {x} -> {y}", la.label);
     }
     for (aa, ab) in a.answers.iter().zip(&b.answers) {
-        assert_eq!(aa.confusion, ab.confusion, "{}", aa.property);
+        let moved: u32 = (0..3)
+            .flat_map(|l| (0..3).map(move |k| (l, k)))
+            .map(|(l, k)| aa.confusion[l][k].abs_diff(ab.confusion[l][k]))
+            .sum();
+        assert!(
+            moved <= 2,
+            "{}: {:?} -> {:?}",
+            aa.property,
+            aa.confusion,
+            ab.confusion
+        );
     }
 
     let object = bundled("ms-cnn-iv-object.safetensors");
