@@ -14,6 +14,7 @@
 //! Classes are numbered on the axes (as the paper numbers its objects) with a key beside the
 //! plot, so long object names never overlap.
 
+use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use serde::Deserialize;
@@ -295,32 +296,72 @@ pub fn roc_points(scores: &[f32], positive: &[bool]) -> Option<Vec<(f64, f64)>> 
     Some(pts)
 }
 
+/// The chart of [`roc_curves`] and [`reliability_diagram`]: both axes 0 to 1, with the
+/// diagonal (chance for one, "says what it knows" for the other).
+type UnitSquare<'a, 'b> =
+    ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+fn unit_square_chart<'a, 'b>(
+    root: &'a DrawingArea<BitMapBackend<'b>, Shift>,
+    title: &str,
+    x_desc: &str,
+    y_desc: &str,
+) -> Result<UnitSquare<'a, 'b>> {
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, (FONT, 18))
+        .margin(12)
+        .x_label_area_size(44)
+        .y_label_area_size(54)
+        .build_cartesian_2d(0f64..1f64, 0f64..1.0001f64)
+        .map_err(draw_err)?;
+    chart
+        .configure_mesh()
+        .x_desc(x_desc)
+        .y_desc(y_desc)
+        .label_style((FONT, 13))
+        .axis_desc_style((FONT, 14))
+        .bold_line_style(RGBColor(222, 222, 222))
+        .light_line_style(RGBColor(246, 246, 246))
+        .draw()
+        .map_err(draw_err)?;
+    chart
+        .draw_series(LineSeries::new(
+            [(0.0, 0.0), (1.0, 1.0)],
+            ShapeStyle::from(&RGBColor(170, 170, 170)).stroke_width(1),
+        ))
+        .map_err(draw_err)?;
+    Ok(chart)
+}
+
+/// The legend's sample of series `i`: a short thick line in its colour.
+fn legend_line(i: usize, x: i32, y: i32) -> PathElement<(i32, i32)> {
+    PathElement::new(
+        [(x, y), (x + 18, y)],
+        ShapeStyle::from(&colour(i)).stroke_width(3),
+    )
+}
+
+/// The series labels of a [`unit_square_chart`], at `position`.
+fn draw_legend<'a, 'b: 'a>(
+    chart: &mut UnitSquare<'a, 'b>,
+    position: SeriesLabelPosition,
+) -> Result<()> {
+    chart
+        .configure_series_labels()
+        .position(position)
+        .label_font((FONT, 13))
+        .background_style(WHITE.mix(0.9))
+        .border_style(RGBColor(200, 200, 200))
+        .draw()
+        .map_err(draw_err)?;
+    Ok(())
+}
+
 /// ROC curves of the property labels (Fig. 11), with the chance diagonal.
 pub fn roc_curves(title: &str, curves: &[RocCurve]) -> Result<Image> {
     canvas(760, 560, |root| {
-        let mut chart = ChartBuilder::on(root)
-            .caption(title, (FONT, 18))
-            .margin(12)
-            .x_label_area_size(44)
-            .y_label_area_size(54)
-            .build_cartesian_2d(0f64..1f64, 0f64..1.0001f64)
-            .map_err(draw_err)?;
-        chart
-            .configure_mesh()
-            .x_desc("false positive rate")
-            .y_desc("true positive rate")
-            .label_style((FONT, 13))
-            .axis_desc_style((FONT, 14))
-            .bold_line_style(RGBColor(222, 222, 222))
-            .light_line_style(RGBColor(246, 246, 246))
-            .draw()
-            .map_err(draw_err)?;
-        chart
-            .draw_series(LineSeries::new(
-                [(0.0, 0.0), (1.0, 1.0)],
-                ShapeStyle::from(&RGBColor(170, 170, 170)).stroke_width(1),
-            ))
-            .map_err(draw_err)?;
+        let mut chart =
+            unit_square_chart(root, title, "false positive rate", "true positive rate")?;
         for (i, c) in curves.iter().enumerate() {
             let style = ShapeStyle::from(&colour(i)).stroke_width(2);
             let auc = c.auc.map_or_else(|| "-".to_string(), |a| format!("{a:.3}"));
@@ -328,21 +369,9 @@ pub fn roc_curves(title: &str, curves: &[RocCurve]) -> Result<Image> {
                 .draw_series(LineSeries::new(c.points.iter().copied(), style))
                 .map_err(draw_err)?
                 .label(format!("{}  AUC {auc}", c.label))
-                .legend(move |(x, y)| {
-                    PathElement::new(
-                        [(x, y), (x + 18, y)],
-                        ShapeStyle::from(&colour(i)).stroke_width(3),
-                    )
-                });
+                .legend(move |(x, y)| legend_line(i, x, y));
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerRight)
-            .label_font((FONT, 13))
-            .background_style(WHITE.mix(0.9))
-            .border_style(RGBColor(200, 200, 200))
-            .draw()
-            .map_err(draw_err)?;
+        draw_legend(&mut chart, SeriesLabelPosition::LowerRight)?;
         Ok(())
     })
 }
@@ -362,29 +391,12 @@ pub struct Reliability {
 /// answer says is how often it is right.
 pub fn reliability_diagram(title: &str, properties: &[Reliability]) -> Result<Image> {
     canvas(760, 560, |root| {
-        let mut chart = ChartBuilder::on(root)
-            .caption(title, (FONT, 18))
-            .margin(12)
-            .x_label_area_size(44)
-            .y_label_area_size(54)
-            .build_cartesian_2d(0f64..1f64, 0f64..1.0001f64)
-            .map_err(draw_err)?;
-        chart
-            .configure_mesh()
-            .x_desc("published confidence")
-            .y_desc("share of answers right")
-            .label_style((FONT, 13))
-            .axis_desc_style((FONT, 14))
-            .bold_line_style(RGBColor(222, 222, 222))
-            .light_line_style(RGBColor(246, 246, 246))
-            .draw()
-            .map_err(draw_err)?;
-        chart
-            .draw_series(LineSeries::new(
-                [(0.0, 0.0), (1.0, 1.0)],
-                ShapeStyle::from(&RGBColor(170, 170, 170)).stroke_width(1),
-            ))
-            .map_err(draw_err)?;
+        let mut chart = unit_square_chart(
+            root,
+            title,
+            "published confidence",
+            "share of answers right",
+        )?;
         for (i, r) in properties.iter().enumerate() {
             let style = ShapeStyle::from(&colour(i)).stroke_width(2);
             let total = r.bins.iter().map(|b| b.2).sum::<usize>().max(1) as f64;
@@ -395,12 +407,7 @@ pub fn reliability_diagram(title: &str, properties: &[Reliability]) -> Result<Im
                     "{}  confidence error {:.1} %",
                     r.property, r.error_percent
                 ))
-                .legend(move |(x, y)| {
-                    PathElement::new(
-                        [(x, y), (x + 18, y)],
-                        ShapeStyle::from(&colour(i)).stroke_width(3),
-                    )
-                });
+                .legend(move |(x, y)| legend_line(i, x, y));
             chart
                 .draw_series(r.bins.iter().map(|b| {
                     let size = (3.0 + 9.0 * (b.2 as f64 / total).sqrt()) as i32;
@@ -408,14 +415,7 @@ pub fn reliability_diagram(title: &str, properties: &[Reliability]) -> Result<Im
                 }))
                 .map_err(draw_err)?;
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
-            .label_font((FONT, 13))
-            .background_style(WHITE.mix(0.9))
-            .border_style(RGBColor(200, 200, 200))
-            .draw()
-            .map_err(draw_err)?;
+        draw_legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
         Ok(())
     })
 }
