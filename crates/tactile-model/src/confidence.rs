@@ -19,6 +19,7 @@ use candle_core::Tensor;
 
 use crate::arch::{Output, ParamId, ParamKind};
 use crate::model::Model;
+use crate::properties::property_answer;
 use crate::{ModelError, Result, Task};
 use tactile_core::Dataset;
 
@@ -28,38 +29,36 @@ pub const TEMPERATURE_STEPS: usize = 241;
 pub const MIN_TEMPERATURE: f32 = 0.05;
 pub const MAX_TEMPERATURE: f32 = 20.0;
 
-/// The published confidence (the normalised score, as [`crate::properties::property_answer`]
-/// computes it) of level `level` of property `g`, from the nine logits `z` divided by `t`.
-fn published_score(output: Output, z: &[f32], g: usize, t: f32, level: usize) -> f64 {
-    let mut v = [0f32; 3];
-    for (k, x) in v.iter_mut().enumerate() {
-        *x = z[g * 3 + k] / t;
-    }
-    match output {
-        Output::Sigmoid => Output::Sigmoid.apply(&mut v),
-        Output::GroupSoftmax { .. } | Output::Softmax => {
-            Output::GroupSoftmax { group: 3 }.apply(&mut v)
+/// Mean negative log-likelihood of the right levels, per property, when the nine logits of
+/// every sample are divided by `t` and published as the daemon publishes them
+/// ([`property_answer`]'s normalised scores).
+fn mean_nll(output: Output, logits: &[f32], levels: &[[u8; 3]], t: f32) -> [f64; 3] {
+    // A properties model's softmax is per property, never over all nine.
+    let output = match output {
+        Output::Softmax => Output::GroupSoftmax { group: 3 },
+        o => o,
+    };
+    let mut sum = [0f64; 3];
+    let mut v = [0f32; 9];
+    for (z, level) in logits.chunks_exact(9).zip(levels) {
+        for (x, &l) in v.iter_mut().zip(z) {
+            *x = l / t;
+        }
+        output.apply(&mut v);
+        let Some(answer) = property_answer(&v) else {
+            continue;
+        };
+        for (g, s) in sum.iter_mut().enumerate() {
+            // A level past high is never the answer.
+            let p = match answer.scores[g * 3..g * 3 + 3].get(usize::from(level[g])) {
+                Some(&p) => f64::from(p),
+                None => 0.0,
+            };
+            *s -= p.max(1e-12).ln();
         }
     }
-    let sum: f64 = v.iter().map(|&x| f64::from(x.max(0.0))).sum();
-    match v.get(level) {
-        // A level past high is never the answer.
-        None => 0.0,
-        Some(_) if sum <= 0.0 => 1.0 / 3.0,
-        Some(&x) => f64::from(x.max(0.0)) / sum,
-    }
-}
-
-/// Mean negative log-likelihood of the right levels of property `g` at temperature `t`.
-fn mean_nll(output: Output, logits: &[f32], levels: &[[u8; 3]], g: usize, t: f32) -> f64 {
-    let n = levels.len().min(logits.len() / 9);
-    let sum: f64 = (0..n)
-        .map(|i| {
-            let p = published_score(output, &logits[i * 9..i * 9 + 9], g, t, levels[i][g].into());
-            -p.max(1e-12).ln()
-        })
-        .sum();
-    sum / n.max(1) as f64
+    let n = levels.len().min(logits.len() / 9).max(1) as f64;
+    sum.map(|s| s / n)
 }
 
 /// What fitting found for one property.
@@ -82,25 +81,18 @@ pub fn fit_temperatures(output: Output, logits: &[f32], levels: &[[u8; 3]]) -> O
     let grid: Vec<f32> = (0..TEMPERATURE_STEPS)
         .map(|k| MIN_TEMPERATURE * (ratio * k as f32).exp())
         .collect();
-    let mut fits = [Fit {
+    let before = mean_nll(output, logits, levels, 1.0);
+    let mut fits = before.map(|nll| Fit {
         temperature: 1.0,
-        nll_before: 0.0,
-        nll_after: 0.0,
-    }; 3];
-    for (g, fit) in fits.iter_mut().enumerate() {
-        let before = mean_nll(output, logits, levels, g, 1.0);
-        let (mut best_t, mut best) = (1.0, before);
-        for &t in &grid {
-            let nll = mean_nll(output, logits, levels, g, t);
-            if nll < best {
-                (best_t, best) = (t, nll);
+        nll_before: nll,
+        nll_after: nll,
+    });
+    for &t in &grid {
+        for (fit, nll) in fits.iter_mut().zip(mean_nll(output, logits, levels, t)) {
+            if nll < fit.nll_after {
+                (fit.temperature, fit.nll_after) = (t, nll);
             }
         }
-        *fit = Fit {
-            temperature: best_t,
-            nll_before: before,
-            nll_after: best,
-        };
     }
     Some(fits)
 }
@@ -115,11 +107,7 @@ pub fn logits_of(model: &Model, data: &Dataset, idx: &[usize], batch: usize) -> 
         for &i in chunk {
             frames.extend_from_slice(data.frame(i));
         }
-        let x = Tensor::from_vec(
-            frames.clone(),
-            (chunk.len(), data.frame_len),
-            model.device(),
-        )?;
+        let x = Tensor::from_slice(&frames, (chunk.len(), data.frame_len), model.device())?;
         out.extend(model.logits(&x)?.flatten_all()?.to_vec1::<f32>()?);
     }
     Ok(out)
@@ -211,7 +199,9 @@ mod tests {
         let mut logits = Vec::new();
         let mut levels = Vec::new();
         let z = [2.0f32, -2.0, -2.0, 2.0, -2.0, -2.0, 2.0, -2.0, -2.0];
-        let p = published_score(Output::Sigmoid, &z, 0, 1.0, 0);
+        let mut scores = z;
+        Output::Sigmoid.apply(&mut scores);
+        let p = f64::from(property_answer(&scores).unwrap().scores[0]);
         let n = 1000;
         let right = (p * n as f64).round() as usize;
         for i in 0..n {
