@@ -75,7 +75,8 @@ for task in $tasks; do
                 "$t" sim --task properties --out "$d" --seed "$h" --hand-seed "$h" \
                     --drawn-objects "$drawn" --trials 1
             fi
-            "$t" dataset "$d" --out "$part" --seed 1 --samples-per-trial 20
+            "$t" dataset "$d" --out "$part" --seed 1 --samples-per-trial 20 \
+                --input grasp-relative
             [ -n "${KEEP_BAGS:-}" ] || rm -rf "$d"
         done
         "$t" dataset --merge "${parts[@]}" --out "$work/properties.safetensors" --seed 1

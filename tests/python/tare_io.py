@@ -60,6 +60,8 @@ def main():
     ap.add_argument("--node", default="/tactile")
     ap.add_argument("--rate", type=float, default=100.0)
     ap.add_argument("--timeout", type=float, default=60.0)
+    ap.add_argument("--hold", type=float, default=0.0,
+                    help="seconds the tip stays pressed after the drift step")
     args = ap.parse_args()
     domain = int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)
     rng = random.Random(3)
@@ -197,6 +199,7 @@ def main():
     if res.successful:
         wait_diag(lambda d: d["values"].get("calibration_drift_tau_s") == "30", "drift tau 30")
 
+    time.sleep(args.hold)
     stop.set()
     publisher.join(timeout=2)
     time.sleep(0.3)

@@ -468,6 +468,7 @@ mod tests {
                 sampling: "test".into(),
                 synthetic: true,
                 calibration: Default::default(),
+                input: Default::default(),
             },
         }
     }

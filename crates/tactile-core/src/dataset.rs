@@ -6,6 +6,7 @@ use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
 use crate::calibration::CalibrationConfig;
+use crate::input::{InputConfig, InputMode};
 use crate::safetensors_io;
 use crate::split::Split;
 use crate::{Task, PROPERTY_LABELS};
@@ -58,6 +59,10 @@ pub struct Provenance {
     /// from before calibration was recorded, which were all raw).
     #[serde(default)]
     pub calibration: CalibrationConfig,
+    /// What the samples hold: the frames, or their grasp-relative form (metadata `input`,
+    /// JSON; absent in files from before it was recorded, which held frames).
+    #[serde(default)]
+    pub input: InputConfig,
 }
 
 /// A dataset: frames, labels, trial ids, split masks and metadata.
@@ -186,6 +191,9 @@ impl Dataset {
             "calibration".into(),
             json(&self.provenance.calibration.recorded()),
         );
+        if self.provenance.input.mode != InputMode::Frame {
+            meta.insert("input".into(), json(&self.provenance.input.recorded()));
+        }
         if !self.trial_objects.is_empty() {
             meta.insert("trial_objects".into(), json(&self.trial_objects));
         }
@@ -283,6 +291,17 @@ impl Metadata<'_> {
                 None => CalibrationConfig::default(),
                 Some(text) => serde_json::from_str(text)
                     .map_err(|e| self.bad(format!("metadata calibration: {e}")))?,
+            },
+            input: match self.meta.get("input") {
+                None => InputConfig::default(),
+                Some(text) => {
+                    let input: InputConfig = serde_json::from_str(text)
+                        .map_err(|e| self.bad(format!("metadata input: {e}")))?;
+                    input
+                        .validate()
+                        .map_err(|e| self.bad(format!("metadata input: {e}")))?;
+                    input
+                }
             },
         })
     }
@@ -501,6 +520,7 @@ mod tests {
                 sampling: "rule".into(),
                 synthetic: true,
                 calibration: CalibrationConfig::new(crate::CalibrationMode::Tare),
+                input: InputConfig::new(InputMode::GraspRelative),
             },
         }
     }

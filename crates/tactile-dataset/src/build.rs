@@ -44,6 +44,12 @@
 //! argument order, each named `<folder name>/<bag>` (the folder's path when two folders share
 //! a name). One folder gives exactly what [`build`] gives.
 //!
+//! With [`BuildOptions::input`] grasp-relative (properties only), each trial's frames go
+//! through the daemon's [`GraspReference`] in order, and only the frames it finds ready are
+//! sampled, in their grasp-relative form (the taxels minus the grasp's reference frame;
+//! `tactile_core::input`). The dataset records the input, and a model trained on it gets
+//! grasp-relative frames wherever it runs.
+//!
 //! Sampling draws from a ChaCha RNG seeded with the seed and the trial's index, so a seed gives
 //! the same dataset whatever the number of threads.
 
@@ -62,6 +68,7 @@ use tactile_layout::{Layout, Preset};
 use crate::frames::{Event, HandMessages, HandTopics};
 use crate::manifest::{Manifest, TrialLabel};
 use crate::{Dataset, DatasetError, Provenance, Result, Split, Task, PROPERTY_LABELS};
+use tactile_core::{GraspPhase, GraspReference, InputConfig, InputMode};
 
 /// The hand of a trial whose manifest and bag name none.
 pub const DEFAULT_HAND: &str = "default";
@@ -88,6 +95,8 @@ pub struct BuildOptions {
     pub property_samples: usize,
     pub property_static: usize,
     pub property_test_fraction: f64,
+    /// What the samples hold: frames, or (properties) their grasp-relative form.
+    pub input: InputConfig,
     /// Worker threads decoding bags (results do not depend on it).
     pub threads: usize,
 }
@@ -107,6 +116,7 @@ impl BuildOptions {
             property_samples: 291,
             property_static: 20,
             property_test_fraction: 0.1,
+            input: InputConfig::default(),
             threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
         }
     }
@@ -129,7 +139,13 @@ impl BuildOptions {
                 STATIC_WINDOW,
                 100.0 - self.property_test_fraction * 100.0,
                 self.property_test_fraction * 100.0
-            ),
+            ) + &match self.input.mode {
+                InputMode::Frame => String::new(),
+                InputMode::GraspRelative => format!(
+                    "; only frames at least {} s after their grasp's reference, as grasp-relative frames",
+                    self.input.answer_after_s
+                ),
+            },
         }
     }
 }
@@ -150,7 +166,11 @@ pub struct BuildReport {
 
 /// The decoded frames of one trial.
 struct TrialFrames {
+    /// In a grasp-relative build, the ready frames hold their grasp-relative form.
     frames: Vec<HandFrame>,
+    /// Per frame, whether it may be sampled as far as the input goes: every frame for frame
+    /// input; the ready ones ([`GraspPhase::Ready`]) for grasp-relative input.
+    ready: Vec<bool>,
     stats: DriverStats,
     /// What its bag's metadata says about it.
     meta: BagMeta,
@@ -205,18 +225,42 @@ fn decode_trial(folder: &Path, bag_rel: &str, opts: &BuildOptions) -> Result<Tri
         bag: path.clone(),
         source,
     })?;
+    let ready = input_frames(&mut frames, &opts.input, opts.layout.map_len());
     Ok(TrialFrames {
         frames,
+        ready,
         stats: driver.stats().clone(),
         meta: bag_meta(&bag),
     })
 }
 
-/// Sampled (step, frame) pairs of one trial.
+/// Turns a trial's frames into what the model is given ([`InputConfig`]), in place, by the
+/// daemon's [`GraspReference`]; says per frame whether it may be sampled.
+fn input_frames(frames: &mut [HandFrame], input: &InputConfig, map_len: usize) -> Vec<bool> {
+    if input.mode == InputMode::Frame {
+        return vec![true; frames.len()];
+    }
+    let mut grasp = GraspReference::new(*input, map_len);
+    let mut relative = Vec::new();
+    frames
+        .iter_mut()
+        .map(|f| {
+            let ready = grasp.observe(f.stamp_ns, f.touching, &f.data) == GraspPhase::Ready;
+            if ready {
+                grasp.relative_into(&f.data, &mut relative);
+                std::mem::swap(&mut f.data, &mut relative);
+            }
+            ready
+        })
+        .collect()
+}
+
+/// Sampled (step, frame) pairs of one trial; `ready` as [`TrialFrames::ready`].
 fn sample_trial(
     task: Task,
     trial_index: usize,
     frames: &[HandFrame],
+    ready: &[bool],
     opts: &BuildOptions,
 ) -> Vec<usize> {
     let mut rng = ChaCha8Rng::seed_from_u64(
@@ -232,7 +276,9 @@ fn sample_trial(
             steps
         }
         Task::Properties => {
-            let (touching, statics) = contact_frames(frames, &opts.layout);
+            let (mut touching, mut statics) = contact_frames(frames, &opts.layout);
+            touching.retain(|&i| ready[i]);
+            statics.retain(|&i| ready[i]);
             let n_static = opts
                 .property_static
                 .min(statics.len())
@@ -296,8 +342,15 @@ pub fn build_many(
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<(Dataset, BuildReport)> {
     let corpus = Corpus::gather(folders)?;
-    let results = decode_all(&corpus, opts, progress);
     let task = corpus.manifest.task;
+    if task == Task::Object && opts.input.mode != InputMode::Frame {
+        return Err(DatasetError::Corpora(format!(
+            "{} input is for properties corpora; this one is an object corpus",
+            opts.input.mode
+        )));
+    }
+    opts.input.validate().map_err(DatasetError::Corpora)?;
+    let results = decode_all(&corpus, opts, progress);
     let object_labels = corpus.manifest.object_labels();
     let total = corpus.manifest.trials.len();
     let mut report = BuildReport {
@@ -430,7 +483,7 @@ fn decode_all(
                 }
                 let trial = &corpus.manifest.trials[i];
                 let r = decode_trial(corpus.trial_folders[i], &trial.bag, opts).map(|t| {
-                    let steps = sample_trial(task, i, &t.frames, opts);
+                    let steps = sample_trial(task, i, &t.frames, &t.ready, opts);
                     let picked = steps
                         .into_iter()
                         .map(|s| (s, t.frames[s].clone()))
@@ -490,6 +543,7 @@ fn empty_dataset(
             sampling: opts.sampling_rule(task),
             synthetic: false,
             calibration: opts.driver.calibration.recorded(),
+            input: opts.input.recorded(),
         },
     }
 }
@@ -825,6 +879,7 @@ pub fn merge(parts: &[(String, Dataset)], opts: &BuildOptions) -> Result<(Datase
             sampling: first.provenance.sampling.clone(),
             synthetic: parts.iter().all(|(_, d)| d.provenance.synthetic),
             calibration: first.provenance.calibration,
+            input: first.provenance.input,
         },
     };
     let mut labels: Vec<TrialLabel> = Vec::new();
@@ -862,7 +917,7 @@ fn refuse(name: &str, reason: String) -> DatasetError {
 }
 
 /// Refuses parts that cannot go into one dataset: a name given twice, another task, layout,
-/// calibration or sampling rule than the first part's, or no objects and hands per trial.
+/// calibration, input or sampling rule than the first part's, or no objects and hands per trial.
 fn check_mergeable(parts: &[(String, Dataset)]) -> Result<()> {
     let Some((first_name, first)) = parts.first() else {
         return Ok(());
@@ -890,6 +945,13 @@ fn check_mergeable(parts: &[(String, Dataset)]) -> Result<()> {
                 "calibration",
                 &d.provenance.calibration.describe(),
                 &first.provenance.calibration.describe(),
+            ));
+        }
+        if d.provenance.input.recorded() != first.provenance.input.recorded() {
+            return Err(differs(
+                "input",
+                &d.provenance.input.describe(),
+                &first.provenance.input.describe(),
             ));
         }
         if d.provenance.sampling != first.provenance.sampling {

@@ -318,6 +318,9 @@ pub fn evaluate(model: &Model, data: &Dataset, idx: &[usize], seed: u64) -> Resu
     model
         .info
         .check_calibration(&data.provenance.calibration, "the dataset")?;
+    model
+        .info
+        .check_input(&data.provenance.input, "the dataset")?;
     if data.task != model.task() {
         return Err(ModelError::Dataset {
             what: "task",

@@ -112,6 +112,12 @@ pub enum ModelError {
         model: String,
         given: String,
     },
+    #[error("input mismatch: the model was trained on {model}, {what} gives {given}")]
+    Input {
+        what: String,
+        model: String,
+        given: String,
+    },
     #[error("a frame has {got} values, the model takes {expected}")]
     FrameLen { expected: usize, got: usize },
     #[error("dataset does not fit: {what}: the dataset has {found}, expected {expected}")]

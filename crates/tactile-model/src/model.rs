@@ -13,6 +13,7 @@
 //! | `layout`, `layout_hash` | the layout the model was trained on |
 //! | `normalisation` | JSON: taxel full scale, tare, joint rule |
 //! | `calibration` | JSON `CalibrationConfig` of the driver the training frames came through (mode `tare` or `raw`, window, thresholds); absent in files from before it was recorded, which were raw |
+//! | `input` | JSON `InputConfig`: what the model is given, when not the frame as it is (`grasp-relative`: the taxels' change since the grasp's reference frame, with its timing; `tactile_core::input`); absent for frame input |
 //! | `config` | JSON [`NetConfig`]: channels, FC1 width, outputs |
 //! | `dataset`, `seed`, `epochs`, `metrics` | provenance; `metrics` is JSON (test results) |
 //! | `transfer_from` | the recognition model whose conv layers were copied, if any |
@@ -27,7 +28,7 @@ use std::sync::Mutex;
 use candle_core::{Device, Module, Tensor};
 use serde::{Deserialize, Serialize};
 use tactile_core::safetensors_io::{self, TensorOut};
-use tactile_core::CalibrationConfig;
+use tactile_core::{CalibrationConfig, InputConfig, InputMode};
 use tactile_layout::Layout;
 
 use crate::arch::{Arch, NetConfig, Output, ParamId, Plan};
@@ -51,6 +52,9 @@ pub struct ModelInfo {
     /// How the taxels were calibrated in the frames it was trained on; frames given to it must
     /// be calibrated the same way ([`ModelInfo::check_calibration`]).
     pub calibration: CalibrationConfig,
+    /// What the model is given: the frame, or its grasp-relative form
+    /// ([`ModelInfo::check_input`]).
+    pub input: InputConfig,
     pub config: NetConfig,
     /// The dataset file it was trained on.
     pub dataset: String,
@@ -77,6 +81,9 @@ impl ModelInfo {
         m.insert("layout_hash".into(), self.layout_hash.clone());
         m.insert("normalisation".into(), j(&self.normalisation));
         m.insert("calibration".into(), j(&self.calibration.recorded()));
+        if self.input.mode != InputMode::Frame {
+            m.insert("input".into(), j(&self.input.recorded()));
+        }
         m.insert("config".into(), j(&self.config));
         m.insert("dataset".into(), self.dataset.clone());
         m.insert("seed".into(), self.seed.to_string());
@@ -155,6 +162,15 @@ impl ModelInfo {
                     c
                 }
             },
+            input: match meta.get("input") {
+                None => InputConfig::default(),
+                Some(text) => {
+                    let c: InputConfig =
+                        serde_json::from_str(text).map_err(|e| bad(format!("input: {e}")))?;
+                    c.validate().map_err(bad)?;
+                    c
+                }
+            },
             config,
             dataset: get("dataset")?,
             seed: num("seed")?,
@@ -188,6 +204,21 @@ impl ModelInfo {
         Err(ModelError::Calibration {
             what: what.to_string(),
             model: self.calibration.describe(),
+            given: given.recorded().describe(),
+        })
+    }
+}
+
+impl ModelInfo {
+    /// Refuses samples that hold another input than the model's training samples (`what`
+    /// names them, e.g. the dataset file).
+    pub fn check_input(&self, given: &InputConfig, what: &str) -> Result<()> {
+        if given.recorded() == self.input.recorded() {
+            return Ok(());
+        }
+        Err(ModelError::Input {
+            what: what.to_string(),
+            model: self.input.describe(),
             given: given.recorded().describe(),
         })
     }
@@ -384,6 +415,7 @@ impl Model {
             layout_hash: layout.hash().to_string(),
             normalisation: normalisation_json(layout),
             calibration: CalibrationConfig::default(),
+            input: InputConfig::default(),
             config,
             dataset: String::new(),
             seed,

@@ -1,6 +1,11 @@
 //! The models of a daemon or of `tactile infer`: an object model, a properties model or both,
 //! loaded together, checked against each other, and run on one frame at a time into buffers
 //! that are kept from one frame to the next.
+//!
+//! A properties model trained on grasp-relative samples (`tactile_core::input`) is given
+//! what it was trained on: [`Models::predict_frame_into`] keeps the stream's
+//! [`GraspReference`] and runs that model only on frames its grasp finds ready, on their
+//! grasp-relative form, answering nothing on the others.
 
 use std::path::{Path, PathBuf};
 
@@ -11,6 +16,7 @@ use crate::{Backend, Model, ModelError, Task};
 
 /// The contract's nine property labels, in the order the outputs are given.
 use tactile_core::PROPERTY_LABELS;
+use tactile_core::{GraspPhase, GraspReference, InputConfig, InputMode};
 
 /// Why a set of models cannot be used.
 #[derive(Debug, thiserror::Error)]
@@ -90,6 +96,10 @@ pub struct Models {
     property_index: Vec<usize>,
     /// How the models' training frames were calibrated (the same for both; checked at load).
     calibration: tactile_core::CalibrationConfig,
+    /// The properties model's grasp state, when it takes grasp-relative frames.
+    grasp: Option<GraspReference>,
+    /// Scratch: the grasp-relative form of the current frame.
+    relative: Vec<f32>,
 }
 
 impl Models {
@@ -129,11 +139,18 @@ impl Models {
             (Some(m), None) | (None, Some(m)) => m.model.info.calibration,
             (None, None) => tactile_core::CalibrationConfig::default(),
         };
+        let grasp = properties.as_ref().and_then(|p| {
+            let input = p.model.info.input;
+            (input.mode == InputMode::GraspRelative)
+                .then(|| GraspReference::new(input, layout.map_len()))
+        });
         Ok(Models {
             object,
             properties,
             property_index,
             calibration,
+            grasp,
+            relative: Vec::with_capacity(layout.len()),
         })
     }
 
@@ -142,9 +159,75 @@ impl Models {
         self.calibration
     }
 
+    /// What the properties model is given (frame input when none is loaded).
+    pub fn property_input(&self) -> InputConfig {
+        self.properties
+            .as_ref()
+            .map_or_else(InputConfig::default, |p| p.model.info.input)
+    }
+
+    /// The properties model's grasp state, when it takes grasp-relative frames.
+    pub fn grasp(&self) -> Option<&GraspReference> {
+        self.grasp.as_ref()
+    }
+
+    /// One calibrated hand frame of a stream (stamps in order, `touching` the driver's contact
+    /// rule) through the models, as the daemon runs them: [`Models::predict_into`] when the
+    /// properties model takes frames; otherwise the object model on the frame and the
+    /// properties model on its grasp-relative form, on ready frames only
+    /// ([`Predictions::properties`] empty on the others, [`Predictions::grasp`] says why).
+    /// Allocates nothing once the buffers have their sizes.
+    pub fn predict_frame_into(
+        &mut self,
+        frame: &[f32],
+        stamp_ns: u64,
+        touching: bool,
+        out: &mut Predictions,
+    ) -> Result<()> {
+        let Some(grasp) = &mut self.grasp else {
+            out.grasp = None;
+            return self.predict_into(frame, out);
+        };
+        let phase = grasp.observe(stamp_ns, touching, frame);
+        out.grasp = Some(phase);
+        out.object.resize(
+            self.object.as_ref().map_or(0, |m| m.model.labels().len()),
+            0.0,
+        );
+        if let Some(o) = &self.object {
+            let _s = tracing::debug_span!("forward", task = "object").entered();
+            o.model.predict_into(frame, &mut out.object)?;
+        }
+        out.properties.clear();
+        let Some(p) = &self.properties else {
+            return Ok(());
+        };
+        if phase != GraspPhase::Ready {
+            return Ok(());
+        }
+        grasp.relative_into(frame, &mut self.relative);
+        out.raw.resize(p.model.labels().len(), 0.0);
+        let _s = tracing::debug_span!("forward", task = "properties").entered();
+        p.model.predict_into(&self.relative, &mut out.raw)?;
+        self.pick_properties(out)
+    }
+
+    fn pick_properties(&self, out: &mut Predictions) -> Result<()> {
+        out.properties.clear();
+        for &i in &self.property_index {
+            let Some(&v) = out.raw.get(i) else {
+                return Err(ModelsError::PropertyOutputs { got: out.raw.len() });
+            };
+            out.properties.push(v);
+        }
+        Ok(())
+    }
+
     /// Object probabilities (in the object model's label order) and the nine property
-    /// probabilities (in the contract's order) of one frame: the daemon's forward pass, also
-    /// used by `tactile infer`.
+    /// probabilities (in the contract's order) of one frame, each model given the frame as it
+    /// is: a sample of a dataset made for them. A stream of hand frames (the daemon, `tactile
+    /// infer`) goes through [`Models::predict_frame_into`] instead, which gives a
+    /// grasp-relative properties model what it takes.
     #[allow(clippy::type_complexity)]
     pub fn predict(&self, frame: &[f32]) -> Result<(Option<Vec<f32>>, Option<Vec<f32>>)> {
         let mut out = Predictions::default();
@@ -184,12 +267,7 @@ impl Models {
         }
         out.properties.clear();
         if self.properties.is_some() {
-            for &i in &self.property_index {
-                let Some(&v) = out.raw.get(i) else {
-                    return Err(ModelsError::PropertyOutputs { got: out.raw.len() });
-                };
-                out.properties.push(v);
-            }
+            self.pick_properties(out)?;
         }
         Ok(())
     }
@@ -221,6 +299,9 @@ pub struct Predictions {
     pub properties: Vec<f32>,
     /// The properties model's outputs in its own order.
     raw: Vec<f32>,
+    /// Where the grasp stood on the frame, for a grasp-relative properties model
+    /// ([`Models::predict_frame_into`]); `None` otherwise.
+    pub grasp: Option<GraspPhase>,
 }
 
 /// The bundled models: the first `*object*` and `*properties*` model files in

@@ -719,6 +719,7 @@ pub fn train(
         layout_hash: layout.hash().to_string(),
         normalisation: normalisation_json(layout),
         calibration: data.provenance.calibration.recorded(),
+        input: data.provenance.input.recorded(),
         config,
         dataset: spec.dataset_name.clone(),
         seed: opts.seed,

@@ -96,6 +96,7 @@ fn synthetic(layout: &Layout, task: Task, n: usize, classes: usize, seed: u64) -
             sampling: "test".into(),
             synthetic: true,
             calibration: Default::default(),
+            input: Default::default(),
         },
     }
 }

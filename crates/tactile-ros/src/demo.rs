@@ -390,7 +390,7 @@ fn property_summary(trials: &[TrialResult]) -> String {
 
 /// Averages a trial's outputs: the object with the highest mean probability, and for each
 /// property the level with the highest mean normalised score ([`property_answer`] of each
-/// frame, averaged) and that mean as its confidence.
+/// frame with property answers, averaged) and that mean as its confidence.
 fn summarise(bag: &str, label: &TrialLabel, outs: &[TactileInference]) -> TrialResult {
     let mean = |get: &dyn Fn(&TactileInference) -> &[f32]| -> Vec<f32> {
         let n = outs.first().map(|o| get(o).len()).unwrap_or(0);
@@ -408,12 +408,14 @@ fn summarise(bag: &str, label: &TrialLabel, outs: &[TactileInference]) -> TrialR
         acc
     };
     let obj = mean(&|o| &o.object_probabilities);
-    // Per frame, the scores normalised within each property; their mean sums to 1 as well.
+    // Per frame answered, the scores normalised within each property; their mean sums to 1
+    // as well. A grasp-relative properties model answers only the frames of a grasp past its
+    // reference.
     let scores: Vec<[f32; 9]> = outs
         .iter()
         .filter_map(|o| property_answer(&o.property_probabilities).map(|a| a.scores))
         .collect();
-    let answer = (!scores.is_empty() && scores.len() == outs.len()).then(|| {
+    let answer = (!scores.is_empty()).then(|| {
         let mut m = [0f32; 9];
         for s in &scores {
             for (a, v) in m.iter_mut().zip(s) {

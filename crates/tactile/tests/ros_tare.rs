@@ -31,11 +31,21 @@ fn val<'a>(d: &'a Value, key: &str) -> &'a str {
 
 /// Runs the daemon (extra `run` arguments) with tare_io.py against node `node`.
 fn run_tare_io(dir: &std::path::Path, run_args: &str, node: &str) -> (Value, String) {
+    run_tare_io_with(dir, run_args, node, "")
+}
+
+/// [`run_tare_io`] with extra tare_io.py arguments.
+fn run_tare_io_with(
+    dir: &std::path::Path,
+    run_args: &str,
+    node: &str,
+    io_args: &str,
+) -> (Value, String) {
     let script = format!(
         r#"
 TACTILE_LOG=info,rustdds=off,ros2_client=error timeout 120 "$TACTILE" run $TACTILE_IF {run_args} 2> run.err &
 pid=$!
-timeout 100 "$PY" "$PYDIR/tare_io.py" --node {node} --timeout 60 > tare.json 2> tare.err || {{ cat tare.err >&2; cat tare.json >&2; kill -INT $pid; cat run.err >&2; exit 1; }}
+timeout 100 "$PY" "$PYDIR/tare_io.py" --node {node} --timeout 60 {io_args} > tare.json 2> tare.err || {{ cat tare.err >&2; cat tare.json >&2; kill -INT $pid; cat run.err >&2; exit 1; }}
 kill -INT $pid
 wait $pid
 cat run.err >&2
@@ -233,4 +243,83 @@ fn inference_carries_one_level_per_property_and_properties_sum_to_one() {
         matched > 150,
         "{matched} properties matched to an inference"
     );
+}
+
+#[test]
+fn a_grasp_relative_properties_model_answers_once_its_grasp_is_ready() {
+    let dir = tempfile::tempdir().unwrap();
+    let (obj, props) = tare_models(dir.path());
+    let layout = tactile_layout::Layout::default_layout().unwrap();
+    let mut m = tactile_model::Model::load(&props, &layout).unwrap();
+    m.info.input = tactile_core::InputConfig::new(tactile_core::InputMode::GraspRelative);
+    let relative = dir.path().join("relative-properties.safetensors");
+    m.save(&relative).unwrap();
+    let (v, _) = run_tare_io_with(
+        dir.path(),
+        &format!(
+            "--object-model {} --properties-model {}",
+            obj.display(),
+            relative.display()
+        ),
+        "/tactile",
+        "--hold 1.5",
+    );
+    let inference = v["inference"].as_array().unwrap();
+    let stamp = |m: &Value| m["stamp_ns"].as_u64().unwrap();
+    let answered = |m: &Value| !m["property_probabilities"].as_array().unwrap().is_empty();
+    // Every frame gets its object answer; the properties only once the press is a grasp
+    // past its reference: 0.3 s to the reference, 0.2 s more to the first answer.
+    assert!(inference.len() > 100, "{} inferences", inference.len());
+    for m in inference {
+        assert_eq!(m["property_names"].as_array().unwrap().len(), 3, "{m}");
+        let n = if answered(m) { (9, 3) } else { (0, 0) };
+        assert_eq!(
+            m["property_probabilities"].as_array().unwrap().len(),
+            n.0,
+            "{m}"
+        );
+        assert_eq!(m["property_levels"].as_array().unwrap().len(), n.1, "{m}");
+        assert_eq!(
+            m["property_confidences"].as_array().unwrap().len(),
+            n.1,
+            "{m}"
+        );
+    }
+    let idle: Vec<&Value> = inference.iter().filter(|m| m["phase"] == "idle").collect();
+    assert!(idle.len() > 20, "{} idle inferences", idle.len());
+    assert!(
+        idle.iter().all(|m| !answered(m)),
+        "an idle frame was answered"
+    );
+    let pressed_from = inference
+        .iter()
+        .filter(|m| m["phase"] != "idle")
+        .map(stamp)
+        .min()
+        .unwrap();
+    let answers: Vec<u64> = inference
+        .iter()
+        .filter(|m| answered(m))
+        .map(stamp)
+        .collect();
+    assert!(answers.len() > 50, "{} frames answered", answers.len());
+    let first = answers.iter().min().unwrap();
+    // The phase is the reader's when a message arrives, a few frames after it was sent.
+    assert!(
+        *first >= pressed_from + 450_000_000,
+        "first answer {} ms after the press",
+        (*first as i64 - pressed_from as i64) / 1_000_000
+    );
+    // `/tactile/properties` carries the answered frames only.
+    let properties = v["properties"].as_array().unwrap();
+    assert!(properties.len() > 50, "{}", properties.len());
+    let unanswered: std::collections::BTreeSet<u64> = inference
+        .iter()
+        .filter(|m| !answered(m))
+        .map(stamp)
+        .collect();
+    for m in properties {
+        assert!(!unanswered.contains(&stamp(m)), "a frame not answered: {m}");
+        assert!(stamp(m) >= *first, "before the first answer: {m}");
+    }
 }

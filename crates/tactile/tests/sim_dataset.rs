@@ -639,3 +639,135 @@ fn drawn_objects_make_a_corpus_that_eval_scores_whole() {
     }
     assert!(!tmp.path().join("refused").exists());
 }
+
+#[test]
+fn grasp_relative_samples_are_the_change_since_each_grasps_reference() {
+    let tmp = tempfile::tempdir().unwrap();
+    let corpus = tmp.path().join("corpus");
+    sim(&corpus, "properties", "sponge,metal_box", "1", &[]);
+    let file = tmp.path().join("rel.safetensors");
+    let c = corpus.to_str().unwrap();
+    let f = file.to_str().unwrap();
+    let err = run_ok(&[
+        "dataset",
+        c,
+        "--out",
+        f,
+        "--samples-per-trial",
+        "40",
+        "--input",
+        "grasp-relative",
+    ]);
+    assert!(err.contains("80 properties samples"), "{err}");
+    let ds = Dataset::load(&file).unwrap();
+    let input = ds.provenance.input;
+    assert_eq!(input.mode, tactile_core::InputMode::GraspRelative);
+    assert!(
+        ds.provenance.sampling.contains("grasp's reference"),
+        "{}",
+        ds.provenance.sampling
+    );
+    // An independent reading of the rule (tactile_core::input): each trial's frames as the
+    // driver makes them; the grasp begins at its first touching frame; the reference is the
+    // first touching frame 0.3 s later; samples touch and lie 0.2 s or more after it, and
+    // hold their taxels minus the reference's, their joints as they are.
+    let layout = std::sync::Arc::new(tactile_layout::Layout::default_layout().unwrap());
+    let map = layout.map_len();
+    let preset = layout.preset("allegro-ros2").unwrap().clone();
+    for (t, name) in ds.trials.iter().enumerate() {
+        let bag = tactile_bag::Bag::open(corpus.join(name)).unwrap();
+        let tactile = bag.topic_index("/xServTopic").unwrap();
+        let config = tactile_driver::DriverConfig {
+            calibration: ds.provenance.calibration,
+            ..Default::default()
+        };
+        let mut d = tactile_driver::Driver::new(layout.clone(), &preset, config).unwrap();
+        let mut frames = Vec::new();
+        for m in bag.messages().unwrap() {
+            let m = m.unwrap();
+            if m.topic == tactile {
+                if let Ok(f) = d.on_tactile(m.log_time_ns, &m.data) {
+                    frames.push(f);
+                }
+            } else {
+                d.on_joint_state(m.log_time_ns, &m.data).unwrap();
+            }
+        }
+        let first = frames.iter().position(|f| f.touching).unwrap();
+        let began = frames[first].stamp_ns;
+        let reference = (first..frames.len())
+            .find(|&i| frames[i].touching && frames[i].stamp_ns >= began + 300_000_000)
+            .unwrap();
+        // The simulator's contact holds from first touch to the end of the lift.
+        assert!(
+            frames[first..reference].iter().all(|f| f.touching),
+            "{name}"
+        );
+        let r = &frames[reference];
+        let samples: Vec<usize> = (0..ds.len()).filter(|&i| ds.trial[i] == t as u32).collect();
+        assert_eq!(samples.len(), 40, "{name}");
+        for i in samples {
+            let frame = &frames[ds.step[i] as usize];
+            assert!(frame.touching, "{name} step {}", ds.step[i]);
+            assert!(
+                frame.stamp_ns >= r.stamp_ns + 200_000_000,
+                "{name} step {}",
+                ds.step[i]
+            );
+            let sample = ds.frame(i);
+            for k in 0..map {
+                let want = frame.data[k] - r.data[k];
+                assert!(
+                    (sample[k] - want).abs() < 1e-6,
+                    "{name} step {} value {k}",
+                    ds.step[i]
+                );
+            }
+            assert_eq!(&sample[map..], &frame.data[map..], "{name} joints");
+        }
+    }
+    // The bundled properties model takes one of the two inputs and is refused the other.
+    let plain = tmp.path().join("plain.safetensors");
+    run_ok(&[
+        "dataset",
+        c,
+        "--out",
+        plain.to_str().unwrap(),
+        "--samples-per-trial",
+        "40",
+    ]);
+    let model = tactile_model::models::bundled_dir().join("ms-cnn-iv-properties.safetensors");
+    let m = model.to_str().unwrap();
+    let evals: Vec<_> = [f, plain.to_str().unwrap()]
+        .iter()
+        .map(|d| {
+            common::tactile()
+                .args(["eval", "--model", m, "--data", d, "--split", "all"])
+                .output()
+                .unwrap()
+        })
+        .collect();
+    assert_eq!(evals.iter().filter(|o| o.status.success()).count(), 1);
+    let refused = evals.iter().find(|o| !o.status.success()).unwrap();
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert!(
+        err.contains("input mismatch: the model was trained on"),
+        "{err}"
+    );
+    assert_eq!(err.lines().count(), 1, "{err}");
+    // An object corpus is refused the input.
+    let objects = tmp.path().join("objects");
+    sim(&objects, "object", "clipper", "1", &["--max-steps", "30"]);
+    let err = run_refused(&[
+        "dataset",
+        objects.to_str().unwrap(),
+        "--out",
+        tmp.path().join("o.safetensors").to_str().unwrap(),
+        "--input",
+        "grasp-relative",
+    ]);
+    assert!(
+        err.contains("grasp-relative input is for properties corpora"),
+        "{err}"
+    );
+}

@@ -30,7 +30,10 @@ float32 object_confidence
 # sigmoids, whose three of a property need not sum to 1 (two levels can both be likely), or,
 # for a model with a softmax per property (the model file's config.property_head), three
 # scores per property that sum to 1.
-# Both are empty when no properties model is loaded.
+# Both are empty when no properties model is loaded. property_probabilities (and
+# property_levels and property_confidences below) are also empty on a frame the properties
+# model does not answer: a grasp-relative model (its file's `input`) answers only frames of a
+# grasp 0.5 s or more after it began (docs/layout.md, docs/ros.md).
 string[] property_labels
 float32[] property_probabilities
 

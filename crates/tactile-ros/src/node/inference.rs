@@ -118,8 +118,14 @@ impl Inference {
     }
 
     fn infer(&mut self, job: &Job) -> std::result::Result<u64, InferFail> {
+        let frame = &job.frame;
         self.models
-            .predict_into(&job.frame.data, &mut self.predictions)
+            .predict_frame_into(
+                &frame.data,
+                frame.stamp_ns,
+                frame.touching,
+                &mut self.predictions,
+            )
             .map_err(InferFail::Model)?;
         let _s = tracing::debug_span!("publish").entered();
         let m = &mut self.messages;
@@ -134,7 +140,10 @@ impl Inference {
                 .publish(MessageRef::new(&m.object))
                 .map_err(|e| InferFail::publish(OBJECT_TOPIC, e))?;
         }
-        if let Some(publisher) = &self.outputs.properties {
+        // Nothing on `/tactile/properties` for a frame the properties model does not answer
+        // (a grasp-relative model before its grasp is ready).
+        let answered = !self.predictions.properties.is_empty();
+        if let (Some(publisher), true) = (&self.outputs.properties, answered) {
             publisher
                 .publish(MessageRef::new(&m.properties))
                 .map_err(|e| InferFail::publish(PROPERTIES_TOPIC, e))?;

@@ -61,6 +61,9 @@ pub(crate) struct OutMessages {
     pub(crate) properties: Arc<Classification>,
     pub(crate) inference: Arc<TactileInference>,
     pub(crate) hand_frame: Arc<HandFrameMsg>,
+    /// The level strings while `inference.property_levels` is empty (a frame the properties
+    /// model did not answer), kept for the next answer.
+    level_pool: Vec<String>,
 }
 
 impl OutMessages {
@@ -138,6 +141,7 @@ impl OutMessages {
             object_order: (0..labels.len()).collect(),
             properties: Arc::new(properties),
             inference: Arc::new(inference),
+            level_pool: Vec::with_capacity(PROPERTY_GROUPS.len()),
             hand_frame: Arc::new(HandFrameMsg {
                 header,
                 layout: layout_name.to_string(),
@@ -150,7 +154,9 @@ impl OutMessages {
     /// One frame's outputs written into the messages, in place: the stamps, the
     /// probabilities of the models `p` holds (an empty buffer: that model is not loaded), the
     /// best class, the object hypotheses' order, and the frame itself when `hand_frame` is
-    /// given. Allocates nothing once the messages have their sizes.
+    /// given. A properties model loaded but not answering (an empty `p.properties`: a
+    /// grasp-relative model before its grasp is ready) empties the property probabilities,
+    /// levels and confidences. Allocates nothing once the messages have their sizes.
     pub(crate) fn update(&mut self, stamp_ns: u64, p: &Predictions, hand_frame: Option<&[f32]>) {
         let stamp = dds::ros_time(stamp_ns);
         let inference = Arc::make_mut(&mut self.inference);
@@ -165,6 +171,10 @@ impl OutMessages {
             update_object_classification(c, &mut self.object_order, &p.object);
         }
         if let Some(answer) = property_answer(&p.properties) {
+            while inference.property_levels.len() < PROPERTY_GROUPS.len() {
+                let s = self.level_pool.pop().unwrap_or_default();
+                inference.property_levels.push(s);
+            }
             copy_into(&mut inference.property_probabilities, &p.properties);
             copy_into(&mut inference.property_confidences, &answer.confidences);
             for (s, g) in inference.property_levels.iter_mut().zip(0..) {
@@ -176,6 +186,11 @@ impl OutMessages {
             for (h, &v) in c.results.iter_mut().zip(&answer.scores) {
                 h.score = v as f64;
             }
+        } else if !inference.property_labels.is_empty() {
+            // The properties model did not answer this frame: no stale answer stays.
+            inference.property_probabilities.clear();
+            inference.property_confidences.clear();
+            self.level_pool.extend(inference.property_levels.drain(..));
         }
         if let Some(frame) = hand_frame {
             let h = Arc::make_mut(&mut self.hand_frame);

@@ -147,7 +147,7 @@ mod tests {
     #[test]
     fn a_frame_allocates_nothing_once_warm() {
         let layout = Arc::new(Layout::default_layout().unwrap());
-        let models = bundled().load_models(&layout).unwrap();
+        let mut models = bundled().load_models(&layout).unwrap();
         let mut messages = OutMessages::new(&models, "hand", layout.name(), layout.hash());
         let queue = FrameQueue::new(4);
         let mut predictions = Predictions::default();
@@ -176,11 +176,15 @@ mod tests {
         let inputs: Vec<(Vec<u8>, Vec<u8>)> = (0..16)
             .map(|k| crate::tare::tests::hand_messages(&layout, k, k >= 8))
             .collect();
+        // 100 Hz: idle until the first tare, then the index tip pressed for 1.1 s, released
+        // for 0.2 s and pressed again: every phase of a grasp falls in the counted frames
+        // (32-231), a grasp-relative properties model answering on some of them.
+        let pressed = |i: usize| i >= 8 && !(120..140).contains(&i);
+        let mut answered = 0;
         // Whether message `i` made a frame.
         let mut frame_once = |i: usize, messages: &mut OutMessages| -> bool {
             let stamp = 1_000_000_000 + i as u64 * 10_000_000;
-            // Idle until the first tare, then idle and pressed in turn.
-            let (tactile, joints) = &inputs[if i < 8 { i } else { i % inputs.len() }];
+            let (tactile, joints) = &inputs[i % 8 + if pressed(i) { 8 } else { 0 }];
             driver.on_joint_state(stamp, joints).unwrap();
             let ok = driver.on_tactile_into(stamp, tactile, &mut frame).is_ok();
             tare.after_message(&driver);
@@ -190,9 +194,11 @@ mod tests {
             stale.observe(&frame.data);
             queue.push(&frame, Instant::now());
             let job = queue.pop().unwrap();
+            let f = &job.frame;
             models
-                .predict_into(&job.frame.data, &mut predictions)
+                .predict_frame_into(&f.data, f.stamp_ns, f.touching, &mut predictions)
                 .unwrap();
+            answered += usize::from(!predictions.properties.is_empty());
             messages.update(job.frame.stamp_ns, &predictions, Some(&job.frame.data));
             // What a publish does with the message: a clone of the `Arc`, dropped.
             drop(MessageRef::<_, 1024>::new(&messages.inference));
@@ -214,15 +220,16 @@ mod tests {
             "allocations in 200 frames"
         );
         assert_eq!(made, 200, "every message made a frame");
+        assert!(answered >= 100, "{answered} frames answered");
         assert!(driver.calibration().is_tared());
         let status = driver.calibration().status();
         assert!(status.frames_touching >= 100, "{status:?}");
         assert_eq!(status.below_tare, 0, "{status:?}");
-        // And the messages hold what the plain builders make of the last frame.
+        // And the messages hold what the plain builders make of the last frame's outputs.
         let last = &frame.data;
-        let (obj, props) = models.predict(last).unwrap();
+        let (obj, props) = (&predictions.object, predictions.properties.clone());
         let labels = models.object.as_ref().unwrap().model.labels();
-        let built = object_classification(Header::default(), labels, &obj.unwrap());
+        let built = object_classification(Header::default(), labels, obj);
         assert_eq!(messages.object.results.len(), labels.len());
         assert_eq!(messages.object.results.len(), built.results.len());
         assert!(messages
@@ -231,7 +238,6 @@ mod tests {
             .iter()
             .zip(&built.results)
             .all(|(a, b)| a.class_id == b.class_id && a.score == b.score));
-        let props = props.unwrap();
         assert_eq!(messages.inference.property_probabilities, props);
         let answer = property_answer(&props).unwrap();
         assert_eq!(messages.inference.property_names, PROPERTY_GROUPS);

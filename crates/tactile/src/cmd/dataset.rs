@@ -18,7 +18,7 @@ pub struct Args {
     /// Merge dataset files (of one task, layout, calibration and sampling) into one: their
     /// samples in order, each trial named `<file stem>/<trial>`, every split drawn anew over
     /// the whole with --seed. Builds a corpus a folder at a time, its bags deleted as it goes.
-    #[arg(long, conflicts_with_all = ["samples_per_trial", "tactile_topic", "joint_topic", "calibration"])]
+    #[arg(long, conflicts_with_all = ["samples_per_trial", "tactile_topic", "joint_topic", "calibration", "input"])]
     merge: bool,
     /// The dataset file to write (safetensors).
     #[arg(long)]
@@ -40,6 +40,12 @@ pub struct Args {
     /// Recorded in the dataset and in the models trained on it.
     #[arg(long, default_value = "tare", value_parser = super::parse_calibration)]
     calibration: tactile_driver::CalibrationMode,
+    /// What the samples hold: `frame`, the calibrated frames; or, for a properties corpus,
+    /// `grasp-relative`: each taxel's change since its grasp's reference frame, 0.3 s after
+    /// first contact, sampled from 0.2 s after the reference (docs/layout.md). Recorded in
+    /// the dataset and in the models trained on it; the daemon then feeds them the same.
+    #[arg(long, default_value = "frame", value_parser = super::parse_input)]
+    input: tactile_core::InputMode,
     /// Samples drawn from each trial: the object task's time steps (default 25, the paper's)
     /// or the properties task's touching frames (default 291, the paper's). A corpus of many
     /// short-sampled trials generalises better than one of few long-sampled ones.
@@ -58,6 +64,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
     opts.tactile_topic = args.tactile_topic;
     opts.joint_topic = args.joint_topic;
     opts.driver.calibration = tactile_driver::CalibrationConfig::new(args.calibration);
+    opts.input = tactile_core::InputConfig::new(args.input);
     if let Some(n) = args.samples_per_trial {
         opts.object_steps = n as usize;
         opts.property_samples = n as usize;

@@ -94,6 +94,11 @@ pub fn parse_calibration(s: &str) -> std::result::Result<tactile_driver::Calibra
         .ok_or_else(|| format!("{s:?} is not a calibration: tare or raw"))
 }
 
+pub fn parse_input(s: &str) -> std::result::Result<tactile_core::InputMode, String> {
+    tactile_core::InputMode::parse(s)
+        .ok_or_else(|| format!("{s:?} is not an input: frame or grasp-relative"))
+}
+
 impl LayoutArgs {
     pub fn load(&self) -> Result<(Arc<Layout>, Preset)> {
         let layout = Layout::load(&self.layout)?;

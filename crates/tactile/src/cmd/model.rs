@@ -15,7 +15,7 @@ use tactile_model::eval::Evaluation;
 use tactile_model::model::log_path_for;
 use tactile_model::{
     arch_table, argmax, evaluate, train, Arch, Augment, EpochReport, Expect, Model, Models,
-    PropertyHead, Standardize, TrainBackend, TrainOptions, TrainSpec,
+    Predictions, PropertyHead, Standardize, TrainBackend, TrainOptions, TrainSpec,
 };
 
 use super::sim::parse_task;
@@ -523,7 +523,7 @@ pub fn infer(args: InferArgs) -> Result<ExitCode> {
             );
         }
     }
-    let models = Models::load(
+    let mut models = Models::load(
         object.as_deref(),
         properties.as_deref(),
         &layout,
@@ -558,12 +558,20 @@ pub fn infer(args: InferArgs) -> Result<ExitCode> {
     let mut frames = 0u64;
     let messages = HandMessages::ahead(&bag, HandTopics { tactile, joints })?;
     let mut frame = HandFrame::zeros(&layout);
+    let mut predictions = Predictions::default();
     let stopped = messages.drive(&mut driver, &mut frame, |event| {
         let Event::Frame(frame) = event else {
             return ControlFlow::Continue(());
         };
         frames += 1;
-        match write_prediction(&mut out, &models, &object_labels, args.jsonl, frame) {
+        match write_prediction(
+            &mut out,
+            &mut models,
+            &mut predictions,
+            &object_labels,
+            args.jsonl,
+            frame,
+        ) {
             Ok(()) => ControlFlow::Continue(()),
             Err(e) => ControlFlow::Break(e),
         }
@@ -577,15 +585,21 @@ pub fn infer(args: InferArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// The models' predictions for `frame`: a JSON object (`jsonl`) or a line of text.
+/// The models' predictions for `frame`, as the daemon makes them: a JSON object (`jsonl`) or
+/// a line of text. A grasp-relative properties model's properties are `null` (absent from the
+/// text) on frames it does not answer, and `grasp` says where the grasp stood.
 fn write_prediction(
     out: &mut impl Write,
-    models: &Models,
+    models: &mut Models,
+    p: &mut Predictions,
     object_labels: &[String],
     jsonl: bool,
     frame: &HandFrame,
 ) -> Result<()> {
-    let (obj, props) = models.predict(&frame.data)?;
+    models.predict_frame_into(&frame.data, frame.stamp_ns, frame.touching, p)?;
+    let obj = models.object.as_ref().map(|_| p.object.clone());
+    let props = (!p.properties.is_empty()).then(|| p.properties.clone());
+    let grasp = p.grasp.map(tactile_core::GraspPhase::as_str);
     let best = obj.as_ref().map(|p| argmax(p));
     if jsonl {
         let line = serde_json::json!({
@@ -596,6 +610,7 @@ fn write_prediction(
             "object_labels": object_labels,
             "properties": props,
             "property_labels": PROPERTY_LABELS,
+            "grasp": grasp,
             "property_answers": props
                 .as_deref()
                 .and_then(tactile_model::properties::property_answer)
@@ -625,6 +640,8 @@ fn write_prediction(
             .and_then(tactile_model::properties::property_answer)
         {
             line.push_str(&format!("  {}", a.describe_all()));
+        } else if let Some(g) = grasp {
+            line.push_str(&format!("  properties: none (grasp {g})"));
         }
         writeln!(out, "{line}")?;
     }

@@ -92,6 +92,9 @@ fn load_data(path: &Path, model_path: &Path, model: &Model) -> Result<Dataset> {
     model
         .info
         .check_calibration(&data.provenance.calibration, &path.display().to_string())?;
+    model
+        .info
+        .check_input(&data.provenance.input, &path.display().to_string())?;
     if data.frame_len != model.frame_len() || data.layout_hash != model.info.layout_hash {
         bail!(
             "{}: made for layout {} ({} values a frame), the model for {} ({})",
@@ -118,16 +121,19 @@ fn save(fig: &Figure, dir: &Path) -> Result<PathBuf> {
 /// Stamped frames.
 type Frames = Vec<(u64, Vec<f32>)>;
 
-/// Frames of a bag, through the daemon's driver: the first (the baseline the forces are
-/// shown against) and at most `n`, spread evenly. Two passes (count, then collect) so a
-/// long bag is not held in memory.
+/// Frames of a bag, through the daemon's driver and given as the model takes them (`input`):
+/// the first (the baseline the forces are shown against; `None` for grasp-relative frames,
+/// already changes) and at most `n`, spread evenly. A grasp-relative model's frames are the
+/// ready ones, in their grasp-relative form (the daemon's `GraspReference`). Two passes
+/// (count, then collect) so a long bag is not held in memory.
 fn bag_frames(
     bag_path: &Path,
     layout: &Arc<Layout>,
     preset: &Preset,
     calibration: tactile_driver::CalibrationConfig,
+    input: tactile_core::InputConfig,
     n: usize,
-) -> Result<(Vec<f32>, Frames)> {
+) -> Result<(Option<Vec<f32>>, Frames)> {
     let pass = |keep: &dyn Fn(usize) -> bool| -> Result<(usize, Frames)> {
         let bag = tactile_bag::Bag::open(bag_path)
             .with_context(|| format!("bag {}", bag_path.display()))?;
@@ -153,14 +159,29 @@ fn bag_frames(
         let mut frame = HandFrame::zeros(layout);
         let mut count = 0usize;
         let mut kept = Vec::new();
+        let mut grasp = (input.mode == tactile_core::InputMode::GraspRelative)
+            .then(|| tactile_core::GraspReference::new(input, layout.map_len()));
+        let mut relative = Vec::new();
         HandMessages::here(&bag, topics)?
             .drive(&mut driver, &mut frame, |event| {
-                if let Event::Frame(frame) = event {
-                    if keep(count) {
-                        kept.push((frame.stamp_ns, frame.data.to_vec()));
+                let Event::Frame(frame) = event else {
+                    return ControlFlow::Continue(());
+                };
+                let data: &[f32] = match &mut grasp {
+                    None => &frame.data,
+                    Some(g) => {
+                        let phase = g.observe(frame.stamp_ns, frame.touching, &frame.data);
+                        if phase != tactile_core::GraspPhase::Ready {
+                            return ControlFlow::Continue(());
+                        }
+                        g.relative_into(&frame.data, &mut relative);
+                        &relative
                     }
-                    count += 1;
+                };
+                if keep(count) {
+                    kept.push((frame.stamp_ns, data.to_vec()));
                 }
+                count += 1;
                 ControlFlow::<()>::Continue(())
             })
             .with_context(|| format!("bag {}", bag_path.display()))?;
@@ -168,8 +189,16 @@ fn bag_frames(
     };
     let (total, first) = pass(&|i| i == 0)?;
     let Some((_, first)) = first.into_iter().next() else {
+        if input.mode == tactile_core::InputMode::GraspRelative {
+            bail!(
+                "bag {}: no frame of a grasp is ready for the grasp-relative model ({})",
+                bag_path.display(),
+                input.describe()
+            );
+        }
         bail!("bag {}: no hand frames could be made", bag_path.display());
     };
+    let first = (input.mode == tactile_core::InputMode::Frame).then_some(first);
     let all: Vec<usize> = (0..total).collect();
     let picked = spread(&all, n);
     let (_, frames) = pass(&|i| picked.binary_search(&i).is_ok())?;
@@ -211,12 +240,13 @@ pub fn saliency(args: SaliencyArgs) -> Result<ExitCode> {
             &layout,
             &preset,
             model.info.calibration,
+            model.info.input,
             args.samples,
         )?;
         for (stamp, frame) in frames {
             let s = tactile_viz::grad_cam_pp(&model, &frame, class)?;
             let what = format!("frame {stamp}");
-            let image = saliency_panels(&layout, &frame, Some(&first), &s, &what)?;
+            let image = saliency_panels(&layout, &frame, first.as_deref(), &s, &what)?;
             let path = args.out.join(format!(
                 "saliency-{stamp}-{}.png",
                 tactile_viz::figures::file_safe(&s.label)
