@@ -17,8 +17,10 @@
 //! cargo run --release -p tactile-model --example grasp_relative -- IN PLAIN RELATIVE KEEP
 //! ```
 //!
-//! It is an experiment, not a pipeline: the daemon and the dataset builder know nothing of a
-//! reference frame.
+//! It is the experiment that led to the pipeline, kept to reproduce its figures: `tactile
+//! dataset --input grasp-relative` builds such datasets from bags, through the reference rule
+//! the daemon applies (`tactile_core::input`, which takes the reference from every frame, not
+//! from the dataset's samples as this example does).
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;

@@ -53,6 +53,13 @@ fn bundled_models_load_and_describe_themselves() {
     assert_eq!(props.labels(), PROPERTY_LABELS.map(String::from));
     // Trained from a fresh initialisation: the paper's transfer scored lower on fresh trials.
     assert_eq!(props.info.transfer_from, None);
+    // Given each frame's change since its grasp's reference (docs/layout.md); the object
+    // model, the frames.
+    assert_eq!(
+        props.info.input.mode,
+        tactile_core::InputMode::GraspRelative
+    );
+    assert_eq!(obj.info.input.mode, tactile_core::InputMode::Frame);
     // The paper's nine sigmoids (a softmax per property scored as well: docs/results.md).
     assert_eq!(
         props.info.config.property_head,
@@ -74,7 +81,7 @@ fn bundled_models_load_and_describe_themselves() {
 }
 
 /// Simulates a small fresh corpus (`--trials` per object, a seed and hand no bundled model
-/// was trained on) and builds its dataset with the calibration `model` records.
+/// was trained on) and builds its dataset with the calibration and input `model` records.
 fn fresh_dataset(
     tmp: &std::path::Path,
     task: &str,
@@ -105,6 +112,7 @@ fn fresh_dataset(
         .arg("dataset")
         .arg(&corpus)
         .args(["--calibration", model.info.calibration.mode.as_str()])
+        .args(["--input", model.info.input.mode.as_str()])
         .arg("--out")
         .arg(&file)
         .output()

@@ -313,6 +313,20 @@ fn a_grasp_relative_properties_model_answers_once_its_grasp_is_ready() {
     // `/tactile/properties` carries the answered frames only.
     let properties = v["properties"].as_array().unwrap();
     assert!(properties.len() > 50, "{}", properties.len());
+    // `/diagnostics` counts the grasps and the answered frames.
+    let d = v["diagnostics"].as_array().unwrap().last().unwrap();
+    assert!(
+        val(d, "properties_grasps").parse::<u64>().unwrap() >= 1,
+        "{d}"
+    );
+    assert!(
+        val(d, "properties_answered").parse::<u64>().unwrap() > 0,
+        "{d}"
+    );
+    assert!(
+        ["idle", "settling", "referenced", "ready"].contains(&val(d, "properties_grasp_phase")),
+        "{d}"
+    );
     let unanswered: std::collections::BTreeSet<u64> = inference
         .iter()
         .filter(|m| !answered(m))

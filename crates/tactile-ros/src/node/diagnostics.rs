@@ -141,6 +141,8 @@ struct InferencePeriod {
     inference_errors: u64,
     publish_errors: u64,
     scheduling: String,
+    properties_answered: u64,
+    grasp: Option<(tactile_core::GraspPhase, u64)>,
 }
 
 /// The period's news that decides the level.
@@ -201,6 +203,8 @@ impl Diagnostics {
                 inference_errors: s.inference_errors,
                 publish_errors: s.publish_errors,
                 scheduling: s.scheduling.clone(),
+                properties_answered: s.properties_answered,
+                grasp: s.grasp,
             }
         };
         let stats = counts.stats;
@@ -364,6 +368,15 @@ impl Diagnostics {
             "properties_model",
             self.names.properties_model.clone(),
         );
+        kv(
+            values,
+            "properties_answered",
+            period.properties_answered.to_string(),
+        );
+        if let Some((phase, grasps)) = period.grasp {
+            kv(values, "properties_grasp_phase", phase.as_str().to_string());
+            kv(values, "properties_grasps", grasps.to_string());
+        }
     }
 
     /// The level (0 OK, 1 WARN, 2 ERROR) and the message of the period: ERROR when input

@@ -32,6 +32,11 @@ pub(crate) struct InferenceStats {
     pub(crate) publish_errors: u64,
     /// How the inference thread is scheduled ([`crate::sched::Scheduling`] as text).
     pub(crate) scheduling: String,
+    /// Frames with property answers published, since the start.
+    pub(crate) properties_answered: u64,
+    /// A grasp-relative properties model's grasp: where it stood on the newest frame, and the
+    /// grasps begun since the model was loaded; `None` for a model that takes frames.
+    pub(crate) grasp: Option<(tactile_core::GraspPhase, u64)>,
 }
 
 /// The inference thread's state.
@@ -101,7 +106,14 @@ impl Inference {
             let _span = tracing::debug_span!("frame", stamp_ns = job.frame.stamp_ns).entered();
             match self.infer(&job) {
                 Ok(latency_ns) => {
-                    lock(&self.stats).latencies.push(latency_ns);
+                    let mut stats = lock(&self.stats);
+                    stats.latencies.push(latency_ns);
+                    stats.properties_answered += u64::from(!self.predictions.properties.is_empty());
+                    stats.grasp = self
+                        .predictions
+                        .grasp
+                        .zip(self.models.grasp().map(|g| g.grasps()));
+                    drop(stats);
                     self.status.published.fetch_add(1, Ordering::SeqCst);
                 }
                 Err(InferFail::Model(e)) => {
