@@ -24,7 +24,8 @@ cp "$work/plots/confusion.png" docs/img/confusion-iv.png
 # hand it was not trained on (docs/results.md, `d-h4`): docs/img/reliability-properties.png.
 "$t" sim --task properties --out "$work/d-h4" --seed 54 --hand-seed 4 --drawn-objects 200 \
     --object-seed 54 --trials 1
-"$t" dataset "$work/d-h4" --out "$work/d-h4.safetensors" --samples-per-trial 30 --seed 1
+"$t" dataset "$work/d-h4" --out "$work/d-h4.safetensors" --samples-per-trial 30 --seed 1 \
+    --input grasp-relative
 "$t" eval --model models/ms-cnn-iv-properties.safetensors --data "$work/d-h4.safetensors" \
     --split all --plots "$work/plots-properties"
 cp "$work/plots-properties/reliability.png" docs/img/reliability-properties.png

@@ -584,6 +584,13 @@ fn drawn_objects_make_a_corpus_that_eval_scores_whole() {
     }
 
     let data = tmp.path().join("drawn.safetensors");
+    let model = common::repo_root().join("models/ms-cnn-iv-properties.safetensors");
+    // Samples as the bundled model takes them (its input: docs/layout.md).
+    let layout = tactile_layout::Layout::default_layout().unwrap();
+    let input = tactile_model::Model::load(&model, &layout)
+        .unwrap()
+        .info
+        .input;
     run_ok(&[
         "dataset",
         &s(&corpus),
@@ -591,8 +598,9 @@ fn drawn_objects_make_a_corpus_that_eval_scores_whole() {
         &s(&data),
         "--samples-per-trial",
         "5",
+        "--input",
+        input.mode.as_str(),
     ]);
-    let model = common::repo_root().join("models/ms-cnn-iv-properties.safetensors");
     let (json, _) = run_ok_output(&[
         "eval",
         "--model",
@@ -715,10 +723,13 @@ fn grasp_relative_samples_are_the_change_since_each_grasps_reference() {
                 ds.step[i]
             );
             let sample = ds.frame(i);
-            for k in 0..map {
-                let want = frame.data[k] - r.data[k];
+            for (k, (v, (f, r))) in sample[..map]
+                .iter()
+                .zip(frame.data.iter().zip(&r.data))
+                .enumerate()
+            {
                 assert!(
-                    (sample[k] - want).abs() < 1e-6,
+                    (v - (f - r)).abs() < 1e-6,
                     "{name} step {} value {k}",
                     ds.step[i]
                 );

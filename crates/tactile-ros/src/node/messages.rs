@@ -190,7 +190,7 @@ impl OutMessages {
             // The properties model did not answer this frame: no stale answer stays.
             inference.property_probabilities.clear();
             inference.property_confidences.clear();
-            self.level_pool.extend(inference.property_levels.drain(..));
+            self.level_pool.append(&mut inference.property_levels);
         }
         if let Some(frame) = hand_frame {
             let h = Arc::make_mut(&mut self.hand_frame);
