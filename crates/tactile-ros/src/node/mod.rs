@@ -176,11 +176,12 @@ mod tests {
         let inputs: Vec<(Vec<u8>, Vec<u8>)> = (0..16)
             .map(|k| crate::tare::tests::hand_messages(&layout, k, k >= 8))
             .collect();
-        // 100 Hz: idle until the first tare, then the index tip pressed for 1.1 s, released
-        // for 0.2 s and pressed again: every phase of a grasp falls in the counted frames
-        // (32-231), a grasp-relative properties model answering on some of them.
-        let pressed = |i: usize| i >= 8 && !(120..140).contains(&i);
-        let mut answered = 0;
+        // 100 Hz: idle until the first tare, then the index tip pressed for 1.1 s and
+        // released for 0.2 s, twice, and pressed again. The warm-up (0-99) holds a grasp
+        // answered by a grasp-relative properties model, and every phase of a grasp falls in
+        // the counted frames (100-299), some of them answered.
+        let pressed = |i: usize| i >= 8 && !(120..140).contains(&i) && !(220..240).contains(&i);
+        let answered = std::cell::Cell::new(0usize);
         // Whether message `i` made a frame.
         let mut frame_once = |i: usize, messages: &mut OutMessages| -> bool {
             let stamp = 1_000_000_000 + i as u64 * 10_000_000;
@@ -198,7 +199,7 @@ mod tests {
             models
                 .predict_frame_into(&f.data, f.stamp_ns, f.touching, &mut predictions)
                 .unwrap();
-            answered += usize::from(!predictions.properties.is_empty());
+            answered.set(answered.get() + usize::from(!predictions.properties.is_empty()));
             messages.update(job.frame.stamp_ns, &predictions, Some(&job.frame.data));
             // What a publish does with the message: a clone of the `Arc`, dropped.
             drop(MessageRef::<_, 1024>::new(&messages.inference));
@@ -206,12 +207,13 @@ mod tests {
             queue.recycle(job.frame);
             true
         };
-        for i in 0..32 {
+        for i in 0..100 {
             frame_once(i, &mut messages);
         }
+        let answered_before = answered.get();
         let before = tactile_alloc::thread_allocations();
         let mut made = 0;
-        for i in 32..232 {
+        for i in 100..300 {
             made += u32::from(frame_once(i, &mut messages));
         }
         assert_eq!(
@@ -220,7 +222,8 @@ mod tests {
             "allocations in 200 frames"
         );
         assert_eq!(made, 200, "every message made a frame");
-        assert!(answered >= 100, "{answered} frames answered");
+        let answered = answered.get() - answered_before;
+        assert!(answered >= 50, "{answered} of the counted frames answered");
         assert!(driver.calibration().is_tared());
         let status = driver.calibration().status();
         assert!(status.frames_touching >= 100, "{status:?}");
