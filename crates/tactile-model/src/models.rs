@@ -16,7 +16,7 @@ use crate::{Backend, Model, ModelError, Task};
 
 /// The contract's nine property labels, in the order the outputs are given.
 use tactile_core::PROPERTY_LABELS;
-use tactile_core::{GraspPhase, GraspReference, InputConfig, InputMode};
+use tactile_core::{GraspPhase, GraspReference, InputMode};
 
 /// Why a set of models cannot be used.
 #[derive(Debug, thiserror::Error)]
@@ -157,13 +157,6 @@ impl Models {
     /// How the frames given to these models must be calibrated: as their training frames.
     pub fn calibration(&self) -> tactile_core::CalibrationConfig {
         self.calibration
-    }
-
-    /// What the properties model is given (frame input when none is loaded).
-    pub fn property_input(&self) -> InputConfig {
-        self.properties
-            .as_ref()
-            .map_or_else(InputConfig::default, |p| p.model.info.input)
     }
 
     /// The properties model's grasp state, when it takes grasp-relative frames.

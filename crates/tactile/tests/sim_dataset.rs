@@ -766,6 +766,34 @@ fn grasp_relative_samples_are_the_change_since_each_grasps_reference() {
         "{err}"
     );
     assert_eq!(err.lines().count(), 1, "{err}");
+    // `tactile infer` runs a grasp-relative model as the daemon does: properties on the
+    // frames its grasp finds ready, none on the others, and says where the grasp stood.
+    let mut relative = tactile_model::Model::load(&model, &layout).unwrap();
+    relative.info.input = input;
+    let relative_path = tmp.path().join("relative-properties.safetensors");
+    relative.save(&relative_path).unwrap();
+    let bag = corpus.join(&ds.trials[0]);
+    let (lines, _) = run_ok_output(&[
+        "infer",
+        bag.to_str().unwrap(),
+        "--model",
+        relative_path.to_str().unwrap(),
+        "--jsonl",
+    ]);
+    let lines: Vec<Value> = lines
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let phases: Vec<&str> = lines.iter().map(|l| l["grasp"].as_str().unwrap()).collect();
+    for (l, phase) in lines.iter().zip(&phases) {
+        assert_eq!(l["properties"].is_array(), *phase == "ready", "{l}");
+        assert_eq!(l["property_answers"].is_array(), *phase == "ready", "{l}");
+    }
+    let first_ready = phases.iter().position(|p| *p == "ready").unwrap();
+    assert_eq!(phases[0], "idle");
+    assert!(phases[..first_ready].contains(&"settling"), "{phases:?}");
+    assert!(phases[..first_ready].contains(&"referenced"), "{phases:?}");
+    assert!(phases.iter().filter(|p| **p == "ready").count() > 100);
     // An object corpus is refused the input.
     let objects = tmp.path().join("objects");
     sim(&objects, "object", "clipper", "1", &["--max-steps", "30"]);
