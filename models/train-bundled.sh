@@ -4,9 +4,10 @@
 # - corpora from several simulated hands (`--hand-seed`: every taxel's baseline, gain and
 #   crosstalk drawn anew, the trials' `--seed` equal to it):
 #   - recognition on hands 1, 7, 8, 9 and 10, 30 trials per object each, one dataset;
-#   - properties on those and 11-25, 1 000 drawn objects a hand (`--drawn-objects`: each its
-#     own body, mass, stiffness and friction inside its classes; docs/data.md), one trial and
-#     20 samples each (20 000 objects, 400 000 samples). None of the 45 catalogue objects is trained on, so every catalogue
+#   - properties on those, 11-25 and 31-50, 1 000 drawn objects a hand (`--drawn-objects`:
+#     each its own body, mass, stiffness and friction inside its classes; docs/data.md), one
+#     trial and 20 samples each (40 000 objects, 800 000 samples; hands 26-30 are left for
+#     measuring). None of the 45 catalogue objects is trained on, so every catalogue
 #     trial is an object the model never saw. A hand at a time, its bags deleted once its
 #     dataset is written, the hands' datasets then merged (`tactile dataset --merge`);
 # - datasets with the driver's tare calibration (`--calibration tare`, the default);
@@ -23,9 +24,10 @@
 # and a 2-core CPU affords the first. Fresh trials and fresh hands are measured by
 # crates/tactile/tests/bundled_models.rs and the commands in docs/results.md.
 #
-# usage: models/train-bundled.sh [WORK_DIR]   (default target/bundled; needs about 9 GB at
-#        most; on 2 cores the property corpus took about 30 minutes (one hand's bags, 4 GB, at a
-#        time) and its training 8; the recognition corpus and training come on top)
+# usage: models/train-bundled.sh [WORK_DIR]   (default target/bundled; needs about 8 GB at
+#        most; on 2 cores the property corpus took about 65 minutes (one hand's bags, 3 GB, at a
+#        time, with other work beside it) and its training 9; the recognition corpus and
+#        training come on top)
 # TASKS (default "object properties") picks the models to rebuild; STOP_AFTER_DATA=1 stops
 # once the datasets exist; KEEP_BAGS=1 keeps the property bags; DRAWN_OBJECTS (default 1000)
 # is the drawn objects per hand; TRAIN_BACKEND (default fast) is `tactile train --backend`;
@@ -37,7 +39,7 @@ work=${1:-target/bundled}
 backend=${TRAIN_BACKEND:-fast}
 tasks=${TASKS:-object properties}
 object_hands="1 7 8 9 10"
-property_hands="1 7 8 9 10 11 12 13 14 15 16 17 18 19 20 21 22 23 24 25"
+property_hands="1 7 8 9 10 11 12 13 14 15 16 17 18 19 20 21 22 23 24 25 $(seq -s ' ' 31 50)"
 drawn=${DRAWN_OBJECTS:-1000}
 # TACTILE names a prebuilt binary to use instead of building target/release/tactile.
 if [ -n "${TACTILE:-}" ]; then

@@ -20,11 +20,14 @@ const TARGET_PERCENT: f64 = 95.0;
 /// trials (answering "no" to every label scores 66.7 %).
 const PROPERTIES_TARGET_PERCENT: f64 = 85.0;
 
-/// The nine-output accuracy the bundled property model must reach on objects drawn anew.
-const DRAWN_THRESHOLD: f64 = 80.0;
+/// The nine-output accuracy the bundled property model must reach on objects drawn anew:
+/// the frame model bundled until 2026-12-21 scored 85.94 % there, the grasp-relative model
+/// 89.42 %.
+const DRAWN_THRESHOLD: f64 = 87.0;
 /// Points by which each property's published answers must beat always answering its most
 /// frequent level, on those objects. The model bundled until 2026-12-18 beat it by 21-22
-/// points on every property there, the drawn-object model by 28-46.
+/// points on every property there, the frame model bundled until 2026-12-21 by 28-46, the
+/// grasp-relative model by 32-45.
 const ANSWER_MARGIN: f64 = 25.0;
 
 fn recorded_accuracy(m: &Model) -> f64 {
@@ -131,10 +134,11 @@ fn fresh_accuracy(model: &Model, data: &Dataset) -> tactile_model::Evaluation {
     evaluate(model, data, &all, 1).unwrap()
 }
 
-/// The training hands of models/train-bundled.sh (recognition 1 and 7-10; properties 1 and
-/// 7-25); the other hands below are none of them.
-const TRAINING_HANDS: [u64; 20] = [
-    1, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25,
+/// The training hands of models/train-bundled.sh (recognition 1 and 7-10; properties 1,
+/// 7-25 and 31-50); the other hands below are none of them.
+const TRAINING_HANDS: [u64; 40] = [
+    1, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25, 31, 32, 33, 34, 35,
+    36, 37, 38, 39, 40, 41, 42, 43, 44, 45, 46, 47, 48, 49, 50,
 ];
 
 #[test]
@@ -202,7 +206,8 @@ fn bundled_properties_model_recognises_properties_of_objects_never_drawn_before(
     // mass, stiffness and friction inside its classes, on a hand never trained on: only what
     // the model learnt of weight, stiffness and friction carries over. The model trained on
     // the 45 catalogue objects (bundled until 2026-12-18) scored 76.10 % on this corpus and
-    // 71-73 % on others like it; the drawn-object model 85.94 %.
+    // 71-73 % on others like it; the drawn-object frame model 85.94 %; the grasp-relative
+    // model 89.42 %.
     let hand = 3;
     assert!(!TRAINING_HANDS.contains(&hand));
     let drawn = ["--drawn-objects", "30", "--object-seed", "20261218"];
