@@ -200,7 +200,7 @@ impl GraspReference {
         self.reference_ns
     }
 
-    /// Forgets the current grasp (a new tare, a model reload).
+    /// Forgets the current grasp: the next touching frame begins a new one.
     pub fn reset(&mut self) {
         self.began_ns = None;
         self.reference_ns = None;
@@ -209,6 +209,11 @@ impl GraspReference {
     /// Observes one frame (stamps in order; `data` the calibrated frame) and says where the
     /// grasp stands on it.
     pub fn observe(&mut self, stamp_ns: u64, touching: bool, data: &[f32]) -> GraspPhase {
+        // Time went backwards (a bag replayed again, a simulation that reset its clock): the
+        // grasp and its reference belong to another stream.
+        if self.began_ns.is_some() && stamp_ns < self.last_touch_ns {
+            self.reset();
+        }
         if self.began_ns.is_some()
             && !touching
             && stamp_ns.saturating_sub(self.last_touch_ns) >= seconds_ns(self.config.release_s)
@@ -346,6 +351,22 @@ mod tests {
             GraspPhase::Referenced
         );
         assert_eq!(g.reference_stamp_ns(), Some(2360 * MS));
+    }
+
+    #[test]
+    fn time_going_backwards_begins_a_new_grasp() {
+        let mut g = grasp();
+        for k in 0..60u64 {
+            g.observe((5000 + 10 * k) * MS, true, &[k as f32, 0.0]);
+        }
+        assert_eq!(g.observe(5600 * MS, true, &[1.0, 0.0]), GraspPhase::Ready);
+        // The clock starts again: no answer on the old reference.
+        assert_eq!(
+            g.observe(1000 * MS, true, &[2.0, 0.0]),
+            GraspPhase::Settling
+        );
+        assert_eq!(g.grasps(), 2);
+        assert_eq!(g.reference_stamp_ns(), None);
     }
 
     #[test]
