@@ -57,6 +57,35 @@ fn sim(dir: &Path, task: &str, objects: &str, trials: &str, extra: &[&str]) {
     assert!(err.contains("synthetic"), "{err}");
 }
 
+/// A trial bag's frames through the driver, calibrated as `ds` records: the frames the dataset
+/// builder sampled from.
+fn trial_frames(
+    layout: &std::sync::Arc<tactile_layout::Layout>,
+    bag: &Path,
+    ds: &Dataset,
+) -> Vec<tactile_driver::HandFrame> {
+    let preset = layout.preset("allegro-ros2").unwrap().clone();
+    let bag = tactile_bag::Bag::open(bag).unwrap();
+    let tactile = bag.topic_index("/xServTopic").unwrap();
+    let config = tactile_driver::DriverConfig {
+        calibration: ds.provenance.calibration,
+        ..Default::default()
+    };
+    let mut d = tactile_driver::Driver::new(layout.clone(), &preset, config).unwrap();
+    let mut frames = Vec::new();
+    for m in bag.messages().unwrap() {
+        let m = m.unwrap();
+        if m.topic == tactile {
+            if let Ok(f) = d.on_tactile(m.log_time_ns, &m.data) {
+                frames.push(f);
+            }
+        } else {
+            d.on_joint_state(m.log_time_ns, &m.data).unwrap();
+        }
+    }
+    frames
+}
+
 #[test]
 fn recognition_corpus_to_dataset_counts_and_splits() {
     let tmp = tempfile::tempdir().unwrap();
@@ -200,27 +229,8 @@ fn property_corpus_to_dataset_counts_and_splits() {
     );
     // Every sample is a frame where the hand touches the object, by the documented rule.
     let layout = std::sync::Arc::new(tactile_layout::Layout::default_layout().unwrap());
-    let preset = layout.preset("allegro-ros2").unwrap().clone();
     for (t, name) in ds.trials.iter().enumerate() {
-        let bag = tactile_bag::Bag::open(corpus.join(name)).unwrap();
-        let tactile = bag.topic_index("/xServTopic").unwrap();
-        // Decoded with the calibration the dataset records: the frames it sampled from.
-        let config = tactile_driver::DriverConfig {
-            calibration: ds.provenance.calibration,
-            ..Default::default()
-        };
-        let mut d = tactile_driver::Driver::new(layout.clone(), &preset, config).unwrap();
-        let mut frames = Vec::new();
-        for m in bag.messages().unwrap() {
-            let m = m.unwrap();
-            if m.topic == tactile {
-                if let Ok(f) = d.on_tactile(m.log_time_ns, &m.data) {
-                    frames.push(f);
-                }
-            } else {
-                d.on_joint_state(m.log_time_ns, &m.data).unwrap();
-            }
-        }
+        let frames = trial_frames(&layout, &corpus.join(name), &ds);
         let (touching, statics) = tactile_dataset::build::contact_frames(&frames, &layout);
         assert!(
             touching.len() > 291 && touching.len() < frames.len() - 100,
@@ -681,26 +691,8 @@ fn grasp_relative_samples_are_the_change_since_each_grasps_reference() {
     // hold their taxels minus the reference's, their joints as they are.
     let layout = std::sync::Arc::new(tactile_layout::Layout::default_layout().unwrap());
     let map = layout.map_len();
-    let preset = layout.preset("allegro-ros2").unwrap().clone();
     for (t, name) in ds.trials.iter().enumerate() {
-        let bag = tactile_bag::Bag::open(corpus.join(name)).unwrap();
-        let tactile = bag.topic_index("/xServTopic").unwrap();
-        let config = tactile_driver::DriverConfig {
-            calibration: ds.provenance.calibration,
-            ..Default::default()
-        };
-        let mut d = tactile_driver::Driver::new(layout.clone(), &preset, config).unwrap();
-        let mut frames = Vec::new();
-        for m in bag.messages().unwrap() {
-            let m = m.unwrap();
-            if m.topic == tactile {
-                if let Ok(f) = d.on_tactile(m.log_time_ns, &m.data) {
-                    frames.push(f);
-                }
-            } else {
-                d.on_joint_state(m.log_time_ns, &m.data).unwrap();
-            }
-        }
+        let frames = trial_frames(&layout, &corpus.join(name), &ds);
         let first = frames.iter().position(|f| f.touching).unwrap();
         let began = frames[first].stamp_ns;
         let reference = (first..frames.len())
