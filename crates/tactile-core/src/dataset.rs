@@ -294,14 +294,8 @@ impl Metadata<'_> {
             },
             input: match self.meta.get("input") {
                 None => InputConfig::default(),
-                Some(text) => {
-                    let input: InputConfig = serde_json::from_str(text)
-                        .map_err(|e| self.bad(format!("metadata input: {e}")))?;
-                    input
-                        .validate()
-                        .map_err(|e| self.bad(format!("metadata input: {e}")))?;
-                    input
-                }
+                Some(text) => InputConfig::from_recorded(text)
+                    .map_err(|e| self.bad(format!("metadata input: {e}")))?,
             },
         })
     }

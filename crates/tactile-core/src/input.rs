@@ -82,6 +82,14 @@ impl Default for InputConfig {
 }
 
 impl InputConfig {
+    /// Reads what a file recorded (metadata `input`, JSON) and checks it; `Err` holds the
+    /// reason.
+    pub fn from_recorded(text: &str) -> std::result::Result<InputConfig, String> {
+        let input: InputConfig = serde_json::from_str(text).map_err(|e| e.to_string())?;
+        input.validate()?;
+        Ok(input)
+    }
+
     /// `mode` with the default timing.
     pub fn new(mode: InputMode) -> InputConfig {
         InputConfig {
@@ -186,10 +194,6 @@ impl GraspReference {
         }
     }
 
-    pub fn config(&self) -> &InputConfig {
-        &self.config
-    }
-
     /// Grasps begun since construction.
     pub fn grasps(&self) -> u64 {
         self.grasps
@@ -201,7 +205,7 @@ impl GraspReference {
     }
 
     /// Forgets the current grasp: the next touching frame begins a new one.
-    pub fn reset(&mut self) {
+    fn reset(&mut self) {
         self.began_ns = None;
         self.reference_ns = None;
     }
@@ -258,6 +262,23 @@ impl GraspReference {
         } else {
             GraspPhase::Referenced
         }
+    }
+
+    /// [`GraspReference::observe`], and on a ready frame its grasp-relative form written into
+    /// `out` ([`GraspReference::relative_into`]; `out` is left as it was otherwise): the step
+    /// every path that feeds a grasp-relative model takes.
+    pub fn observe_into(
+        &mut self,
+        stamp_ns: u64,
+        touching: bool,
+        data: &[f32],
+        out: &mut Vec<f32>,
+    ) -> GraspPhase {
+        let phase = self.observe(stamp_ns, touching, data);
+        if phase == GraspPhase::Ready {
+            self.relative_into(data, out);
+        }
+        phase
     }
 
     /// Writes the grasp-relative form of `data` into `out` (resized to `data`'s length): the

@@ -245,9 +245,9 @@ fn input_frames(frames: &mut [HandFrame], input: &InputConfig, map_len: usize) -
     frames
         .iter_mut()
         .map(|f| {
-            let ready = grasp.observe(f.stamp_ns, f.touching, &f.data) == GraspPhase::Ready;
+            let phase = grasp.observe_into(f.stamp_ns, f.touching, &f.data, &mut relative);
+            let ready = phase == GraspPhase::Ready;
             if ready {
-                grasp.relative_into(&f.data, &mut relative);
                 std::mem::swap(&mut f.data, &mut relative);
             }
             ready

@@ -165,10 +165,7 @@ impl ModelInfo {
             input: match meta.get("input") {
                 None => InputConfig::default(),
                 Some(text) => {
-                    let c: InputConfig =
-                        serde_json::from_str(text).map_err(|e| bad(format!("input: {e}")))?;
-                    c.validate().map_err(bad)?;
-                    c
+                    InputConfig::from_recorded(text).map_err(|e| bad(format!("input: {e}")))?
                 }
             },
             config,

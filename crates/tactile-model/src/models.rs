@@ -181,7 +181,7 @@ impl Models {
             out.grasp = None;
             return self.predict_into(frame, out);
         };
-        let phase = grasp.observe(stamp_ns, touching, frame);
+        let phase = grasp.observe_into(stamp_ns, touching, frame, &mut self.relative);
         out.grasp = Some(phase);
         out.object.resize(
             self.object.as_ref().map_or(0, |m| m.model.labels().len()),
@@ -198,7 +198,6 @@ impl Models {
         if phase != GraspPhase::Ready {
             return Ok(());
         }
-        grasp.relative_into(frame, &mut self.relative);
         out.raw.resize(p.model.labels().len(), 0.0);
         let _s = tracing::debug_span!("forward", task = "properties").entered();
         p.model.predict_into(&self.relative, &mut out.raw)?;

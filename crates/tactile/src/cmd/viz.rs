@@ -170,11 +170,15 @@ fn bag_frames(
                 let data: &[f32] = match &mut grasp {
                     None => &frame.data,
                     Some(g) => {
-                        let phase = g.observe(frame.stamp_ns, frame.touching, &frame.data);
+                        let phase = g.observe_into(
+                            frame.stamp_ns,
+                            frame.touching,
+                            &frame.data,
+                            &mut relative,
+                        );
                         if phase != tactile_core::GraspPhase::Ready {
                             return ControlFlow::Continue(());
                         }
-                        g.relative_into(&frame.data, &mut relative);
                         &relative
                     }
                 };
