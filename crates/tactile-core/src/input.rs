@@ -57,7 +57,9 @@ impl std::fmt::Display for InputMode {
 
 /// Default [`InputConfig::reference_after_s`].
 pub const DEFAULT_REFERENCE_AFTER_S: f64 = 0.3;
-/// Default [`InputConfig::answer_after_s`].
+/// Default [`InputConfig::answer_after_s`]: a dataset's samples begin 0.2 s after the
+/// reference, as the bundled property model's did. The daemon answers later by default
+/// (`tactile_model::DEFAULT_PROPERTIES_ANSWER_AFTER_S`).
 pub const DEFAULT_ANSWER_AFTER_S: f64 = 0.2;
 /// Default [`InputConfig::release_s`]: 10 frames at 100 Hz, 3 at 30 Hz.
 pub const DEFAULT_RELEASE_S: f64 = 0.1;
@@ -194,6 +196,11 @@ impl GraspReference {
         }
     }
 
+    /// Its rule and timing.
+    pub fn config(&self) -> &InputConfig {
+        &self.config
+    }
+
     /// Grasps begun since construction.
     pub fn grasps(&self) -> u64 {
         self.grasps
@@ -298,8 +305,11 @@ mod tests {
 
     const MS: u64 = 1_000_000;
 
+    /// The rule with the reference 0.3 s after first contact and answers 0.2 s after it.
     fn grasp() -> GraspReference {
-        GraspReference::new(InputConfig::new(InputMode::GraspRelative), 2)
+        let mut c = InputConfig::new(InputMode::GraspRelative);
+        c.answer_after_s = 0.2;
+        GraspReference::new(c, 2)
     }
 
     #[test]

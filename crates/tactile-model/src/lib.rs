@@ -65,7 +65,10 @@ pub use arch::{
 pub use augment::Augment;
 pub use eval::{evaluate, roc_auc, Evaluation};
 pub use model::{Expect, Model, ModelInfo, FORMAT};
-pub use models::{argmax, LoadedModel, Models, ModelsError, Predictions};
+pub use models::{
+    argmax, Answering, Estimate, LoadedModel, Models, ModelsError, Predictions,
+    DEFAULT_PROPERTIES_ANSWER_AFTER_S,
+};
 pub use net::{MorphConv, MsCnn};
 pub use tactile_core::Task;
 pub use train::{train, EpochReport, Standardize, TrainBackend, TrainOptions, TrainSpec, Trained};

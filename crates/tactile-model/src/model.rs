@@ -207,10 +207,18 @@ impl ModelInfo {
 }
 
 impl ModelInfo {
-    /// Refuses samples that hold another input than the model's training samples (`what`
-    /// names them, e.g. the dataset file).
+    /// Refuses samples that hold another input than the model's training samples, or that
+    /// begin earlier in their grasps than those did (`what` names them, e.g. the dataset
+    /// file).
     pub fn check_input(&self, given: &InputConfig, what: &str) -> Result<()> {
-        if given.recorded() == self.input.recorded() {
+        let (g, m) = (given.recorded(), self.input.recorded());
+        // Samples from later in their grasps than the model's training frames began are
+        // frames it answers on (the daemon may answer later than that).
+        let later = InputConfig {
+            answer_after_s: m.answer_after_s,
+            ..g
+        };
+        if g == m || (later == m && g.answer_after_s >= m.answer_after_s) {
             return Ok(());
         }
         Err(ModelError::Input {

@@ -5,7 +5,11 @@
 //! A properties model trained on grasp-relative samples (`tactile_core::input`) is given
 //! what it was trained on: [`Models::predict_frame_into`] keeps the stream's
 //! [`GraspReference`] and runs that model only on frames its grasp finds ready, on their
-//! grasp-relative form, answering nothing on the others.
+//! grasp-relative form, answering nothing on the others. Its answers are published as
+//! [`Answering`] says: from a time after the grasp's reference (never earlier than the
+//! model's training frames), and by default as the grasp's estimate, the mean of the model's
+//! outputs over the grasp's answered frames so far: an object's properties do not change
+//! while it is held, and one frame's answer is noisier than the grasp's.
 
 use std::path::{Path, PathBuf};
 
@@ -17,6 +21,82 @@ use crate::{Backend, Model, ModelError, Task};
 /// The contract's nine property labels, in the order the outputs are given.
 use tactile_core::PROPERTY_LABELS;
 use tactile_core::{GraspPhase, GraspReference, InputMode};
+
+/// Default [`Answering::answer_after_s`]: the simulator's lift begins 0.5-1.3 s after first
+/// contact and loads the contacts fully 0.5 s later (docs/data.md), so 1.5 s after a
+/// reference taken 0.3 s after contact the object's weight has shown in every trial. Before
+/// it heaviness and slipperiness cannot be known: answered from 0.2 s, the bundled model's
+/// first second of a grasp was right 71-78 % of the time (docs/results.md, "When a grasp is
+/// answered").
+pub const DEFAULT_PROPERTIES_ANSWER_AFTER_S: f64 = 1.5;
+
+/// What a grasp-relative properties model's published answer is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Estimate {
+    /// The mean of the model's outputs over the grasp's answered frames so far (the default).
+    #[default]
+    GraspMean,
+    /// The model's outputs on this frame alone.
+    Frame,
+}
+
+impl Estimate {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Estimate::GraspMean => "grasp-mean",
+            Estimate::Frame => "frame",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<Estimate> {
+        match s {
+            "grasp-mean" => Some(Estimate::GraspMean),
+            "frame" => Some(Estimate::Frame),
+            _ => None,
+        }
+    }
+}
+
+impl std::fmt::Display for Estimate {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// When and what a grasp-relative properties model answers (a frame-input model answers
+/// every frame with its own outputs, whatever this says).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Answering {
+    /// Seconds from the grasp's reference to its first answer; a model trained on later
+    /// frames (its input's `answer_after_s`) answers from those instead.
+    pub answer_after_s: f64,
+    pub estimate: Estimate,
+}
+
+impl Default for Answering {
+    /// From [`DEFAULT_PROPERTIES_ANSWER_AFTER_S`], the grasp's mean.
+    fn default() -> Self {
+        Answering {
+            answer_after_s: DEFAULT_PROPERTIES_ANSWER_AFTER_S,
+            estimate: Estimate::GraspMean,
+        }
+    }
+}
+
+impl Answering {
+    /// Checks the numbers; `Err` holds the reason.
+    pub fn validate(&self) -> std::result::Result<(), String> {
+        if self.answer_after_s.is_finite() && self.answer_after_s >= 0.0 {
+            Ok(())
+        } else {
+            Err(format!(
+                "answer after {} s: a number of seconds, 0 or more",
+                self.answer_after_s
+            ))
+        }
+    }
+}
 
 /// Why a set of models cannot be used.
 #[derive(Debug, thiserror::Error)]
@@ -45,6 +125,8 @@ pub enum ModelsError {
     },
     #[error("the properties model gave {got} outputs, fewer than its labels")]
     PropertyOutputs { got: usize },
+    #[error("{0}")]
+    Answering(String),
 }
 
 pub type Result<T> = std::result::Result<T, ModelsError>;
@@ -100,6 +182,12 @@ pub struct Models {
     grasp: Option<GraspReference>,
     /// Scratch: the grasp-relative form of the current frame.
     relative: Vec<f32>,
+    answering: Answering,
+    /// The grasp's estimate so far (contract order), over `estimate_frames` answered frames
+    /// of grasp number `estimate_grasp`.
+    estimate: Vec<f32>,
+    estimate_frames: u64,
+    estimate_grasp: u64,
 }
 
 impl Models {
@@ -139,19 +227,51 @@ impl Models {
             (Some(m), None) | (None, Some(m)) => m.model.info.calibration,
             (None, None) => tactile_core::CalibrationConfig::default(),
         };
-        let grasp = properties.as_ref().and_then(|p| {
-            let input = p.model.info.input;
-            (input.mode == InputMode::GraspRelative)
-                .then(|| GraspReference::new(input, layout.map_len()))
-        });
-        Ok(Models {
+        let mut models = Models {
             object,
             properties,
             property_index,
             calibration,
-            grasp,
+            grasp: None,
             relative: Vec::with_capacity(layout.len()),
-        })
+            answering: Answering::default(),
+            estimate: Vec::with_capacity(PROPERTY_LABELS.len()),
+            estimate_frames: 0,
+            estimate_grasp: 0,
+        };
+        models.set_answering(Answering::default(), layout.map_len())?;
+        Ok(models)
+    }
+
+    /// The models with `answering` instead of [`Answering::default`]; the grasp begins anew.
+    pub fn with_answering(mut self, answering: Answering, layout: &Layout) -> Result<Models> {
+        self.set_answering(answering, layout.map_len())?;
+        Ok(self)
+    }
+
+    fn set_answering(&mut self, answering: Answering, map_len: usize) -> Result<()> {
+        answering.validate().map_err(ModelsError::Answering)?;
+        self.answering = answering;
+        self.grasp = self.properties.as_ref().and_then(|p| {
+            let mut input = p.model.info.input;
+            input.answer_after_s = input.answer_after_s.max(answering.answer_after_s);
+            (input.mode == InputMode::GraspRelative).then(|| GraspReference::new(input, map_len))
+        });
+        self.estimate_frames = 0;
+        self.estimate_grasp = 0;
+        Ok(())
+    }
+
+    /// When and what the properties model answers.
+    pub fn answering(&self) -> Answering {
+        self.answering
+    }
+
+    /// Seconds from a grasp's reference to the properties model's first answer (the later of
+    /// [`Answering::answer_after_s`] and the model's training frames'); `None` for a model that
+    /// takes frames as they are.
+    pub fn answer_after_s(&self) -> Option<f64> {
+        self.grasp.as_ref().map(|g| g.config().answer_after_s)
     }
 
     /// How the frames given to these models must be calibrated: as their training frames.
@@ -179,10 +299,13 @@ impl Models {
     ) -> Result<()> {
         let Some(grasp) = &mut self.grasp else {
             out.grasp = None;
+            out.estimate_frames = 0;
             return self.predict_into(frame, out);
         };
         let phase = grasp.observe_into(stamp_ns, touching, frame, &mut self.relative);
+        let grasp_number = grasp.grasps();
         out.grasp = Some(phase);
+        out.estimate_frames = 0;
         out.object.resize(
             self.object.as_ref().map_or(0, |m| m.model.labels().len()),
             0.0,
@@ -201,7 +324,27 @@ impl Models {
         out.raw.resize(p.model.labels().len(), 0.0);
         let _s = tracing::debug_span!("forward", task = "properties").entered();
         p.model.predict_into(&self.relative, &mut out.raw)?;
-        self.pick_properties(out)
+        self.pick_properties(out)?;
+        if self.estimate_grasp != grasp_number {
+            self.estimate_grasp = grasp_number;
+            self.estimate_frames = 0;
+        }
+        self.estimate_frames += 1;
+        out.estimate_frames = self.estimate_frames;
+        if self.answering.estimate == Estimate::GraspMean {
+            // The running mean: the first frame's outputs, then each frame's share 1 / n.
+            let n = self.estimate_frames as f32;
+            self.estimate.resize(out.properties.len(), 0.0);
+            for (m, p) in self.estimate.iter_mut().zip(out.properties.iter_mut()) {
+                *m = if self.estimate_frames == 1 {
+                    *p
+                } else {
+                    *m + (*p - *m) / n
+                };
+                *p = *m;
+            }
+        }
+        Ok(())
     }
 
     fn pick_properties(&self, out: &mut Predictions) -> Result<()> {
@@ -294,6 +437,9 @@ pub struct Predictions {
     /// Where the grasp stood on the frame, for a grasp-relative properties model
     /// ([`Models::predict_frame_into`]); `None` otherwise.
     pub grasp: Option<GraspPhase>,
+    /// The grasp's answered frames so far, this one included, when `properties` answers for a
+    /// grasp-relative model (its estimate's frames); 0 otherwise.
+    pub estimate_frames: u64,
 }
 
 /// The bundled models: the first `*object*` and `*properties*` model files in

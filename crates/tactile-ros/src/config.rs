@@ -121,6 +121,12 @@ pub struct NodeConfig {
     /// that does not touch pulls the tare towards it by dt / tau. 0 (default): off, the tare
     /// stays as taken. Settable at run time.
     pub calibration_drift_tau_s: f64,
+    /// Seconds from a grasp's reference to a grasp-relative properties model's first answer
+    /// (a model trained on later frames answers from those).
+    pub properties_answer_after_s: f64,
+    /// What a grasp-relative properties model's answer is: the grasp's mean so far, or the
+    /// frame's own outputs.
+    pub properties_estimate: tactile_model::Estimate,
     /// Stamp the outputs in ROS time from `/clock` (rosgraph_msgs/msg/Clock) instead of the
     /// system clock, as rclcpp's `use_sim_time`.
     pub use_sim_time: bool,
@@ -155,6 +161,8 @@ impl Default for NodeConfig {
             hand_map_rate_hz: 0.0,
             hand_map_saliency: false,
             calibration_drift_tau_s: 0.0,
+            properties_answer_after_s: tactile_model::DEFAULT_PROPERTIES_ANSWER_AFTER_S,
+            properties_estimate: tactile_model::Estimate::default(),
             use_sim_time: false,
             remap: BTreeMap::new(),
         }
@@ -280,6 +288,16 @@ impl NodeConfig {
                     .filter(|t| drift_tau(*t).is_ok())
                     .ok_or_else(bad)?
             }
+            "properties_answer_after_s" => {
+                self.properties_answer_after_s = v
+                    .parse()
+                    .ok()
+                    .filter(|s: &f64| s.is_finite() && *s >= 0.0)
+                    .ok_or_else(bad)?
+            }
+            "properties_estimate" => {
+                self.properties_estimate = tactile_model::Estimate::parse(v).ok_or_else(bad)?
+            }
             _ => {
                 return Err(RosError::UnknownParameter {
                     name: name.to_string(),
@@ -370,6 +388,11 @@ impl NodeConfig {
                 DRIFT_TAU_PARAMETER,
                 ParameterValue::Double(self.calibration_drift_tau_s),
             ),
+            (
+                "properties_answer_after_s",
+                ParameterValue::Double(self.properties_answer_after_s),
+            ),
+            ("properties_estimate", s(self.properties_estimate.as_str())),
         ]
     }
 
@@ -500,6 +523,16 @@ pub fn parameter_descriptor(name: &str) -> Option<Descriptor> {
             range: float(0.0, 1e9),
             constraints: "",
         },
+        "properties_answer_after_s" => fixed(
+            "seconds from a grasp's reference to a grasp-relative properties model's first answer (a model trained on later frames answers from those)",
+            float(0.0, 3600.0),
+            "",
+        ),
+        "properties_estimate" => fixed(
+            "a grasp-relative properties model's answer: the mean of its outputs over the grasp's answered frames so far, or the frame's own",
+            Range::None,
+            "grasp-mean or frame",
+        ),
         _ => return None,
     })
 }
@@ -551,12 +584,14 @@ impl NodeConfig {
             Weights::F32 => tactile_model::Backend::Fast,
             Weights::Bf16 => tactile_model::Backend::FastBf16,
         };
-        Ok(tactile_model::Models::load(
-            object.as_deref(),
-            properties.as_deref(),
-            layout,
-            backend,
-        )?)
+        let answering = tactile_model::Answering {
+            answer_after_s: self.properties_answer_after_s,
+            estimate: self.properties_estimate,
+        };
+        Ok(
+            tactile_model::Models::load(object.as_deref(), properties.as_deref(), layout, backend)?
+                .with_answering(answering, layout)?,
+        )
     }
 }
 

@@ -420,6 +420,72 @@ pub fn reliability_diagram(title: &str, properties: &[Reliability]) -> Result<Im
     })
 }
 
+/// One line of [`answers_by_time`]: its legend and `(seconds, percent)` points.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TimeSeries {
+    pub label: String,
+    pub points: Vec<(f64, f64)>,
+}
+
+/// Percent of answers right against seconds since the grasp's reference, one line per series
+/// with a dot per point, the x axis from 0 to `x_max`.
+pub fn answers_by_time(title: &str, series: &[TimeSeries], x_max: f64) -> Result<Image> {
+    let low = series
+        .iter()
+        .flat_map(|s| s.points.iter().map(|p| p.1))
+        .filter(|v| v.is_finite())
+        .fold(100f64, f64::min);
+    let y_min = ((low - 5.0) / 10.0).floor().clamp(0.0, 9.0) * 10.0;
+    let x_max = if x_max.is_finite() && x_max > 0.0 {
+        x_max
+    } else {
+        1.0
+    };
+    canvas(860, 520, |root| {
+        let mut chart = ChartBuilder::on(root)
+            .caption(title, (FONT, 18))
+            .margin(12)
+            .x_label_area_size(44)
+            .y_label_area_size(54)
+            .build_cartesian_2d(0f64..x_max, y_min..100.0001f64)
+            .map_err(draw_err)?;
+        chart
+            .configure_mesh()
+            .x_desc("seconds after the grasp's reference (its start)")
+            .y_desc("answers right (%)")
+            .label_style((FONT, 13))
+            .axis_desc_style((FONT, 14))
+            .bold_line_style(RGBColor(222, 222, 222))
+            .light_line_style(RGBColor(246, 246, 246))
+            .draw()
+            .map_err(draw_err)?;
+        for (i, s) in series.iter().enumerate() {
+            let style = ShapeStyle::from(&colour(i)).stroke_width(2);
+            chart
+                .draw_series(LineSeries::new(s.points.iter().copied(), style))
+                .map_err(draw_err)?
+                .label(s.label.clone())
+                .legend(move |(x, y)| legend_line(i, x, y));
+            chart
+                .draw_series(
+                    s.points
+                        .iter()
+                        .map(|&p| Circle::new(p, 3, colour(i).filled())),
+                )
+                .map_err(draw_err)?;
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::LowerRight)
+            .label_font((FONT, 13))
+            .background_style(WHITE.mix(0.9))
+            .border_style(RGBColor(200, 200, 200))
+            .draw()
+            .map_err(draw_err)?;
+        Ok(())
+    })
+}
+
 /// One epoch of a training log (`MODEL.train.jsonl`).
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 pub struct EpochRecord {

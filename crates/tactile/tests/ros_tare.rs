@@ -262,13 +262,14 @@ fn a_grasp_relative_properties_model_answers_once_its_grasp_is_ready() {
             relative.display()
         ),
         "/tactile",
-        "--hold 1.5",
+        "--hold 3.0",
     );
     let inference = v["inference"].as_array().unwrap();
     let stamp = |m: &Value| m["stamp_ns"].as_u64().unwrap();
     let answered = |m: &Value| !m["property_probabilities"].as_array().unwrap().is_empty();
     // Every frame gets its object answer; the properties only once the press is a grasp
-    // past its reference: 0.3 s to the reference, 0.2 s more to the first answer.
+    // past its reference: 0.3 s to the reference, 1.5 s more to the first answer (the
+    // default `properties_answer_after_s`).
     assert!(inference.len() > 100, "{} inferences", inference.len());
     for m in inference {
         assert_eq!(m["property_names"].as_array().unwrap().len(), 3, "{m}");
@@ -306,7 +307,7 @@ fn a_grasp_relative_properties_model_answers_once_its_grasp_is_ready() {
     let first = answers.iter().min().unwrap();
     // The phase is the reader's when a message arrives, a few frames after it was sent.
     assert!(
-        *first >= pressed_from + 450_000_000,
+        *first >= pressed_from + 1_750_000_000,
         "first answer {} ms after the press",
         (*first as i64 - pressed_from as i64) / 1_000_000
     );
@@ -327,6 +328,22 @@ fn a_grasp_relative_properties_model_answers_once_its_grasp_is_ready() {
         ["idle", "settling", "referenced", "ready"].contains(&val(d, "properties_grasp_phase")),
         "{d}"
     );
+    assert_eq!(val(d, "properties_answer_after_s"), "1.5", "{d}");
+    // A period that ended on an answered frame says how many frames its estimate holds.
+    let estimates = v["diagnostics"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|d| {
+            values(d)
+                .get("properties_estimate_frames")?
+                .as_str()?
+                .parse::<u64>()
+                .ok()
+        })
+        .max()
+        .unwrap();
+    assert!(estimates >= 1, "{estimates} frames in the grasp's estimate");
     let unanswered: std::collections::BTreeSet<u64> = inference
         .iter()
         .filter(|m| !answered(m))

@@ -786,6 +786,83 @@ fn grasp_relative_samples_are_the_change_since_each_grasps_reference() {
     assert!(phases[..first_ready].contains(&"settling"), "{phases:?}");
     assert!(phases[..first_ready].contains(&"referenced"), "{phases:?}");
     assert!(phases.iter().filter(|p| **p == "ready").count() > 100);
+    // `tactile eval --corpus` scores what infer publishes: every answered frame of both
+    // trials, against their levels in trials.csv, recomputed here from infer's lines.
+    let manifest = std::fs::read_to_string(corpus.join("trials.csv")).unwrap();
+    let mut header = manifest.lines().next().unwrap().split(',');
+    let column = |name: &str| header.clone().position(|c| c == name).unwrap();
+    let groups = [
+        column("heaviness"),
+        column("softness"),
+        column("slipperiness"),
+    ];
+    let bag_column = header.position(|c| c == "bag").unwrap();
+    let (mut right, mut outputs) = (0u64, 0u64);
+    for line in manifest.lines().skip(1) {
+        let fields: Vec<&str> = line.split(',').collect();
+        let mut target = [false; 9];
+        for (g, &c) in groups.iter().enumerate() {
+            let level = ["low", "medium", "high"]
+                .iter()
+                .position(|l| *l == fields[c])
+                .unwrap();
+            target[3 * g + level] = true;
+        }
+        let bag = corpus.join(fields[bag_column]);
+        let (text, _) = run_ok_output(&[
+            "infer",
+            bag.to_str().unwrap(),
+            "--model",
+            relative_path.to_str().unwrap(),
+            "--jsonl",
+        ]);
+        for l in text.lines() {
+            let l: Value = serde_json::from_str(l).unwrap();
+            let Some(p) = l["properties"].as_array() else {
+                continue;
+            };
+            for (v, t) in p.iter().zip(target) {
+                right += u64::from((v.as_f64().unwrap() > 0.5) == t);
+                outputs += 1;
+            }
+        }
+    }
+    let (json, _) = run_ok_output(&[
+        "eval",
+        "--model",
+        relative_path.to_str().unwrap(),
+        "--corpus",
+        c,
+        "--json",
+    ]);
+    let e: Value = serde_json::from_str(&json).unwrap();
+    assert_eq!(e["samples"].as_u64().unwrap() * 9, outputs, "{e}");
+    let expected = 100.0 * right as f64 / outputs as f64;
+    let got = e["accuracy_percent"].as_f64().unwrap();
+    assert!((got - expected).abs() < 1e-6, "{got} against {expected}");
+    let by_time = e["by_seconds_after_reference"].as_array().unwrap();
+    assert_eq!(by_time[0]["from_s"].as_f64(), Some(1.5), "{e}");
+    assert_eq!(
+        by_time
+            .iter()
+            .map(|b| b["frames"].as_u64().unwrap())
+            .sum::<u64>(),
+        outputs / 9
+    );
+    // The frame's own outputs instead of the grasp's mean: the same frames, other answers.
+    let (own, _) = run_ok_output(&[
+        "eval",
+        "--model",
+        relative_path.to_str().unwrap(),
+        "--corpus",
+        c,
+        "--json",
+        "--estimate",
+        "frame",
+    ]);
+    let own: Value = serde_json::from_str(&own).unwrap();
+    assert_eq!(own["samples"], e["samples"]);
+    assert_ne!(own["per_label"], e["per_label"]);
     // An object corpus is refused the input.
     let objects = tmp.path().join("objects");
     sim(&objects, "object", "clipper", "1", &["--max-steps", "30"]);

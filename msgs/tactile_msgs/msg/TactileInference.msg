@@ -33,7 +33,9 @@ float32 object_confidence
 # Both are empty when no properties model is loaded. property_probabilities (and
 # property_levels and property_confidences below) are also empty on a frame the properties
 # model does not answer: a grasp-relative model (its file's `input`) answers only frames of a
-# grasp 0.5 s or more after it began (docs/layout.md, docs/ros.md).
+# grasp 1.8 s or more after it began by default (parameter properties_answer_after_s), with
+# the mean of its outputs over the grasp's answered frames so far (properties_estimate;
+# docs/layout.md, docs/ros.md).
 string[] property_labels
 float32[] property_probabilities
 

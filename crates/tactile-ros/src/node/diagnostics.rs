@@ -142,7 +142,7 @@ struct InferencePeriod {
     publish_errors: u64,
     scheduling: String,
     properties_answered: u64,
-    grasp: Option<(tactile_core::GraspPhase, u64)>,
+    grasp: Option<super::inference::GraspStatus>,
 }
 
 /// The period's news that decides the level.
@@ -373,9 +373,23 @@ impl Diagnostics {
             "properties_answered",
             period.properties_answered.to_string(),
         );
-        if let Some((phase, grasps)) = period.grasp {
-            kv(values, "properties_grasp_phase", phase.as_str().to_string());
-            kv(values, "properties_grasps", grasps.to_string());
+        if let Some(g) = period.grasp {
+            kv(
+                values,
+                "properties_grasp_phase",
+                g.phase.as_str().to_string(),
+            );
+            kv(values, "properties_grasps", g.grasps.to_string());
+            kv(
+                values,
+                "properties_estimate_frames",
+                g.estimate_frames.to_string(),
+            );
+            kv(
+                values,
+                "properties_answer_after_s",
+                g.answer_after_s.to_string(),
+            );
         }
     }
 

@@ -24,6 +24,18 @@ pub(crate) struct Outputs {
     pub(crate) hand_map: Option<crate::hand_map::HandMap>,
 }
 
+/// Where a grasp-relative properties model's grasp stood on a frame.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct GraspStatus {
+    pub(crate) phase: tactile_core::GraspPhase,
+    /// Grasps begun since the model was loaded.
+    pub(crate) grasps: u64,
+    /// Answered frames in the frame's estimate (0 on a frame not answered).
+    pub(crate) estimate_frames: u64,
+    /// Seconds from the reference to the first answer, as the model and the parameter give it.
+    pub(crate) answer_after_s: f64,
+}
+
 /// What the inference thread counts, read by the diagnostics on the receive task.
 #[derive(Default)]
 pub(crate) struct InferenceStats {
@@ -34,9 +46,9 @@ pub(crate) struct InferenceStats {
     pub(crate) scheduling: String,
     /// Frames with property answers published, since the start.
     pub(crate) properties_answered: u64,
-    /// A grasp-relative properties model's grasp: where it stood on the newest frame, and the
-    /// grasps begun since the model was loaded; `None` for a model that takes frames.
-    pub(crate) grasp: Option<(tactile_core::GraspPhase, u64)>,
+    /// A grasp-relative properties model's grasp on the newest frame; `None` for a model that
+    /// takes frames.
+    pub(crate) grasp: Option<GraspStatus>,
 }
 
 /// The inference thread's state.
@@ -109,10 +121,16 @@ impl Inference {
                     let mut stats = lock(&self.stats);
                     stats.latencies.push(latency_ns);
                     stats.properties_answered += u64::from(!self.predictions.properties.is_empty());
-                    stats.grasp = self
-                        .predictions
-                        .grasp
-                        .zip(self.models.grasp().map(|g| g.grasps()));
+                    stats.grasp =
+                        self.predictions
+                            .grasp
+                            .zip(self.models.grasp())
+                            .map(|(phase, g)| GraspStatus {
+                                phase,
+                                grasps: g.grasps(),
+                                estimate_frames: self.predictions.estimate_frames,
+                                answer_after_s: g.config().answer_after_s,
+                            });
                     drop(stats);
                     self.status.published.fetch_add(1, Ordering::SeqCst);
                 }

@@ -176,11 +176,12 @@ mod tests {
         let inputs: Vec<(Vec<u8>, Vec<u8>)> = (0..16)
             .map(|k| crate::tare::tests::hand_messages(&layout, k, k >= 8))
             .collect();
-        // 100 Hz: idle until the first tare, then the index tip pressed for 1.1 s and
-        // released for 0.2 s, twice, and pressed again. The warm-up (0-99) holds a grasp
-        // answered by a grasp-relative properties model, and every phase of a grasp falls in
-        // the counted frames (100-299), some of them answered.
-        let pressed = |i: usize| i >= 8 && !(120..140).contains(&i) && !(220..240).contains(&i);
+        // 100 Hz: idle until the first tare, then the index tip pressed for 2.52 s, released
+        // for 0.2 s, pressed for 2.4 s, released for 0.2 s and pressed again. The warm-up
+        // (0-299) holds a grasp answered by the grasp-relative properties model (from 1.8 s
+        // after first contact: 0.3 s to the reference, 1.5 s to the first answer), and every
+        // phase of a grasp falls in the counted frames (300-599), some of them answered.
+        let pressed = |i: usize| i >= 8 && !(260..280).contains(&i) && !(520..540).contains(&i);
         let answered = std::cell::Cell::new(0usize);
         // Whether message `i` made a frame.
         let mut frame_once = |i: usize, messages: &mut OutMessages| -> bool {
@@ -207,21 +208,21 @@ mod tests {
             queue.recycle(job.frame);
             true
         };
-        for i in 0..100 {
+        for i in 0..300 {
             frame_once(i, &mut messages);
         }
         let answered_before = answered.get();
         let before = tactile_alloc::thread_allocations();
         let mut made = 0;
-        for i in 100..300 {
+        for i in 300..600 {
             made += u32::from(frame_once(i, &mut messages));
         }
         assert_eq!(
             tactile_alloc::thread_allocations() - before,
             0,
-            "allocations in 200 frames"
+            "allocations in 300 frames"
         );
-        assert_eq!(made, 200, "every message made a frame");
+        assert_eq!(made, 300, "every message made a frame");
         let answered = answered.get() - answered_before;
         assert!(answered >= 50, "{answered} of the counted frames answered");
         assert!(driver.calibration().is_tared());

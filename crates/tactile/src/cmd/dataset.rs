@@ -18,7 +18,7 @@ pub struct Args {
     /// Merge dataset files (of one task, layout, calibration and sampling) into one: their
     /// samples in order, each trial named `<file stem>/<trial>`, every split drawn anew over
     /// the whole with --seed. Builds a corpus a folder at a time, its bags deleted as it goes.
-    #[arg(long, conflicts_with_all = ["samples_per_trial", "tactile_topic", "joint_topic", "calibration", "input"])]
+    #[arg(long, conflicts_with_all = ["samples_per_trial", "tactile_topic", "joint_topic", "calibration", "input", "answer_after"])]
     merge: bool,
     /// The dataset file to write (safetensors).
     #[arg(long)]
@@ -42,10 +42,16 @@ pub struct Args {
     calibration: tactile_driver::CalibrationMode,
     /// What the samples hold: `frame`, the calibrated frames; or, for a properties corpus,
     /// `grasp-relative`: each taxel's change since its grasp's reference frame, 0.3 s after
-    /// first contact, sampled from 0.2 s after the reference (docs/layout.md). Recorded in
-    /// the dataset and in the models trained on it; the daemon then feeds them the same.
+    /// first contact, sampled from --answer-after seconds after the reference (docs/layout.md).
+    /// Recorded in the dataset and in the models trained on it; the daemon then feeds them
+    /// the same, and answers on the same frames.
     #[arg(long, default_value = "frame", value_parser = super::parse_input)]
     input: tactile_core::InputMode,
+    /// With `--input grasp-relative`: seconds from a grasp's reference to its first frame
+    /// sampled (default 0.2), and so the earliest a model trained on it answers (the daemon
+    /// answers from `properties_answer_after_s`, 1.5 s, when that is later).
+    #[arg(long, value_parser = super::seconds)]
+    answer_after: Option<f64>,
     /// Samples drawn from each trial: the object task's time steps (default 25, the paper's)
     /// or the properties task's touching frames (default 291, the paper's). A corpus of many
     /// short-sampled trials generalises better than one of few long-sampled ones.
@@ -65,6 +71,12 @@ pub fn run(args: Args) -> Result<ExitCode> {
     opts.joint_topic = args.joint_topic;
     opts.driver.calibration = tactile_driver::CalibrationConfig::new(args.calibration);
     opts.input = tactile_core::InputConfig::new(args.input);
+    if let Some(s) = args.answer_after {
+        if args.input != tactile_core::InputMode::GraspRelative {
+            anyhow::bail!("--answer-after {s}: only a grasp-relative input (--input grasp-relative) has an answer time");
+        }
+        opts.input.answer_after_s = s;
+    }
     if let Some(n) = args.samples_per_trial {
         opts.object_steps = n as usize;
         opts.property_samples = n as usize;

@@ -99,6 +99,14 @@ pub fn parse_input(s: &str) -> std::result::Result<tactile_core::InputMode, Stri
         .ok_or_else(|| format!("{s:?} is not an input: frame or grasp-relative"))
 }
 
+/// A number of seconds, 0 or more (e.g. `--answer-after`).
+pub fn seconds(s: &str) -> std::result::Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
+        _ => Err(format!("{s:?} is not a number of seconds (0 or more)")),
+    }
+}
+
 impl LayoutArgs {
     pub fn load(&self) -> Result<(Arc<Layout>, Preset)> {
         let layout = Layout::load(&self.layout)?;

@@ -342,8 +342,20 @@ pub struct EvalArgs {
     #[arg(long)]
     model: PathBuf,
     /// The dataset file to evaluate on.
-    #[arg(long)]
-    data: PathBuf,
+    #[arg(long, required_unless_present = "corpus")]
+    data: Option<PathBuf>,
+    /// Instead of a dataset, a properties model on a corpus folder (bags and trials.csv):
+    /// every bag streamed through the daemon's driver and models, every touching frame it
+    /// answers scored as published (--answer-after, --estimate), and the answers by time
+    /// since the grasp's reference.
+    #[arg(long, conflicts_with_all = ["data", "split", "protocol", "plots"])]
+    corpus: Option<PathBuf>,
+    /// With --corpus: also draw the answers right by time since the grasp's reference into
+    /// this PNG file.
+    #[arg(long, requires = "corpus")]
+    plot: Option<PathBuf>,
+    #[command(flatten)]
+    answering: AnsweringArgs,
     /// Split to evaluate on (default: the held-out split of --protocol); `all`, every sample,
     /// for a fresh corpus none of which the model was trained on.
     #[arg(long)]
@@ -368,13 +380,16 @@ pub struct EvalArgs {
 }
 
 pub fn eval(args: EvalArgs) -> Result<ExitCode> {
+    let Some(data_path) = &args.data else {
+        return eval_corpus(&args);
+    };
     let (layout, _) = args.layout.load()?;
     let model = Model::load(&args.model, &layout)?;
-    let data = Dataset::load(&args.data)?;
-    super::check_task(&args.model, &model, &args.data, &data)?;
+    let data = Dataset::load(data_path)?;
+    super::check_task(&args.model, &model, data_path, &data)?;
     let (split, idx) = super::heldout_split(
         &data,
-        &args.data,
+        data_path,
         args.split.as_deref(),
         args.protocol,
         model.info.transfer_from.is_some(),
@@ -388,7 +403,7 @@ pub fn eval(args: EvalArgs) -> Result<ExitCode> {
         outln!(
             "model {} on {} ({split}: {what}, {} samples)",
             args.model.display(),
-            args.data.display(),
+            data_path.display(),
             idx.len()
         );
         out!("{e}");
@@ -396,6 +411,224 @@ pub fn eval(args: EvalArgs) -> Result<ExitCode> {
     if let Some(dir) = &args.plots {
         for p in super::viz::eval_plots(&args.model, &model, &data, &idx, &e, dir)? {
             eprintln!("eval: wrote {}", p.display());
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Width of [`eval_corpus`]'s time bins, seconds since the grasp's reference.
+const CORPUS_BIN_S: f64 = 0.5;
+/// Its last bin holds everything from this many seconds on.
+const CORPUS_LAST_BIN_S: f64 = 8.0;
+
+/// Answers in one time bin of [`eval_corpus`]: frames, and the nine outputs and each
+/// property's answer right.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+struct TimeBin {
+    from_s: f64,
+    frames: u64,
+    #[serde(skip)]
+    outputs_right: u64,
+    #[serde(skip)]
+    answers_right: [u64; 3],
+}
+
+impl TimeBin {
+    fn nine_output_percent(&self) -> f64 {
+        100.0 * self.outputs_right as f64 / (9 * self.frames.max(1)) as f64
+    }
+    fn answer_percent(&self, g: usize) -> f64 {
+        100.0 * self.answers_right[g] as f64 / self.frames.max(1) as f64
+    }
+}
+
+/// `tactile eval --corpus DIR`: a properties model scored on what it publishes, every trial
+/// of a corpus streamed through the daemon's driver and models as `tactile infer` does.
+fn eval_corpus(args: &EvalArgs) -> Result<ExitCode> {
+    let Some(dir) = &args.corpus else {
+        bail!("eval: give --data FILE or --corpus DIR");
+    };
+    let (layout, preset) = args.layout.load()?;
+    let model = Model::load(&args.model, &layout)?;
+    if model.task() != Task::Properties {
+        bail!(
+            "--corpus scores a properties model's published answers; {} is {} {} model (score it on a dataset, --data)",
+            args.model.display(),
+            super::article(model.task().as_str()),
+            model.task()
+        );
+    }
+    let plot_out = match &args.plot {
+        Some(p) => {
+            super::viz::check_png(p)?;
+            Some(Output::check(p, &[args.model.as_path(), dir.as_path()])?)
+        }
+        None => None,
+    };
+    let manifest = tactile_dataset::manifest::Manifest::load(dir)?;
+    if manifest.task != Task::Properties {
+        bail!(
+            "{}: a {} corpus; --corpus scores a properties model on property trials",
+            dir.display(),
+            manifest.task
+        );
+    }
+    let mut models = Models::load(
+        None,
+        Some(&args.model),
+        &layout,
+        tactile_model::Backend::Fast,
+    )?
+    .with_answering(args.answering.answering(), &layout)?;
+    let answer_after = models.answer_after_s();
+    let bins_n = (CORPUS_LAST_BIN_S / CORPUS_BIN_S) as usize + 1;
+    let mut bins: Vec<TimeBin> = (0..bins_n)
+        .map(|i| TimeBin {
+            from_s: i as f64 * CORPUS_BIN_S,
+            ..TimeBin::default()
+        })
+        .collect();
+    let (mut probs, mut targets) = (Vec::new(), Vec::new());
+    let progress = super::progress::Progress::new("eval", "trials");
+    let total = manifest.trials.len();
+    for (done, trial) in manifest.trials.iter().enumerate() {
+        let tactile_dataset::manifest::TrialLabel::Properties(levels) = trial.label else {
+            continue;
+        };
+        let mut target = [0f32; 9];
+        for (g, &level) in levels.iter().enumerate() {
+            target[3 * g + usize::from(level.min(2))] = 1.0;
+        }
+        // A fresh grasp state for every trial, as a daemon started for it.
+        models = models.with_answering(args.answering.answering(), &layout)?;
+        let mut reference_ns: Option<u64> = None;
+        let bag = dir.join(&trial.bag);
+        stream_bag(&bag, &layout, &preset, &mut models, |frame, p| {
+            match p.grasp {
+                Some(tactile_core::GraspPhase::Idle | tactile_core::GraspPhase::Settling) => {
+                    reference_ns = None
+                }
+                Some(_) if reference_ns.is_none() => reference_ns = Some(frame.stamp_ns),
+                _ => {}
+            }
+            if p.properties.is_empty() || !frame.touching {
+                return Ok(());
+            }
+            if let Some(r) = reference_ns {
+                let t = frame.stamp_ns.saturating_sub(r) as f64 / 1e9;
+                let i = ((t / CORPUS_BIN_S) as usize).min(bins_n - 1);
+                let b = &mut bins[i];
+                b.frames += 1;
+                b.outputs_right += (0..9)
+                    .filter(|&l| (p.properties[l] > 0.5) == (target[l] > 0.5))
+                    .count() as u64;
+                if let Some(a) = tactile_model::properties::property_answer(&p.properties) {
+                    for (g, right) in b.answers_right.iter_mut().enumerate() {
+                        *right += u64::from(a.levels[g] == usize::from(levels[g]));
+                    }
+                }
+            }
+            probs.push(p.properties.clone());
+            targets.push(target);
+            Ok(())
+        })
+        .with_context(|| format!("{} line {}", dir.join("trials.csv").display(), trial.line))?;
+        progress.update(done + 1, total);
+    }
+    let labels: Vec<String> = PROPERTY_LABELS.iter().map(|l| l.to_string()).collect();
+    let e = Evaluation::Properties(tactile_model::eval::property_eval(
+        &probs, &targets, &labels, args.seed,
+    ));
+    let scored = match answer_after {
+        Some(s) => format!(
+            "every touching frame answered, from {s} s after each grasp's reference, as {}",
+            match args.answering.estimate {
+                tactile_model::Estimate::GraspMean => "the grasp's mean so far",
+                tactile_model::Estimate::Frame => "the frame's own outputs",
+            }
+        ),
+        None => "every touching frame, its own outputs (a frame-input model)".to_string(),
+    };
+    let bins: Vec<&TimeBin> = bins.iter().filter(|b| b.frames > 0).collect();
+    if let (Some(out), Some(path)) = (plot_out, &args.plot) {
+        let centre = |b: &TimeBin| b.from_s + CORPUS_BIN_S / 2.0;
+        let mut series = vec![tactile_viz::plots::TimeSeries {
+            label: "nine outputs".into(),
+            points: bins
+                .iter()
+                .map(|b| (centre(b), b.nine_output_percent()))
+                .collect(),
+        }];
+        for (g, property) in tactile_model::properties::PROPERTY_GROUPS
+            .iter()
+            .enumerate()
+        {
+            series.push(tactile_viz::plots::TimeSeries {
+                label: format!("{property}: level right"),
+                points: bins
+                    .iter()
+                    .map(|b| (centre(b), b.answer_percent(g)))
+                    .collect(),
+            });
+        }
+        let title = format!(
+            "{} on {}: {}",
+            file_name(&args.model),
+            file_name(dir),
+            match args.answering.estimate {
+                tactile_model::Estimate::GraspMean => "the grasp's mean so far",
+                tactile_model::Estimate::Frame => "each frame's own outputs",
+            }
+        );
+        let image =
+            tactile_viz::plots::answers_by_time(&title, &series, CORPUS_LAST_BIN_S + CORPUS_BIN_S)?;
+        out.write(&image.to_png()?)?;
+        eprintln!("eval: wrote {}", path.display());
+    }
+    if args.json {
+        let mut j = e.to_json();
+        if let Some(o) = j.as_object_mut() {
+            o.insert("corpus".into(), dir.display().to_string().into());
+            o.insert("trials".into(), total.into());
+            o.insert("scored".into(), scored.into());
+            o.insert(
+                "by_seconds_after_reference".into(),
+                bins.iter()
+                    .map(|b| {
+                        serde_json::json!({
+                            "from_s": b.from_s,
+                            "frames": b.frames,
+                            "accuracy_percent": b.nine_output_percent(),
+                            "answers_right_percent": [b.answer_percent(0), b.answer_percent(1), b.answer_percent(2)],
+                        })
+                    })
+                    .collect::<Vec<_>>()
+                    .into(),
+            );
+        }
+        outln!("{}", serde_json::to_string_pretty(&j)?);
+        return Ok(ExitCode::SUCCESS);
+    }
+    outln!(
+        "model {} on corpus {} ({total} trials; {scored}; {} frames)",
+        args.model.display(),
+        dir.display(),
+        probs.len()
+    );
+    out!("{e}");
+    if !bins.is_empty() {
+        outln!("by seconds after the grasp's reference (the last row: {CORPUS_LAST_BIN_S} s on):");
+        outln!("  from s   frames  nine-output  heaviness  softness  slipperiness right");
+        for b in bins {
+            outln!(
+                "  {:>6.1} {:>8} {:>11.2} % {:>8.1} % {:>8.1} % {:>8.1} %",
+                b.from_s,
+                b.frames,
+                b.nine_output_percent(),
+                b.answer_percent(0),
+                b.answer_percent(1),
+                b.answer_percent(2)
+            );
         }
     }
     Ok(ExitCode::SUCCESS)
@@ -481,6 +714,34 @@ pub fn calibrate(args: CalibrateArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// When and what a grasp-relative properties model answers, as the daemon's parameters
+/// `properties_answer_after_s` and `properties_estimate` say (docs/ros.md).
+#[derive(Debug, Clone, clap::Args)]
+pub struct AnsweringArgs {
+    /// Seconds from a grasp's reference to its first property answer (a model trained on
+    /// later frames answers from those).
+    #[arg(long, default_value_t = tactile_model::DEFAULT_PROPERTIES_ANSWER_AFTER_S, value_parser = super::seconds)]
+    answer_after: f64,
+    /// What a property answer is: `grasp-mean`, the mean of the model's outputs over the
+    /// grasp's answered frames so far; or `frame`, the frame's own.
+    #[arg(long, default_value = "grasp-mean", value_parser = parse_estimate)]
+    estimate: tactile_model::Estimate,
+}
+
+fn parse_estimate(s: &str) -> std::result::Result<tactile_model::Estimate, String> {
+    tactile_model::Estimate::parse(s)
+        .ok_or_else(|| format!("{s:?} is not an estimate: grasp-mean or frame"))
+}
+
+impl AnsweringArgs {
+    fn answering(&self) -> tactile_model::Answering {
+        tactile_model::Answering {
+            answer_after_s: self.answer_after,
+            estimate: self.estimate,
+        }
+    }
+}
+
 /// Predictions for every frame of a bag, through the daemon's own driver and forward pass.
 #[derive(Debug, clap::Args)]
 pub struct InferArgs {
@@ -492,6 +753,8 @@ pub struct InferArgs {
     /// One JSON object per frame instead of a line of text.
     #[arg(long)]
     jsonl: bool,
+    #[command(flatten)]
+    answering: AnsweringArgs,
     #[command(flatten)]
     layout: LayoutArgs,
 }
@@ -528,50 +791,71 @@ pub fn infer(args: InferArgs) -> Result<ExitCode> {
         properties.as_deref(),
         &layout,
         tactile_model::Backend::Fast,
-    )?;
-    let bag =
-        tactile_bag::Bag::open(&args.bag).with_context(|| format!("bag {}", args.bag.display()))?;
-    let bag = std::sync::Arc::new(bag);
-    let tactile = bag.topic_index(&preset.tactile_topic).with_context(|| {
-        format!(
-            "bag {} has no topic {}",
-            args.bag.display(),
-            preset.tactile_topic
-        )
-    })?;
-    let joints = bag.topic_index(&preset.joint_topic);
-    HandTopics { tactile, joints }
-        .check_types(&bag)
-        .with_context(|| format!("bag {}", args.bag.display()))?;
-    // Frames calibrated as the models' training frames were.
-    let driver_config = DriverConfig {
-        calibration: models.calibration(),
-        ..DriverConfig::default()
-    };
-    let mut driver = Driver::new(layout.clone(), &preset, driver_config)?;
+    )?
+    .with_answering(args.answering.answering(), &layout)?;
     let mut out = std::io::BufWriter::new(std::io::stdout().lock());
     let object_labels: Vec<String> = models
         .object
         .as_ref()
         .map(|m| m.model.labels().to_vec())
         .unwrap_or_default();
+    let (frames, stats) = stream_bag(&args.bag, &layout, &preset, &mut models, |frame, p| {
+        write_prediction(&mut out, p, &object_labels, args.jsonl, frame)
+    })?;
+    out.flush()?;
+    eprint!("{}", super::frames::summary(&stats, None));
+    eprintln!("infer: {frames} frames predicted");
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Every hand frame of `bag`, through the daemon's own driver (calibrated as the models'
+/// training frames were) and [`Models::predict_frame_into`], handed to `each` with its
+/// predictions; the frames predicted and the driver's counters.
+fn stream_bag(
+    bag_path: &Path,
+    layout: &std::sync::Arc<tactile_layout::Layout>,
+    preset: &tactile_layout::Preset,
+    models: &mut Models,
+    mut each: impl FnMut(&HandFrame, &Predictions) -> Result<()>,
+) -> Result<(u64, tactile_driver::DriverStats)> {
+    let bag =
+        tactile_bag::Bag::open(bag_path).with_context(|| format!("bag {}", bag_path.display()))?;
+    let bag = std::sync::Arc::new(bag);
+    let tactile = bag.topic_index(&preset.tactile_topic).with_context(|| {
+        format!(
+            "bag {} has no topic {}",
+            bag_path.display(),
+            preset.tactile_topic
+        )
+    })?;
+    let joints = bag.topic_index(&preset.joint_topic);
+    HandTopics { tactile, joints }
+        .check_types(&bag)
+        .with_context(|| format!("bag {}", bag_path.display()))?;
+    let driver_config = DriverConfig {
+        calibration: models.calibration(),
+        ..DriverConfig::default()
+    };
+    let mut driver = Driver::new(layout.clone(), preset, driver_config)?;
     let mut frames = 0u64;
     let messages = HandMessages::ahead(&bag, HandTopics { tactile, joints })?;
-    let mut frame = HandFrame::zeros(&layout);
+    let mut frame = HandFrame::zeros(layout);
     let mut predictions = Predictions::default();
     let stopped = messages.drive(&mut driver, &mut frame, |event| {
         let Event::Frame(frame) = event else {
             return ControlFlow::Continue(());
         };
         frames += 1;
-        match write_prediction(
-            &mut out,
-            &mut models,
-            &mut predictions,
-            &object_labels,
-            args.jsonl,
-            frame,
-        ) {
+        let step = models
+            .predict_frame_into(
+                &frame.data,
+                frame.stamp_ns,
+                frame.touching,
+                &mut predictions,
+            )
+            .map_err(anyhow::Error::from)
+            .and_then(|()| each(frame, &predictions));
+        match step {
             Ok(()) => ControlFlow::Continue(()),
             Err(e) => ControlFlow::Break(e),
         }
@@ -579,10 +863,7 @@ pub fn infer(args: InferArgs) -> Result<ExitCode> {
     if let Some(e) = stopped {
         return Err(e);
     }
-    out.flush()?;
-    eprint!("{}", super::frames::summary(driver.stats(), None));
-    eprintln!("infer: {frames} frames predicted");
-    Ok(ExitCode::SUCCESS)
+    Ok((frames, driver.stats().clone()))
 }
 
 /// The models' predictions for `frame`, as the daemon makes them: a JSON object (`jsonl`) or
@@ -590,14 +871,12 @@ pub fn infer(args: InferArgs) -> Result<ExitCode> {
 /// text) on frames it does not answer, and `grasp` says where the grasp stood.
 fn write_prediction(
     out: &mut impl Write,
-    models: &mut Models,
-    p: &mut Predictions,
+    p: &Predictions,
     object_labels: &[String],
     jsonl: bool,
     frame: &HandFrame,
 ) -> Result<()> {
-    models.predict_frame_into(&frame.data, frame.stamp_ns, frame.touching, p)?;
-    let obj = models.object.as_ref().map(|_| p.object.clone());
+    let obj = (!object_labels.is_empty()).then(|| p.object.clone());
     let props = (!p.properties.is_empty()).then(|| p.properties.clone());
     let grasp = p.grasp.map(tactile_core::GraspPhase::as_str);
     let best = obj.as_ref().map(|p| argmax(p));
@@ -611,6 +890,7 @@ fn write_prediction(
             "properties": props,
             "property_labels": PROPERTY_LABELS,
             "grasp": grasp,
+            "estimate_frames": (!p.properties.is_empty() && grasp.is_some()).then_some(p.estimate_frames),
             "property_answers": props
                 .as_deref()
                 .and_then(tactile_model::properties::property_answer)

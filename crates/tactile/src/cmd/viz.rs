@@ -324,7 +324,7 @@ pub enum PlotCommand {
     },
 }
 
-fn check_png(out: &Path) -> Result<()> {
+pub fn check_png(out: &Path) -> Result<()> {
     if out.extension().is_none_or(|e| e != "png") {
         bail!(
             "--out {}: the plot is a PNG file (name it .png)",
