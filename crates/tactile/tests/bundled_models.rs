@@ -194,7 +194,58 @@ fn bundled_properties_model_recognises_properties_of_fresh_trials_and_hands() {
         let acc = e.accuracy_percent();
         eprintln!("bundled properties model, fresh trials of hand {hand}: {acc:.2} %");
         assert!(acc >= 80.0, "hand {hand}: {acc:.2} %");
+        // What the daemon publishes (`tactile eval --corpus`: every bag streamed through the
+        // driver and models): from 1.5 s after the grasp's reference, the grasp's mean. The
+        // model's every answered frame from 0.2 s, as published until 2026-12-22, scored
+        // 89.19 / 86.32 % on these corpora, the published answers 92.69 / 88.51 %.
+        let corpus = tmp
+            .path()
+            .join(format!("properties-hand{hand}-seed{}", 20261218 + hand));
+        let published = corpus_accuracy(&corpus, &[]);
+        let per_frame = corpus_accuracy(&corpus, &["--answer-after", "0.2", "--estimate", "frame"]);
+        eprintln!(
+            "bundled properties model as published, hand {hand}: {published:.2} % (each frame from 0.2 s: {per_frame:.2} %)"
+        );
+        let threshold = if hand == 1 {
+            PUBLISHED_TARGET
+        } else {
+            PUBLISHED_OTHER_HAND
+        };
+        assert!(
+            published >= threshold,
+            "hand {hand}: published {published:.2} %"
+        );
+        assert!(
+            published >= per_frame + 1.5,
+            "hand {hand}: published {published:.2} %, each frame from 0.2 s {per_frame:.2} %"
+        );
     }
+}
+
+/// Issue 15's target for fresh trials, met on the training hand by the published answers.
+const PUBLISHED_TARGET: f64 = 90.0;
+/// The published answers on hand 4, the hardest of the hands measured (docs/results.md: 89.47 %
+/// on 135 trials, 88.51 % on this corpus of 45).
+const PUBLISHED_OTHER_HAND: f64 = 87.5;
+
+/// `tactile eval --corpus DIR --json` with the bundled properties model: its nine-output
+/// accuracy over every frame it answers.
+fn corpus_accuracy(corpus: &std::path::Path, args: &[&str]) -> f64 {
+    let out = common::tactile()
+        .args(["eval", "--json", "--model"])
+        .arg(bundled("ms-cnn-iv-properties.safetensors"))
+        .arg("--corpus")
+        .arg(corpus)
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let e: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    e["accuracy_percent"].as_f64().unwrap()
 }
 
 #[test]

@@ -177,11 +177,11 @@ mod tests {
             .map(|k| crate::tare::tests::hand_messages(&layout, k, k >= 8))
             .collect();
         // 100 Hz: idle until the first tare, then the index tip pressed for 2.52 s, released
-        // for 0.2 s, pressed for 2.4 s, released for 0.2 s and pressed again. The warm-up
+        // for 0.2 s, pressed for 0.2 s, released for 0.2 s and pressed to the end. The warm-up
         // (0-299) holds a grasp answered by the grasp-relative properties model (from 1.8 s
         // after first contact: 0.3 s to the reference, 1.5 s to the first answer), and every
-        // phase of a grasp falls in the counted frames (300-599), some of them answered.
-        let pressed = |i: usize| i >= 8 && !(260..280).contains(&i) && !(520..540).contains(&i);
+        // phase of a grasp falls in the counted frames (300-599), the last 100 answered.
+        let pressed = |i: usize| i >= 8 && !(260..280).contains(&i) && !(300..320).contains(&i);
         let answered = std::cell::Cell::new(0usize);
         // Whether message `i` made a frame.
         let mut frame_once = |i: usize, messages: &mut OutMessages| -> bool {
