@@ -296,39 +296,51 @@ pub fn roc_points(scores: &[f32], positive: &[bool]) -> Option<Vec<(f64, f64)>> 
     Some(pts)
 }
 
-/// The chart of [`roc_curves`] and [`reliability_diagram`]: both axes 0 to 1, with the
-/// diagonal (chance for one, "says what it knows" for the other).
-type UnitSquare<'a, 'b> =
+/// A chart of numbers against numbers ([`xy_chart`]).
+type XyChart<'a, 'b> =
     ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
 
+/// The chart of [`roc_curves`] and [`reliability_diagram`]: both axes 0 to 1, with the
+/// diagonal (chance for one, "says what it knows" for the other).
 fn unit_square_chart<'a, 'b>(
     root: &'a DrawingArea<BitMapBackend<'b>, Shift>,
     title: &str,
     x_desc: &str,
     y_desc: &str,
-) -> Result<UnitSquare<'a, 'b>> {
-    let mut chart = ChartBuilder::on(root)
-        .caption(title, (FONT, 18))
-        .margin(12)
-        .x_label_area_size(44)
-        .y_label_area_size(54)
-        .build_cartesian_2d(0f64..1f64, 0f64..1.0001f64)
-        .map_err(draw_err)?;
-    chart
-        .configure_mesh()
-        .x_desc(x_desc)
-        .y_desc(y_desc)
-        .label_style((FONT, 13))
-        .axis_desc_style((FONT, 14))
-        .bold_line_style(RGBColor(222, 222, 222))
-        .light_line_style(RGBColor(246, 246, 246))
-        .draw()
-        .map_err(draw_err)?;
+) -> Result<XyChart<'a, 'b>> {
+    let mut chart = xy_chart(root, title, (x_desc, 0.0..1.0), (y_desc, 0.0..1.0001))?;
     chart
         .draw_series(LineSeries::new(
             [(0.0, 0.0), (1.0, 1.0)],
             ShapeStyle::from(&RGBColor(170, 170, 170)).stroke_width(1),
         ))
+        .map_err(draw_err)?;
+    Ok(chart)
+}
+
+/// A chart over `x` and `y` (each its description and range), with its grid drawn.
+fn xy_chart<'a, 'b>(
+    root: &'a DrawingArea<BitMapBackend<'b>, Shift>,
+    title: &str,
+    x: (&str, std::ops::Range<f64>),
+    y: (&str, std::ops::Range<f64>),
+) -> Result<XyChart<'a, 'b>> {
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, (FONT, 18))
+        .margin(12)
+        .x_label_area_size(44)
+        .y_label_area_size(54)
+        .build_cartesian_2d(x.1, y.1)
+        .map_err(draw_err)?;
+    chart
+        .configure_mesh()
+        .x_desc(x.0)
+        .y_desc(y.0)
+        .label_style((FONT, 13))
+        .axis_desc_style((FONT, 14))
+        .bold_line_style(RGBColor(222, 222, 222))
+        .light_line_style(RGBColor(246, 246, 246))
+        .draw()
         .map_err(draw_err)?;
     Ok(chart)
 }
@@ -341,9 +353,9 @@ fn legend_line(i: usize, x: i32, y: i32) -> PathElement<(i32, i32)> {
     )
 }
 
-/// The series labels of a [`unit_square_chart`], at `position`.
+/// The series labels of an [`xy_chart`], at `position`.
 fn draw_legend<'a, 'b: 'a>(
-    chart: &mut UnitSquare<'a, 'b>,
+    chart: &mut XyChart<'a, 'b>,
     position: SeriesLabelPosition,
 ) -> Result<()> {
     chart
@@ -442,23 +454,12 @@ pub fn answers_by_time(title: &str, series: &[TimeSeries], x_max: f64) -> Result
         1.0
     };
     canvas(860, 520, |root| {
-        let mut chart = ChartBuilder::on(root)
-            .caption(title, (FONT, 18))
-            .margin(12)
-            .x_label_area_size(44)
-            .y_label_area_size(54)
-            .build_cartesian_2d(0f64..x_max, y_min..100.0001f64)
-            .map_err(draw_err)?;
-        chart
-            .configure_mesh()
-            .x_desc("seconds after the grasp's reference (its start)")
-            .y_desc("answers right (%)")
-            .label_style((FONT, 13))
-            .axis_desc_style((FONT, 14))
-            .bold_line_style(RGBColor(222, 222, 222))
-            .light_line_style(RGBColor(246, 246, 246))
-            .draw()
-            .map_err(draw_err)?;
+        let mut chart = xy_chart(
+            root,
+            title,
+            ("seconds after the grasp's reference", 0.0..x_max),
+            ("answers right (%)", y_min..100.0001),
+        )?;
         for (i, s) in series.iter().enumerate() {
             let style = ShapeStyle::from(&colour(i)).stroke_width(2);
             chart
@@ -474,14 +475,7 @@ pub fn answers_by_time(title: &str, series: &[TimeSeries], x_max: f64) -> Result
                 )
                 .map_err(draw_err)?;
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerRight)
-            .label_font((FONT, 13))
-            .background_style(WHITE.mix(0.9))
-            .border_style(RGBColor(200, 200, 200))
-            .draw()
-            .map_err(draw_err)?;
+        draw_legend(&mut chart, SeriesLabelPosition::LowerRight)?;
         Ok(())
     })
 }
