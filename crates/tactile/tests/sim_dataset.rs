@@ -758,6 +758,77 @@ fn grasp_relative_samples_are_the_change_since_each_grasps_reference() {
         "{err}"
     );
     assert_eq!(err.lines().count(), 1, "{err}");
+    // `--answer-after 1.0` samples from 1.0 s after each reference; the model trained from
+    // 0.2 s takes those frames, and a model trained from 1.0 s is refused the 0.2 s dataset.
+    let late = tmp.path().join("late.safetensors");
+    run_ok(&[
+        "dataset",
+        c,
+        "--out",
+        late.to_str().unwrap(),
+        "--samples-per-trial",
+        "40",
+        "--input",
+        "grasp-relative",
+        "--answer-after",
+        "1.0",
+    ]);
+    let late_ds = Dataset::load(&late).unwrap();
+    assert_eq!(late_ds.provenance.input.answer_after_s, 1.0);
+    for (t, name) in late_ds.trials.iter().enumerate() {
+        let frames = trial_frames(&layout, &corpus.join(name), &late_ds);
+        let first = frames.iter().position(|f| f.touching).unwrap();
+        let began = frames[first].stamp_ns;
+        let reference = frames[first..]
+            .iter()
+            .find(|f| f.touching && f.stamp_ns >= began + 300_000_000)
+            .unwrap()
+            .stamp_ns;
+        let steps: Vec<u32> = (0..late_ds.len())
+            .filter(|&i| late_ds.trial[i] == t as u32)
+            .map(|i| late_ds.step[i])
+            .collect();
+        assert_eq!(steps.len(), 40, "{name}");
+        for s in steps {
+            assert!(
+                frames[s as usize].stamp_ns >= reference + 1_000_000_000,
+                "{name} step {s}"
+            );
+        }
+    }
+    run_ok(&[
+        "eval",
+        "--model",
+        m,
+        "--data",
+        late.to_str().unwrap(),
+        "--split",
+        "all",
+    ]);
+    let mut trained_late = tactile_model::Model::load(&model, &layout).unwrap();
+    trained_late.info.input = late_ds.provenance.input;
+    let trained_late_path = tmp.path().join("late-properties.safetensors");
+    trained_late.save(&trained_late_path).unwrap();
+    let err = run_refused(&[
+        "eval",
+        "--model",
+        trained_late_path.to_str().unwrap(),
+        "--data",
+        f,
+        "--split",
+        "all",
+    ]);
+    assert!(err.contains("input mismatch"), "{err}");
+    assert!(err.contains("answers from 1 s after it"), "{err}");
+    let err = run_refused(&[
+        "dataset",
+        c,
+        "--out",
+        tmp.path().join("x.safetensors").to_str().unwrap(),
+        "--answer-after",
+        "1.0",
+    ]);
+    assert!(err.contains("only a grasp-relative input"), "{err}");
     // `tactile infer` runs a grasp-relative model as the daemon does: properties on the
     // frames its grasp finds ready, none on the others, and says where the grasp stood.
     let mut relative = tactile_model::Model::load(&model, &layout).unwrap();

@@ -44,7 +44,7 @@ pub struct Args {
     /// `grasp-relative`: each taxel's change since its grasp's reference frame, 0.3 s after
     /// first contact, sampled from --answer-after seconds after the reference (docs/layout.md).
     /// Recorded in the dataset and in the models trained on it; the daemon then feeds them
-    /// the same, and answers on the same frames.
+    /// the same, and answers from that time or its own answer time, whichever is later.
     #[arg(long, default_value = "frame", value_parser = super::parse_input)]
     input: tactile_core::InputMode,
     /// With `--input grasp-relative`: seconds from a grasp's reference to its first frame

@@ -423,13 +423,11 @@ const CORPUS_LAST_BIN_S: f64 = 8.0;
 
 /// Answers in one time bin of [`eval_corpus`]: frames, and the nine outputs and each
 /// property's answer right.
-#[derive(Debug, Clone, Default, serde::Serialize)]
+#[derive(Debug, Clone, Default)]
 struct TimeBin {
     from_s: f64,
     frames: u64,
-    #[serde(skip)]
     outputs_right: u64,
-    #[serde(skip)]
     answers_right: [u64; 3],
 }
 
