@@ -26,8 +26,8 @@ use tactile_core::{GraspPhase, GraspReference, InputMode};
 /// contact and loads the contacts fully 0.5 s later (docs/data.md), so 1.5 s after a
 /// reference taken 0.3 s after contact the object's weight has shown in every trial. Before
 /// it heaviness and slipperiness cannot be known: answered from 0.2 s, the bundled model's
-/// first second of a grasp was right 71-78 % of the time (docs/results.md, "When a grasp is
-/// answered").
+/// first second of a grasp on hand 4's catalogue was right 71-78 % of the time
+/// (docs/results.md, "When a grasp is answered").
 pub const DEFAULT_PROPERTIES_ANSWER_AFTER_S: f64 = 1.5;
 
 /// What a grasp-relative properties model's published answer is.
