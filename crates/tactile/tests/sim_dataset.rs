@@ -859,27 +859,17 @@ fn grasp_relative_samples_are_the_change_since_each_grasps_reference() {
     assert!(phases.iter().filter(|p| **p == "ready").count() > 100);
     // `tactile eval --corpus` scores what infer publishes: every answered frame of both
     // trials, against their levels in trials.csv, recomputed here from infer's lines.
-    let manifest = std::fs::read_to_string(corpus.join("trials.csv")).unwrap();
-    let mut header = manifest.lines().next().unwrap().split(',');
-    let column = |name: &str| header.clone().position(|c| c == name).unwrap();
-    let groups = [
-        column("heaviness"),
-        column("softness"),
-        column("slipperiness"),
-    ];
-    let bag_column = header.position(|c| c == "bag").unwrap();
+    let manifest = tactile_dataset::Manifest::load(&corpus).unwrap();
     let (mut right, mut outputs) = (0u64, 0u64);
-    for line in manifest.lines().skip(1) {
-        let fields: Vec<&str> = line.split(',').collect();
+    for trial in &manifest.trials {
+        let tactile_dataset::TrialLabel::Properties(levels) = trial.label else {
+            panic!("a property corpus gave {:?}", trial.label);
+        };
         let mut target = [false; 9];
-        for (g, &c) in groups.iter().enumerate() {
-            let level = ["low", "medium", "high"]
-                .iter()
-                .position(|l| *l == fields[c])
-                .unwrap();
-            target[3 * g + level] = true;
+        for (g, &level) in levels.iter().enumerate() {
+            target[3 * g + usize::from(level)] = true;
         }
-        let bag = corpus.join(fields[bag_column]);
+        let bag = corpus.join(&trial.bag);
         let (text, _) = run_ok_output(&[
             "infer",
             bag.to_str().unwrap(),
