@@ -11,7 +11,7 @@
 //! Percentages are in percent (0..100) as in the paper's tables; variances in percent².
 
 use rand::seq::index::sample;
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use tactile_core::Dataset;
@@ -61,6 +61,60 @@ pub fn draw_accuracy(scores: &[f64], draws: usize, size: usize, seed: u64) -> Dr
         mean_percent: mean,
         variance_percent2: var,
         accuracies_percent: acc,
+    }
+}
+
+/// Resamplings of [`trial_bootstrap`].
+pub const BOOTSTRAP_DRAWS: usize = 2000;
+
+/// An accuracy's spread when whole trials are resampled.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TrialBootstrap {
+    pub trials: usize,
+    pub draws: usize,
+    /// The accuracy over every trial's outputs, as scored.
+    pub accuracy_percent: f64,
+    /// The 2.5th, 50th and 97.5th percentiles of the resampled accuracies.
+    pub low_percent: f64,
+    pub median_percent: f64,
+    pub high_percent: f64,
+}
+
+/// The spread of an accuracy pooled over trials' frames, from `trials` (outputs right,
+/// outputs scored) each: `draws` resamplings of as many whole trials with replacement, each
+/// pooled as the accuracy is. The frames of one grasp are far from independent, so a draw of
+/// frames understates how far another set of trials may fall; this one treats the trial as
+/// the unit. Trials with nothing scored are left out. Seeded.
+pub fn trial_bootstrap(trials: &[(u64, u64)], draws: usize, seed: u64) -> TrialBootstrap {
+    let trials: Vec<(u64, u64)> = trials.iter().copied().filter(|t| t.1 > 0).collect();
+    let pooled = |right: u64, scored: u64| 100.0 * right as f64 / scored.max(1) as f64;
+    let (right, scored) = trials.iter().fold((0, 0), |(r, s), t| (r + t.0, s + t.1));
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut acc: Vec<f64> = (0..if trials.is_empty() { 0 } else { draws })
+        .map(|_| {
+            let (mut r, mut s) = (0, 0);
+            for _ in 0..trials.len() {
+                let t = trials[rng.random_range(0..trials.len())];
+                r += t.0;
+                s += t.1;
+            }
+            pooled(r, s)
+        })
+        .collect();
+    acc.sort_by(f64::total_cmp);
+    let at = |q: f64| {
+        if acc.is_empty() {
+            return pooled(right, scored);
+        }
+        acc[((q * (acc.len() - 1) as f64).round() as usize).min(acc.len() - 1)]
+    };
+    TrialBootstrap {
+        trials: trials.len(),
+        draws: acc.len(),
+        accuracy_percent: pooled(right, scored),
+        low_percent: at(0.025),
+        median_percent: at(0.5),
+        high_percent: at(0.975),
     }
 }
 
@@ -556,6 +610,31 @@ mod tests {
         assert!((d.mean_percent - 50.0).abs() < 3.0);
         assert!(d.variance_percent2 > 0.0);
         assert_eq!(draw_accuracy(&half, 10, 1500, 1), d, "seeded");
+    }
+
+    #[test]
+    fn trial_bootstrap_spreads_by_trial() {
+        // Ten trials all right and ten all wrong, 100 outputs each: 50 % pooled, and the
+        // resampled trials spread it by about 100 * sqrt(0.25 / 20) = 11 points a standard
+        // deviation, where 2 000 independent outputs would spread it by about 1.
+        let mut trials = vec![(100, 100); 10];
+        trials.extend(vec![(0, 100); 10]);
+        let b = trial_bootstrap(&trials, 2000, 1);
+        assert_eq!((b.trials, b.draws), (20, 2000));
+        assert!((b.accuracy_percent - 50.0).abs() < 1e-9);
+        assert!((b.median_percent - 50.0).abs() <= 5.0, "{b:?}");
+        assert!(b.low_percent < 35.0 && b.high_percent > 65.0, "{b:?}");
+        assert!(b.low_percent > 15.0 && b.high_percent < 85.0, "{b:?}");
+        assert_eq!(trial_bootstrap(&trials, 2000, 1), b, "seeded");
+        // Every trial alike: no spread. Unscored trials are left out.
+        let same = trial_bootstrap(&[(9, 10), (9, 10), (0, 0)], 500, 2);
+        assert_eq!(same.trials, 2);
+        assert!((same.low_percent - 90.0).abs() < 1e-9 && (same.high_percent - 90.0).abs() < 1e-9);
+        let none = trial_bootstrap(&[], 500, 2);
+        assert_eq!(
+            (none.trials, none.draws, none.accuracy_percent),
+            (0, 0, 0.0)
+        );
     }
 
     #[test]

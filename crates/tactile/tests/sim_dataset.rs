@@ -861,7 +861,9 @@ fn grasp_relative_samples_are_the_change_since_each_grasps_reference() {
     // trials, against their levels in trials.csv, recomputed here from infer's lines.
     let manifest = tactile_dataset::Manifest::load(&corpus).unwrap();
     let (mut right, mut outputs) = (0u64, 0u64);
+    let mut trial_percents = Vec::new();
     for trial in &manifest.trials {
+        let (right_before, outputs_before) = (right, outputs);
         let tactile_dataset::TrialLabel::Properties(levels) = trial.label else {
             panic!("a property corpus gave {:?}", trial.label);
         };
@@ -887,6 +889,8 @@ fn grasp_relative_samples_are_the_change_since_each_grasps_reference() {
                 outputs += 1;
             }
         }
+        trial_percents
+            .push(100.0 * (right - right_before) as f64 / (outputs - outputs_before) as f64);
     }
     let (json, _) = run_ok_output(&[
         "eval",
@@ -901,6 +905,24 @@ fn grasp_relative_samples_are_the_change_since_each_grasps_reference() {
     let expected = 100.0 * right as f64 / outputs as f64;
     let got = e["accuracy_percent"].as_f64().unwrap();
     assert!((got - expected).abs() < 1e-6, "{got} against {expected}");
+    // Whole trials resampled: of two trials, a quarter of the draws are the worse one twice
+    // and a quarter the better one twice, so 95 % of draws span exactly the two trials'
+    // own accuracies.
+    let spread = &e["trial_bootstrap"];
+    assert_eq!(spread["trials"].as_u64(), Some(2), "{e}");
+    assert!((spread["accuracy_percent"].as_f64().unwrap() - expected).abs() < 1e-6);
+    let (worse, better) = (
+        trial_percents[0].min(trial_percents[1]),
+        trial_percents[0].max(trial_percents[1]),
+    );
+    assert!(
+        (spread["low_percent"].as_f64().unwrap() - worse).abs() < 1e-6,
+        "{spread} {trial_percents:?}"
+    );
+    assert!(
+        (spread["high_percent"].as_f64().unwrap() - better).abs() < 1e-6,
+        "{spread} {trial_percents:?}"
+    );
     let by_time = e["by_seconds_after_reference"].as_array().unwrap();
     assert_eq!(by_time[0]["from_s"].as_f64(), Some(1.5), "{e}");
     assert_eq!(

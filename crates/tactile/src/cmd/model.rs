@@ -487,6 +487,8 @@ fn eval_corpus(args: &EvalArgs) -> Result<ExitCode> {
         })
         .collect();
     let (mut probs, mut targets) = (Vec::new(), Vec::new());
+    // Every trial's nine outputs right and scored, for the trial bootstrap.
+    let mut per_trial: Vec<(u64, u64)> = Vec::with_capacity(manifest.trials.len());
     let progress = super::progress::Progress::new("eval", "trials");
     let total = manifest.trials.len();
     for (done, trial) in manifest.trials.iter().enumerate() {
@@ -500,6 +502,7 @@ fn eval_corpus(args: &EvalArgs) -> Result<ExitCode> {
         // A fresh grasp state for every trial, as a daemon started for it.
         models = models.with_answering(args.answering.answering(), &layout)?;
         let mut reference_ns: Option<u64> = None;
+        let mut trial_outputs = (0u64, 0u64);
         let bag = dir.join(&trial.bag);
         stream_bag(&bag, &layout, &preset, &mut models, |frame, p| {
             match p.grasp {
@@ -526,17 +529,27 @@ fn eval_corpus(args: &EvalArgs) -> Result<ExitCode> {
                     }
                 }
             }
+            trial_outputs.0 += (0..9)
+                .filter(|&l| (p.properties[l] > 0.5) == (target[l] > 0.5))
+                .count() as u64;
+            trial_outputs.1 += 9;
             probs.push(p.properties.clone());
             targets.push(target);
             Ok(())
         })
         .with_context(|| format!("{} line {}", dir.join("trials.csv").display(), trial.line))?;
+        per_trial.push(trial_outputs);
         progress.update(done + 1, total);
     }
     let labels: Vec<String> = PROPERTY_LABELS.iter().map(|l| l.to_string()).collect();
     let e = Evaluation::Properties(tactile_model::eval::property_eval(
         &probs, &targets, &labels, args.seed,
     ));
+    let spread = tactile_model::eval::trial_bootstrap(
+        &per_trial,
+        tactile_model::eval::BOOTSTRAP_DRAWS,
+        args.seed,
+    );
     let scored = match answer_after {
         Some(s) => format!(
             "every touching frame answered, from {s} s after each grasp's reference, as {}",
@@ -589,6 +602,7 @@ fn eval_corpus(args: &EvalArgs) -> Result<ExitCode> {
             o.insert("corpus".into(), dir.display().to_string().into());
             o.insert("trials".into(), total.into());
             o.insert("scored".into(), scored.into());
+            o.insert("trial_bootstrap".into(), serde_json::to_value(&spread)?);
             o.insert(
                 "by_seconds_after_reference".into(),
                 bins.iter()
@@ -614,6 +628,14 @@ fn eval_corpus(args: &EvalArgs) -> Result<ExitCode> {
         probs.len()
     );
     out!("{e}");
+    outln!(
+        "nine-output accuracy with whole trials resampled ({} draws of {} trials): median {:.2} %, 95 % of draws {:.2}-{:.2} %",
+        spread.draws,
+        spread.trials,
+        spread.median_percent,
+        spread.low_percent,
+        spread.high_percent
+    );
     if !bins.is_empty() {
         outln!("by seconds after the grasp's reference (the last row: {CORPUS_LAST_BIN_S} s on):");
         outln!("  from s   frames  nine-output  heaviness  softness  slipperiness right");
