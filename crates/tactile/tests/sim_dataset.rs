@@ -729,7 +729,9 @@ fn grasp_relative_samples_are_the_change_since_each_grasps_reference() {
             assert_eq!(&sample[map..], &frame.data[map..], "{name} joints");
         }
     }
-    // The bundled properties model takes one of the two inputs and is refused the other.
+    // The bundled properties model's weights, recorded as trained on this dataset's input
+    // (grasp-relative, sampled from 0.2 s), take one of the two inputs and are refused the
+    // other.
     let plain = tmp.path().join("plain.safetensors");
     run_ok(&[
         "dataset",
@@ -739,7 +741,11 @@ fn grasp_relative_samples_are_the_change_since_each_grasps_reference() {
         "--samples-per-trial",
         "40",
     ]);
-    let model = tactile_model::models::bundled_dir().join("ms-cnn-iv-properties.safetensors");
+    let bundled = tactile_model::models::bundled_dir().join("ms-cnn-iv-properties.safetensors");
+    let mut early = tactile_model::Model::load(&bundled, &layout).unwrap();
+    early.info.input = input;
+    let model = tmp.path().join("early-properties.safetensors");
+    early.save(&model).unwrap();
     let m = model.to_str().unwrap();
     let evals: Vec<_> = [f, plain.to_str().unwrap()]
         .iter()
@@ -758,7 +764,7 @@ fn grasp_relative_samples_are_the_change_since_each_grasps_reference() {
         "{err}"
     );
     assert_eq!(err.lines().count(), 1, "{err}");
-    // `--answer-after 1.0` samples from 1.0 s after each reference; the model trained from
+    // `--answer-after 1.0` samples from 1.0 s after each reference; a model trained from
     // 0.2 s takes those frames, and a model trained from 1.0 s is refused the 0.2 s dataset.
     let late = tmp.path().join("late.safetensors");
     run_ok(&[
@@ -831,10 +837,7 @@ fn grasp_relative_samples_are_the_change_since_each_grasps_reference() {
     assert!(err.contains("only a grasp-relative input"), "{err}");
     // `tactile infer` runs a grasp-relative model as the daemon does: properties on the
     // frames its grasp finds ready, none on the others, and says where the grasp stood.
-    let mut relative = tactile_model::Model::load(&model, &layout).unwrap();
-    relative.info.input = input;
-    let relative_path = tmp.path().join("relative-properties.safetensors");
-    relative.save(&relative_path).unwrap();
+    let relative_path = model.clone();
     let bag = corpus.join(&ds.trials[0]);
     let (lines, _) = run_ok_output(&[
         "infer",
