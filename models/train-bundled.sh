@@ -30,8 +30,11 @@
 #        training come on top)
 # TASKS (default "object properties") picks the models to rebuild; STOP_AFTER_DATA=1 stops
 # once the datasets exist; KEEP_BAGS=1 keeps the property bags; DRAWN_OBJECTS (default 1000)
-# is the drawn objects per hand; TRAIN_BACKEND (default fast) is `tactile train --backend`;
-# TACTILE names a prebuilt binary.
+# is the drawn objects per hand; ANSWER_AFTER (default 0.2) is the property datasets'
+# `--answer-after`, the first frame of each grasp sampled (1.5, the daemon's answer time, made
+# a model no better on fresh corpora; docs/results.md; give it a work folder of its own, since
+# the hands' datasets there are reused); TRAIN_BACKEND (default fast) is
+# `tactile train --backend`; TACTILE names a prebuilt binary.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 cd "$root"
@@ -41,6 +44,7 @@ tasks=${TASKS:-object properties}
 object_hands="1 7 8 9 10"
 property_hands="1 7 8 9 10 11 12 13 14 15 16 17 18 19 20 21 22 23 24 25 $(seq -s ' ' 31 50)"
 drawn=${DRAWN_OBJECTS:-1000}
+answer_after=${ANSWER_AFTER:-0.2}
 # TACTILE names a prebuilt binary to use instead of building target/release/tactile.
 if [ -n "${TACTILE:-}" ]; then
     t=$TACTILE
@@ -78,7 +82,7 @@ for task in $tasks; do
                     --drawn-objects "$drawn" --trials 1
             fi
             "$t" dataset "$d" --out "$part" --seed 1 --samples-per-trial 20 \
-                --input grasp-relative
+                --input grasp-relative --answer-after "$answer_after"
             [ -n "${KEEP_BAGS:-}" ] || rm -rf "$d"
         done
         "$t" dataset --merge "${parts[@]}" --out "$work/properties.safetensors" --seed 1
