@@ -8,7 +8,7 @@
 //! grasp-relative form, answering nothing on the others. Its answers are published as
 //! [`Answering`] says: from a time after the grasp's reference (never earlier than the
 //! model's training frames), and by default as the grasp's estimate, the mean of the model's
-//! outputs over the grasp's answered frames so far: an object's properties do not change
+//! logits over the grasp's answered frames so far: an object's properties do not change
 //! while it is held, and one frame's answer is noisier than the grasp's.
 
 use std::path::{Path, PathBuf};
@@ -34,26 +34,48 @@ pub const DEFAULT_PROPERTIES_ANSWER_AFTER_S: f64 = 1.5;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Estimate {
-    /// The mean of the model's outputs over the grasp's answered frames so far (the default).
+    /// The mean of the model's logits over the grasp's answered frames so far, turned back
+    /// into probabilities (the default): for the nine sigmoids each output's log-odds, for a
+    /// softmax per property each level's log-probability, then that property's softmax.
+    /// A frame that is sure counts for more than one that is not.
     #[default]
     GraspMean,
+    /// The mean of the model's probabilities over the grasp's answered frames so far
+    /// (published from 2026-12-22 until the logits' mean, which scored higher on every fresh
+    /// corpus measured; docs/results.md).
+    GraspMeanProbability,
     /// The model's outputs on this frame alone.
     Frame,
 }
 
 impl Estimate {
+    /// Every estimate, in the order of their names in [`Estimate::NAMES`].
+    pub const ALL: [Estimate; 3] = [
+        Estimate::GraspMean,
+        Estimate::GraspMeanProbability,
+        Estimate::Frame,
+    ];
+    /// The names an estimate is given by, for messages.
+    pub const NAMES: &'static str = "grasp-mean, grasp-mean-probability or frame";
+
     pub fn as_str(self) -> &'static str {
         match self {
             Estimate::GraspMean => "grasp-mean",
+            Estimate::GraspMeanProbability => "grasp-mean-probability",
             Estimate::Frame => "frame",
         }
     }
 
     pub fn parse(s: &str) -> Option<Estimate> {
-        match s {
-            "grasp-mean" => Some(Estimate::GraspMean),
-            "frame" => Some(Estimate::Frame),
-            _ => None,
+        Estimate::ALL.into_iter().find(|e| e.as_str() == s)
+    }
+
+    /// What it is, in words.
+    pub fn describe(self) -> &'static str {
+        match self {
+            Estimate::GraspMean => "the mean of the grasp's logits so far",
+            Estimate::GraspMeanProbability => "the mean of the grasp's probabilities so far",
+            Estimate::Frame => "each frame's own outputs",
         }
     }
 }
@@ -75,7 +97,7 @@ pub struct Answering {
 }
 
 impl Default for Answering {
-    /// From [`DEFAULT_PROPERTIES_ANSWER_AFTER_S`], the grasp's mean.
+    /// From [`DEFAULT_PROPERTIES_ANSWER_AFTER_S`], the mean of the grasp's logits.
     fn default() -> Self {
         Answering {
             answer_after_s: DEFAULT_PROPERTIES_ANSWER_AFTER_S,
@@ -170,6 +192,15 @@ fn model_id(path: &Path, bytes: &[u8]) -> String {
     format!("{stem}@{hex}")
 }
 
+/// Smallest distance from 0 and 1 a probability keeps before its logarithm is taken: a
+/// saturated output (an f32 sigmoid reaches exactly 1 from a logit of about 17) counts as
+/// that sure and no surer.
+const PROBABILITY_FLOOR: f32 = 1e-6;
+
+fn clamp_probability(p: f32) -> f32 {
+    p.clamp(PROBABILITY_FLOOR, 1.0 - PROBABILITY_FLOOR)
+}
+
 /// The models of a node: at least one of the two.
 pub struct Models {
     pub object: Option<LoadedModel>,
@@ -184,8 +215,11 @@ pub struct Models {
     relative: Vec<f32>,
     answering: Answering,
     /// The grasp's estimate so far (contract order), over `estimate_frames` answered frames
-    /// of grasp number `estimate_grasp`.
+    /// of grasp number `estimate_grasp`: the mean of the outputs as [`Estimate`] says, logits
+    /// or probabilities.
     estimate: Vec<f32>,
+    /// Whether the properties model ends in a softmax per property (else nine sigmoids).
+    group_softmax: bool,
     estimate_frames: u64,
     estimate_grasp: u64,
 }
@@ -227,6 +261,9 @@ impl Models {
             (Some(m), None) | (None, Some(m)) => m.model.info.calibration,
             (None, None) => tactile_core::CalibrationConfig::default(),
         };
+        let group_softmax = properties
+            .as_ref()
+            .is_some_and(|p| p.model.info.config.property_head == crate::PropertyHead::Softmax);
         let mut models = Models {
             object,
             properties,
@@ -236,6 +273,7 @@ impl Models {
             relative: Vec::with_capacity(layout.len()),
             answering: Answering::default(),
             estimate: Vec::with_capacity(PROPERTY_LABELS.len()),
+            group_softmax,
             estimate_frames: 0,
             estimate_grasp: 0,
         };
@@ -331,17 +369,44 @@ impl Models {
         }
         self.estimate_frames += 1;
         out.estimate_frames = self.estimate_frames;
-        if self.answering.estimate == Estimate::GraspMean {
-            // The running mean: the first frame's outputs, then each frame's share 1 / n.
-            let n = self.estimate_frames as f32;
-            self.estimate.resize(out.properties.len(), 0.0);
-            for (m, p) in self.estimate.iter_mut().zip(out.properties.iter_mut()) {
-                *m = if self.estimate_frames == 1 {
-                    *p
-                } else {
-                    *m + (*p - *m) / n
-                };
+        let logits = match self.answering.estimate {
+            Estimate::Frame => return Ok(()),
+            Estimate::GraspMean => true,
+            Estimate::GraspMeanProbability => false,
+        };
+        // The running mean: the first frame's values, then each frame's share 1 / n.
+        let n = self.estimate_frames as f32;
+        self.estimate.resize(out.properties.len(), 0.0);
+        for (m, p) in self.estimate.iter_mut().zip(out.properties.iter_mut()) {
+            let v = if !logits {
+                *p
+            } else if self.group_softmax {
+                clamp_probability(*p).ln()
+            } else {
+                let q = clamp_probability(*p);
+                (q / (1.0 - q)).ln()
+            };
+            // The first answer stays the frame's own, exactly.
+            if self.estimate_frames == 1 {
+                *m = v;
+            } else {
+                *m += (v - *m) / n;
                 *p = *m;
+            }
+        }
+        if logits && self.estimate_frames > 1 {
+            if self.group_softmax {
+                for group in out.properties.chunks_mut(3) {
+                    let top = group.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                    let sum: f32 = group.iter().map(|l| (l - top).exp()).sum();
+                    for l in group.iter_mut() {
+                        *l = (*l - top).exp() / sum;
+                    }
+                }
+            } else {
+                for l in out.properties.iter_mut() {
+                    *l = 1.0 / (1.0 + (-*l).exp());
+                }
             }
         }
         Ok(())

@@ -1,7 +1,8 @@
 //! What a grasp-relative properties model publishes through `Models::predict_frame_into`:
 //! from which frame of a grasp it answers (the later of the model's training frames and
 //! `Answering::answer_after_s`), and that the grasp's estimate is the running mean of the
-//! frames' own outputs, begun anew with every grasp.
+//! frames' own outputs (of their log-odds by default, of their probabilities if asked),
+//! begun anew with every grasp.
 
 use candle_core::Device;
 use rand::{Rng, SeedableRng};
@@ -9,7 +10,7 @@ use rand_chacha::ChaCha8Rng;
 use tactile_core::{GraspPhase, InputConfig, InputMode};
 use tactile_layout::Layout;
 use tactile_model::{
-    Answering, Arch, Backend, Estimate, Model, Models, NetConfig, Predictions, Task,
+    Answering, Arch, Backend, Estimate, Model, Models, NetConfig, Predictions, PropertyHead, Task,
 };
 
 const MS: u64 = 1_000_000;
@@ -106,38 +107,31 @@ fn a_grasp_is_answered_from_its_answer_time_with_the_running_mean_of_its_frames(
     assert!(!own[390].0.is_empty());
     assert_eq!(answered.len(), (310 - 60) + (540 - 390));
 
-    // The grasp's mean: every answer is the mean of the frame answers of its grasp so far.
-    let mean = Answering {
-        answer_after_s: 0.0,
-        estimate: Estimate::GraspMean,
-    };
-    let mut grasp_mean = load(&path, &layout, mean);
-    let means = run(&mut grasp_mean, &frames);
-    for grasp in [60..310, 390..540] {
-        let mut sum = [0f64; 9];
-        for (n, i) in grasp.clone().enumerate() {
-            let (published, count, _) = &means[i];
-            assert_eq!(*count, n as u64 + 1, "frame {i}");
-            for (s, v) in sum.iter_mut().zip(&own[i].0) {
-                *s += f64::from(*v);
-            }
-            for (l, (&p, s)) in published.iter().zip(&sum).enumerate() {
-                let expected = s / (n + 1) as f64;
-                assert!(
-                    (f64::from(p) - expected).abs() < 1e-5,
-                    "frame {i} output {l}: {p} against the mean {expected}"
-                );
-            }
-        }
-        // The first answer of a grasp is its frame's own.
-        assert_eq!(means[grasp.start].0, own[grasp.start].0);
+    // The grasp's means: every answer is the mean of the frame answers of its grasp so far,
+    // of their log-odds (the default) or of their probabilities.
+    let mut published = Vec::new();
+    for (estimate, mean_of) in [
+        (Estimate::GraspMean, log_odds_mean as fn(&[f64]) -> f64),
+        (Estimate::GraspMeanProbability, probability_mean),
+    ] {
+        let answering = Answering {
+            answer_after_s: 0.0,
+            estimate,
+        };
+        let means = run(&mut load(&path, &layout, answering), &frames);
+        check_grasp_means(&means, &own, mean_of, &format!("{estimate}"));
+        published.push(means);
     }
-    // The frames differ, so the mean does: the published answer is not the frame's.
-    assert_ne!(means[200].0, own[200].0);
-    assert!(means
+    // The two means are not the same answers.
+    let most = published[0]
         .iter()
-        .zip(&own)
-        .all(|(m, o)| m.0.is_empty() == o.0.is_empty()));
+        .zip(&published[1])
+        .flat_map(|(l, p)| l.0.iter().zip(&p.0).map(|(a, b)| (a - b).abs()))
+        .fold(0f32, f32::max);
+    assert!(
+        most > 1e-3,
+        "the log-odds and probability means differ by {most} at most"
+    );
 
     // Asked for 1.0 s: the first answer 1.0 s after the reference (frame 40 + 100).
     let later = Answering {
@@ -163,6 +157,118 @@ fn a_grasp_is_answered_from_its_answer_time_with_the_running_mean_of_its_frames(
         .unwrap()
         .to_string();
     assert!(err.contains("answer after NaN s"), "{err}");
+}
+
+/// The mean of probabilities `ps`.
+fn probability_mean(ps: &[f64]) -> f64 {
+    ps.iter().sum::<f64>() / ps.len() as f64
+}
+
+/// The probability of the mean log-odds of `ps`, each kept 1e-6 from 0 and 1.
+fn log_odds_mean(ps: &[f64]) -> f64 {
+    let m = ps
+        .iter()
+        .map(|p| {
+            let p = p.clamp(1e-6, 1.0 - 1e-6);
+            (p / (1.0 - p)).ln()
+        })
+        .sum::<f64>()
+        / ps.len() as f64;
+    1.0 / (1.0 + (-m).exp())
+}
+
+/// Checks that every answer of the grasps of `stream` (frames 60-309 and 390-539) is
+/// `mean_of` its grasp's frame answers so far (`own`), and the first the frame's own.
+fn check_grasp_means(
+    means: &[(Vec<f32>, u64, Option<GraspPhase>)],
+    own: &[(Vec<f32>, u64, Option<GraspPhase>)],
+    mean_of: fn(&[f64]) -> f64,
+    what: &str,
+) {
+    for grasp in [60..310, 390..540] {
+        let mut seen: Vec<Vec<f64>> = vec![Vec::new(); 9];
+        for (n, i) in grasp.clone().enumerate() {
+            let (published, count, _) = &means[i];
+            assert_eq!(*count, n as u64 + 1, "{what}: frame {i}");
+            for (s, v) in seen.iter_mut().zip(&own[i].0) {
+                s.push(f64::from(*v));
+            }
+            assert_eq!(published.len(), 9, "{what}: frame {i}");
+            for (l, (&p, s)) in published.iter().zip(&seen).enumerate() {
+                let expected = mean_of(s);
+                assert!(
+                    (f64::from(p) - expected).abs() < 1e-5,
+                    "{what}: frame {i} output {l}: {p} against the mean {expected}"
+                );
+            }
+        }
+        assert_eq!(
+            means[grasp.start].0, own[grasp.start].0,
+            "{what}: the first answer is the frame's own"
+        );
+    }
+    // The frames differ, so the mean does: the published answer is not the frame's.
+    assert_ne!(means[200].0, own[200].0, "{what}");
+    assert!(means
+        .iter()
+        .zip(own)
+        .all(|(m, o)| m.0.is_empty() == o.0.is_empty()));
+}
+
+/// A softmax per property: the grasp's mean is each level's mean log-probability, then the
+/// property's softmax, so each property's three answers still sum to one.
+#[test]
+fn a_softmax_model_is_answered_with_the_softmax_of_its_mean_log_probabilities() {
+    let dir = tempfile::tempdir().unwrap();
+    let layout = Layout::default_layout().unwrap();
+    let labels: Vec<String> = tactile_core::PROPERTY_LABELS
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    let mut config = NetConfig::new(Arch::IV, labels.len());
+    config.property_head = PropertyHead::Softmax;
+    let mut m =
+        Model::new_random(&layout, config, Task::Properties, labels, 7, &Device::Cpu).unwrap();
+    let mut input = InputConfig::new(InputMode::GraspRelative);
+    input.answer_after_s = 0.2;
+    m.info.input = input;
+    let path = dir.path().join("softmax.safetensors");
+    m.save(&path).unwrap();
+    let frames = stream(&layout);
+    let at = |estimate| Answering {
+        answer_after_s: 0.0,
+        estimate,
+    };
+    let own = run(&mut load(&path, &layout, at(Estimate::Frame)), &frames);
+    let means = run(&mut load(&path, &layout, at(Estimate::GraspMean)), &frames);
+    let mut checked = 0;
+    for grasp in [60..310, 390..540] {
+        let mut logs = [0f64; 9];
+        for (n, i) in grasp.clone().enumerate() {
+            for (s, v) in logs.iter_mut().zip(&own[i].0) {
+                *s += f64::from(*v).max(1e-6).ln();
+            }
+            for g in 0..3 {
+                let mean: Vec<f64> = (0..3).map(|k| logs[3 * g + k] / (n + 1) as f64).collect();
+                let sum: f64 = mean.iter().map(|l| l.exp()).sum();
+                let published = &means[i].0[3 * g..3 * g + 3];
+                let total: f32 = published.iter().sum();
+                assert!(
+                    (total - 1.0).abs() < 1e-5,
+                    "frame {i} property {g}: {total}"
+                );
+                for (p, l) in published.iter().zip(&mean) {
+                    let expected = l.exp() / sum;
+                    assert!(
+                        (f64::from(*p) - expected).abs() < 1e-5,
+                        "frame {i} property {g}: {p} against {expected}"
+                    );
+                }
+                checked += 1;
+            }
+        }
+    }
+    assert_eq!(checked, 3 * (250 + 150));
 }
 
 #[test]

@@ -124,8 +124,8 @@ pub struct NodeConfig {
     /// Seconds from a grasp's reference to a grasp-relative properties model's first answer
     /// (a model trained on later frames answers from those).
     pub properties_answer_after_s: f64,
-    /// What a grasp-relative properties model's answer is: the grasp's mean so far, or the
-    /// frame's own outputs.
+    /// What a grasp-relative properties model's answer is: the mean of the grasp's logits or
+    /// probabilities so far, or the frame's own outputs.
     pub properties_estimate: tactile_model::Estimate,
     /// Stamp the outputs in ROS time from `/clock` (rosgraph_msgs/msg/Clock) instead of the
     /// system clock, as rclcpp's `use_sim_time`.
@@ -529,9 +529,9 @@ pub fn parameter_descriptor(name: &str) -> Option<Descriptor> {
             "",
         ),
         "properties_estimate" => fixed(
-            "a grasp-relative properties model's answer: the mean of its outputs over the grasp's answered frames so far, or the frame's own",
+            "a grasp-relative properties model's answer: the mean of its logits over the grasp's answered frames so far, the mean of its probabilities, or the frame's own",
             Range::None,
-            "grasp-mean or frame",
+            tactile_model::Estimate::NAMES,
         ),
         _ => return None,
     })

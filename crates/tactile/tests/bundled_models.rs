@@ -195,16 +195,22 @@ fn bundled_properties_model_recognises_properties_of_fresh_trials_and_hands() {
         eprintln!("bundled properties model, fresh trials of hand {hand}: {acc:.2} %");
         assert!(acc >= 80.0, "hand {hand}: {acc:.2} %");
         // What the daemon publishes (`tactile eval --corpus`: every bag streamed through the
-        // driver and models): from 1.5 s after the grasp's reference, the grasp's mean. The
-        // model's every answered frame from 0.2 s, as published until 2026-12-22, scored
-        // 89.19 / 86.32 % on these corpora, the published answers 92.69 / 88.51 %.
+        // driver and models): from 1.5 s after the grasp's reference, the mean of the grasp's
+        // logits. The model's every answered frame from 0.2 s, as published until 2026-12-22,
+        // scored 89.19 / 86.32 % on these corpora, the mean of the grasp's probabilities
+        // (published on 2026-12-22) 92.69 / 88.51 %, the published answers 93.03 / 88.76 %.
         let corpus = tmp
             .path()
             .join(format!("properties-hand{hand}-seed{}", 20261218 + hand));
         let published = corpus_accuracy(&corpus, &[]);
         let per_frame = corpus_accuracy(&corpus, &["--answer-after", "0.2", "--estimate", "frame"]);
+        let probability_mean = corpus_accuracy(&corpus, &["--estimate", "grasp-mean-probability"]);
         eprintln!(
-            "bundled properties model as published, hand {hand}: {published:.2} % (each frame from 0.2 s: {per_frame:.2} %)"
+            "bundled properties model as published, hand {hand}: {published:.2} % (each frame from 0.2 s: {per_frame:.2} %; the mean of the probabilities: {probability_mean:.2} %)"
+        );
+        assert!(
+            published > probability_mean,
+            "hand {hand}: the logits' mean {published:.2} %, the probabilities' {probability_mean:.2} %"
         );
         let threshold = if hand == 1 {
             PUBLISHED_TARGET
@@ -224,8 +230,8 @@ fn bundled_properties_model_recognises_properties_of_fresh_trials_and_hands() {
 
 /// Issue 15's target for fresh trials, met on the training hand by the published answers.
 const PUBLISHED_TARGET: f64 = 90.0;
-/// The published answers on hand 4, the hardest of the hands measured (docs/results.md: 89.47 %
-/// on 135 trials, 88.51 % on this corpus of 45).
+/// The published answers on hand 4, the hardest of the hands measured (docs/results.md: 90.12
+/// and 89.67 % on two corpora of 135 trials, 88.76 % on this corpus of 45).
 const PUBLISHED_OTHER_HAND: f64 = 87.5;
 
 /// `tactile eval --corpus DIR --json` with the bundled properties model: its nine-output

@@ -34,8 +34,8 @@ float32 object_confidence
 # property_levels and property_confidences below) are also empty on a frame the properties
 # model does not answer: a grasp-relative model (its file's `input`) answers only frames of a
 # grasp 1.8 s or more after it began by default (parameter properties_answer_after_s), with
-# the mean of its outputs over the grasp's answered frames so far (properties_estimate;
-# docs/layout.md, docs/ros.md).
+# the mean of its logits over the grasp's answered frames so far, as probabilities
+# (properties_estimate; docs/layout.md, docs/ros.md).
 string[] property_labels
 float32[] property_probabilities
 

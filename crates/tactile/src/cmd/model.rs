@@ -346,8 +346,8 @@ pub struct EvalArgs {
     data: Option<PathBuf>,
     /// Instead of a dataset, a properties model on a corpus folder (bags and trials.csv):
     /// every bag streamed through the daemon's driver and models, every touching frame it
-    /// answers scored as published (--answer-after, --estimate), and the answers by time
-    /// since the grasp's reference.
+    /// answers scored as published (--answer-after, --estimate), the answers by time since
+    /// the grasp's reference, and the accuracy's spread with whole trials resampled.
     #[arg(long, conflicts_with_all = ["data", "split", "protocol", "plots"])]
     corpus: Option<PathBuf>,
     /// With --corpus: also draw the answers right by time since the grasp's reference into
@@ -553,10 +553,7 @@ fn eval_corpus(args: &EvalArgs) -> Result<ExitCode> {
     let scored = match answer_after {
         Some(s) => format!(
             "every touching frame answered, from {s} s after each grasp's reference, as {}",
-            match args.answering.estimate {
-                tactile_model::Estimate::GraspMean => "the grasp's mean so far",
-                tactile_model::Estimate::Frame => "the frame's own outputs",
-            }
+            args.answering.estimate.describe()
         ),
         None => "every touching frame, its own outputs (a frame-input model)".to_string(),
     };
@@ -586,10 +583,7 @@ fn eval_corpus(args: &EvalArgs) -> Result<ExitCode> {
             "{} on {}: {}",
             file_name(&args.model),
             file_name(dir),
-            match args.answering.estimate {
-                tactile_model::Estimate::GraspMean => "the grasp's mean so far",
-                tactile_model::Estimate::Frame => "each frame's own outputs",
-            }
+            args.answering.estimate.describe()
         );
         let image =
             tactile_viz::plots::answers_by_time(&title, &series, CORPUS_LAST_BIN_S + CORPUS_BIN_S)?;
@@ -742,15 +736,20 @@ pub struct AnsweringArgs {
     /// later frames answers from those).
     #[arg(long, default_value_t = tactile_model::DEFAULT_PROPERTIES_ANSWER_AFTER_S, value_parser = super::seconds)]
     answer_after: f64,
-    /// What a property answer is: `grasp-mean`, the mean of the model's outputs over the
-    /// grasp's answered frames so far; or `frame`, the frame's own.
+    /// What a property answer is: `grasp-mean`, the mean of the model's logits over the
+    /// grasp's answered frames so far; `grasp-mean-probability`, the mean of its
+    /// probabilities; or `frame`, the frame's own.
     #[arg(long, default_value = "grasp-mean", value_parser = parse_estimate)]
     estimate: tactile_model::Estimate,
 }
 
 fn parse_estimate(s: &str) -> std::result::Result<tactile_model::Estimate, String> {
-    tactile_model::Estimate::parse(s)
-        .ok_or_else(|| format!("{s:?} is not an estimate: grasp-mean or frame"))
+    tactile_model::Estimate::parse(s).ok_or_else(|| {
+        format!(
+            "{s:?} is not an estimate: {}",
+            tactile_model::Estimate::NAMES
+        )
+    })
 }
 
 impl AnsweringArgs {
