@@ -15,20 +15,29 @@ use tactile_model::{
 
 const MS: u64 = 1_000_000;
 
-/// A random architecture IV properties model trained (it says) on grasp-relative frames
-/// from 0.2 s after the reference, saved in `dir`.
-fn relative_model(dir: &std::path::Path, layout: &Layout) -> std::path::PathBuf {
+/// A random architecture IV properties model with the contract's labels and `head`.
+fn property_model(layout: &Layout, head: PropertyHead, seed: u64) -> Model {
     let labels: Vec<String> = tactile_core::PROPERTY_LABELS
         .iter()
         .map(|s| s.to_string())
         .collect();
-    let config = NetConfig::new(Arch::IV, labels.len());
-    let mut m =
-        Model::new_random(layout, config, Task::Properties, labels, 5, &Device::Cpu).unwrap();
+    let mut config = NetConfig::new(Arch::IV, labels.len());
+    config.property_head = head;
+    Model::new_random(layout, config, Task::Properties, labels, seed, &Device::Cpu).unwrap()
+}
+
+/// A random properties model with `head`, trained (it says) on grasp-relative frames from
+/// 0.2 s after the reference, saved in `dir`.
+fn relative_model(
+    dir: &std::path::Path,
+    layout: &Layout,
+    head: PropertyHead,
+) -> std::path::PathBuf {
+    let mut m = property_model(layout, head, 5);
     let mut input = InputConfig::new(InputMode::GraspRelative);
     input.answer_after_s = 0.2;
     m.info.input = input;
-    let path = dir.join("relative.safetensors");
+    let path = dir.join(format!("relative-{}.safetensors", head.name()));
     m.save(&path).unwrap();
     path
 }
@@ -80,7 +89,7 @@ fn load(path: &std::path::Path, layout: &Layout, answering: Answering) -> Models
 fn a_grasp_is_answered_from_its_answer_time_with_the_running_mean_of_its_frames() {
     let dir = tempfile::tempdir().unwrap();
     let layout = Layout::default_layout().unwrap();
-    let path = relative_model(dir.path(), &layout);
+    let path = relative_model(dir.path(), &layout, PropertyHead::Sigmoid);
     let frames = stream(&layout);
 
     // The defaults: from 1.5 s after the reference, the grasp's mean.
@@ -221,19 +230,7 @@ fn check_grasp_means(
 fn a_softmax_model_is_answered_with_the_softmax_of_its_mean_log_probabilities() {
     let dir = tempfile::tempdir().unwrap();
     let layout = Layout::default_layout().unwrap();
-    let labels: Vec<String> = tactile_core::PROPERTY_LABELS
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
-    let mut config = NetConfig::new(Arch::IV, labels.len());
-    config.property_head = PropertyHead::Softmax;
-    let mut m =
-        Model::new_random(&layout, config, Task::Properties, labels, 7, &Device::Cpu).unwrap();
-    let mut input = InputConfig::new(InputMode::GraspRelative);
-    input.answer_after_s = 0.2;
-    m.info.input = input;
-    let path = dir.path().join("softmax.safetensors");
-    m.save(&path).unwrap();
+    let path = relative_model(dir.path(), &layout, PropertyHead::Softmax);
     let frames = stream(&layout);
     let at = |estimate| Answering {
         answer_after_s: 0.0,
@@ -275,19 +272,7 @@ fn a_softmax_model_is_answered_with_the_softmax_of_its_mean_log_probabilities() 
 fn a_frame_input_model_answers_every_frame_with_its_own_outputs() {
     let dir = tempfile::tempdir().unwrap();
     let layout = Layout::default_layout().unwrap();
-    let labels: Vec<String> = tactile_core::PROPERTY_LABELS
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
-    let m = Model::new_random(
-        &layout,
-        NetConfig::new(Arch::IV, 9),
-        Task::Properties,
-        labels,
-        6,
-        &Device::Cpu,
-    )
-    .unwrap();
+    let m = property_model(&layout, PropertyHead::Sigmoid, 6);
     let path = dir.path().join("frame.safetensors");
     m.save(&path).unwrap();
     let mut models = load(&path, &layout, Answering::default());

@@ -515,23 +515,22 @@ fn eval_corpus(args: &EvalArgs) -> Result<ExitCode> {
             if p.properties.is_empty() || !frame.touching {
                 return Ok(());
             }
+            let outputs_right = (0..9)
+                .filter(|&l| (p.properties[l] > 0.5) == (target[l] > 0.5))
+                .count() as u64;
             if let Some(r) = reference_ns {
                 let t = frame.stamp_ns.saturating_sub(r) as f64 / 1e9;
                 let i = ((t / CORPUS_BIN_S) as usize).min(bins_n - 1);
                 let b = &mut bins[i];
                 b.frames += 1;
-                b.outputs_right += (0..9)
-                    .filter(|&l| (p.properties[l] > 0.5) == (target[l] > 0.5))
-                    .count() as u64;
+                b.outputs_right += outputs_right;
                 if let Some(a) = tactile_model::properties::property_answer(&p.properties) {
                     for (g, right) in b.answers_right.iter_mut().enumerate() {
                         *right += u64::from(a.levels[g] == usize::from(levels[g]));
                     }
                 }
             }
-            trial_outputs.0 += (0..9)
-                .filter(|&l| (p.properties[l] > 0.5) == (target[l] > 0.5))
-                .count() as u64;
+            trial_outputs.0 += outputs_right;
             trial_outputs.1 += 9;
             probs.push(p.properties.clone());
             targets.push(target);
