@@ -218,8 +218,6 @@ pub struct Models {
     /// of grasp number `estimate_grasp`: the mean of the outputs as [`Estimate`] says, logits
     /// or probabilities.
     estimate: Vec<f32>,
-    /// Whether the properties model ends in a softmax per property (else nine sigmoids).
-    group_softmax: bool,
     estimate_frames: u64,
     estimate_grasp: u64,
 }
@@ -261,9 +259,6 @@ impl Models {
             (Some(m), None) | (None, Some(m)) => m.model.info.calibration,
             (None, None) => tactile_core::CalibrationConfig::default(),
         };
-        let group_softmax = properties
-            .as_ref()
-            .is_some_and(|p| p.model.info.config.property_head == crate::PropertyHead::Softmax);
         let mut models = Models {
             object,
             properties,
@@ -273,7 +268,6 @@ impl Models {
             relative: Vec::with_capacity(layout.len()),
             answering: Answering::default(),
             estimate: Vec::with_capacity(PROPERTY_LABELS.len()),
-            group_softmax,
             estimate_frames: 0,
             estimate_grasp: 0,
         };
@@ -362,6 +356,8 @@ impl Models {
         out.raw.resize(p.model.labels().len(), 0.0);
         let _s = tracing::debug_span!("forward", task = "properties").entered();
         p.model.predict_into(&self.relative, &mut out.raw)?;
+        // A softmax per property is averaged in log-probabilities, nine sigmoids in log-odds.
+        let group_softmax = p.model.info.config.property_head == crate::PropertyHead::Softmax;
         self.pick_properties(out)?;
         if self.estimate_grasp != grasp_number {
             self.estimate_grasp = grasp_number;
@@ -380,7 +376,7 @@ impl Models {
         for (m, p) in self.estimate.iter_mut().zip(out.properties.iter_mut()) {
             let v = if !logits {
                 *p
-            } else if self.group_softmax {
+            } else if group_softmax {
                 clamp_probability(*p).ln()
             } else {
                 let q = clamp_probability(*p);
@@ -395,7 +391,7 @@ impl Models {
             }
         }
         if logits && self.estimate_frames > 1 {
-            if self.group_softmax {
+            if group_softmax {
                 for group in out.properties.chunks_mut(3) {
                     let top = group.iter().copied().fold(f32::NEG_INFINITY, f32::max);
                     let sum: f32 = group.iter().map(|l| (l - top).exp()).sum();
