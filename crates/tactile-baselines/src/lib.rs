@@ -469,6 +469,7 @@ mod tests {
                 synthetic: true,
                 calibration: Default::default(),
                 input: Default::default(),
+                taxel_response: None,
             },
         }
     }

@@ -63,6 +63,10 @@ pub struct Provenance {
     /// JSON; absent in files from before it was recorded, which held frames).
     #[serde(default)]
     pub input: InputConfig,
+    /// The hands whose taxel response the driver applied after the tare (metadata
+    /// `taxel_response`, their names joined by ", "); `None`: tared counts as they are.
+    #[serde(default)]
+    pub taxel_response: Option<String>,
 }
 
 /// A dataset: frames, labels, trial ids, split masks and metadata.
@@ -194,6 +198,9 @@ impl Dataset {
         if self.provenance.input.mode != InputMode::Frame {
             meta.insert("input".into(), json(&self.provenance.input.recorded()));
         }
+        if let Some(r) = &self.provenance.taxel_response {
+            meta.insert("taxel_response".into(), r.clone());
+        }
         if !self.trial_objects.is_empty() {
             meta.insert("trial_objects".into(), json(&self.trial_objects));
         }
@@ -297,6 +304,7 @@ impl Metadata<'_> {
                 Some(text) => InputConfig::from_recorded(text)
                     .map_err(|e| self.bad(format!("metadata input: {e}")))?,
             },
+            taxel_response: self.meta.get("taxel_response").cloned(),
         })
     }
 }
@@ -515,6 +523,7 @@ mod tests {
                 synthetic: true,
                 calibration: CalibrationConfig::new(crate::CalibrationMode::Tare),
                 input: InputConfig::new(InputMode::GraspRelative),
+                taxel_response: Some("seed-4".into()),
             },
         }
     }

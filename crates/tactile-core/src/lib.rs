@@ -8,6 +8,8 @@
 //!   ([`Protocol`], [`Dataset::default_splits`]);
 //! - [`safetensors_io`], the deterministic safetensors writer of datasets and models;
 //! - [`CalibrationConfig`], how the driver calibrates taxels (a dataset and a model record it);
+//! - [`TaxelResponse`], a hand's taxel response calibration (known loads -> a reference
+//!   taxel's counts), which the driver applies after the tare;
 //! - [`InputConfig`] and [`GraspReference`], what a network is given: the frame, or its change
 //!   since a reference frame of the grasp (a dataset and a model record it);
 //! - [`standardise`], the per-value standardisation of frames;
@@ -20,6 +22,7 @@ pub mod calibration;
 pub mod dataset;
 pub mod input;
 pub mod output;
+pub mod response;
 pub mod safetensors_io;
 pub mod split;
 pub mod standardise;
@@ -29,6 +32,7 @@ use std::fmt;
 pub use calibration::{CalibrationConfig, CalibrationMode};
 pub use dataset::{Dataset, DatasetFileError, Provenance, FORMAT, SPLITS};
 pub use input::{GraspPhase, GraspReference, InputConfig, InputMode};
+pub use response::{ResponseError, TaxelResponse};
 pub use split::{Protocol, Split, SplitChoice, ALL_SAMPLES};
 pub use standardise::{Spread, Standardisation, StandardiseRule};
 

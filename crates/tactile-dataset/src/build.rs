@@ -543,6 +543,7 @@ fn empty_dataset(
             sampling: opts.sampling_rule(task),
             synthetic: false,
             calibration: opts.driver.calibration.recorded(),
+            taxel_response: opts.driver.response.as_ref().map(|r| r.hand.clone()),
             input: opts.input.recorded(),
         },
     }
@@ -880,6 +881,19 @@ pub fn merge(parts: &[(String, Dataset)], opts: &BuildOptions) -> Result<(Datase
             synthetic: parts.iter().all(|(_, d)| d.provenance.synthetic),
             calibration: first.provenance.calibration,
             input: first.provenance.input,
+            taxel_response: first.provenance.taxel_response.as_ref().map(|_| {
+                let mut hands: Vec<&str> = Vec::new();
+                for h in parts
+                    .iter()
+                    .filter_map(|(_, d)| d.provenance.taxel_response.as_deref())
+                    .flat_map(|h| h.split(", "))
+                {
+                    if !hands.contains(&h) {
+                        hands.push(h);
+                    }
+                }
+                hands.join(", ")
+            }),
         },
     };
     let mut labels: Vec<TrialLabel> = Vec::new();
@@ -952,6 +966,19 @@ fn check_mergeable(parts: &[(String, Dataset)]) -> Result<()> {
                 "input",
                 &d.provenance.input.describe(),
                 &first.provenance.input.describe(),
+            ));
+        }
+        if d.provenance.taxel_response.is_some() != first.provenance.taxel_response.is_some() {
+            let says = |r: &Option<String>| {
+                r.as_ref().map_or_else(
+                    || "no taxel response".to_string(),
+                    |h| format!("the taxel response of {h}"),
+                )
+            };
+            return Err(differs(
+                "taxel counts corrected by",
+                &says(&d.provenance.taxel_response),
+                &says(&first.provenance.taxel_response),
             ));
         }
         if d.provenance.sampling != first.provenance.sampling {

@@ -21,6 +21,13 @@
 //!   touch pulls the offset towards the frame by `dt / tau` (a first-order low-pass filter with
 //!   time constant tau, in frame-stamp time), following temperature drift between grasps.
 //!
+//! - **Response.** With a hand's [`TaxelResponse`] set ([`Calibration::set_response`]),
+//!   each tared taxel's x, y, z are then multiplied by its 3x3 matrix: the counts a reference
+//!   taxel (the file's sensitivity per axis, no crosstalk) would give for the same force. The
+//!   matrices come from known loads (`tactile sim-rig`, `tactile fit-response`); a quiet
+//!   window cannot measure them. Tare mode only: a raw count holds the baseline, which a
+//!   gain must not scale.
+//!
 //! In [`CalibrationMode::Raw`] (the paper's normalisation, raw / full scale) the same
 //! estimate is kept for contact detection, but nothing is subtracted and frames flow before
 //! the first tare.
@@ -28,6 +35,7 @@
 //! Nothing here allocates once built: the window, the offset and the scratch are sized for the
 //! layout at construction.
 
+use tactile_core::TaxelResponse;
 use tactile_layout::Layout;
 
 pub use tactile_core::calibration::{
@@ -104,6 +112,10 @@ pub struct Calibration {
     offset_map: Vec<f32>,
     /// Its `config` is the calibration's settings.
     status: CalibrationStatus,
+    /// Per taxel (the layout's order), the response matrix, when one is set.
+    response: Option<Vec<[[f32; 3]; 3]>>,
+    /// The hand the response was measured on.
+    response_hand: Option<String>,
 }
 
 impl Calibration {
@@ -136,7 +148,35 @@ impl Calibration {
                 config,
                 ..CalibrationStatus::default()
             },
+            response: None,
+            response_hand: None,
         }
+    }
+
+    /// Sets the hand's taxel response (see the module docs); refused, with the reason, outside
+    /// tare mode or when it does not hold one matrix per taxel of the layout.
+    pub fn set_response(&mut self, response: &TaxelResponse) -> std::result::Result<(), String> {
+        if self.config().mode != CalibrationMode::Tare {
+            return Err(format!(
+                "a taxel response corrects tared counts; the calibration is {} (use tare)",
+                self.config().mode
+            ));
+        }
+        response.validate()?;
+        response.check_taxels(self.taxels())?;
+        self.response = Some(response.taxels.clone());
+        self.response_hand = Some(response.hand.clone());
+        Ok(())
+    }
+
+    /// The hand whose taxel response is applied, if one is.
+    pub fn response_hand(&self) -> Option<&str> {
+        self.response_hand.as_deref()
+    }
+
+    /// Taxels of the layout (values per channel).
+    fn taxels(&self) -> usize {
+        self.values.len() / 3
     }
 
     pub fn config(&self) -> &CalibrationConfig {
@@ -228,17 +268,35 @@ impl Calibration {
             for (v, o) in map.iter_mut().zip(&self.offset_map) {
                 *v -= o;
             }
-            return;
-        }
-        let plane = layout.plane_len();
-        for (p, patch) in layout.patches().iter().enumerate() {
-            if !seen.get(p).copied().unwrap_or(false) {
-                continue;
+        } else {
+            let plane = layout.plane_len();
+            for (p, patch) in layout.patches().iter().enumerate() {
+                if !seen.get(p).copied().unwrap_or(false) {
+                    continue;
+                }
+                for c in 0..layout.channels().len() {
+                    for &cell in &patch.taxel_cells {
+                        let i = c * plane + cell as usize;
+                        map[i] -= self.offset_map[i];
+                    }
+                }
             }
-            for c in 0..layout.channels().len() {
-                for &cell in &patch.taxel_cells {
-                    let i = c * plane + cell as usize;
-                    map[i] -= self.offset_map[i];
+        }
+        if let Some(response) = &self.response {
+            let n = self.taxels();
+            for (t, m) in response.iter().enumerate() {
+                let patch = usize::from(self.names[t].0);
+                if !seen.get(patch).copied().unwrap_or(false) {
+                    continue;
+                }
+                let idx = [
+                    self.values[t] as usize,
+                    self.values[n + t] as usize,
+                    self.values[2 * n + t] as usize,
+                ];
+                let v = [map[idx[0]], map[idx[1]], map[idx[2]]];
+                for (row, &i) in m.iter().zip(&idx) {
+                    map[i] = row[0] * v[0] + row[1] * v[1] + row[2] * v[2];
                 }
             }
         }

@@ -18,6 +18,7 @@
 pub mod calibration;
 mod error;
 mod health;
+pub mod response;
 mod stats;
 pub mod wire;
 
@@ -72,6 +73,9 @@ pub struct DriverConfig {
     pub health: HealthConfig,
     /// What is subtracted from the raw counts (default: nothing, the layout's contract).
     pub calibration: CalibrationConfig,
+    /// The hand's taxel response, applied after the tare (tare mode only; see
+    /// [`Calibration`]). `None`: tared counts as they are.
+    pub response: Option<Arc<tactile_core::TaxelResponse>>,
 }
 
 impl Default for DriverConfig {
@@ -83,6 +87,7 @@ impl Default for DriverConfig {
             limits: Limits::default(),
             health: HealthConfig::default(),
             calibration: CalibrationConfig::default(),
+            response: None,
         }
     }
 }
@@ -168,7 +173,12 @@ impl Driver {
             .calibration
             .validate()
             .map_err(|reason| DriverError::Calibration { reason })?;
-        let calibration = Calibration::new(&layout, config.calibration);
+        let mut calibration = Calibration::new(&layout, config.calibration);
+        if let Some(r) = &config.response {
+            calibration
+                .set_response(r)
+                .map_err(|reason| DriverError::Calibration { reason })?;
+        }
         Ok(Driver {
             config,
             joint_slots,

@@ -570,6 +570,72 @@ fn raw_calibration_keeps_the_counts_and_still_detects_contact() {
 }
 
 #[test]
+fn a_taxel_response_multiplies_each_tared_taxel_by_its_matrix() {
+    let l = layout();
+    let taxels = l
+        .patches()
+        .iter()
+        .map(|p| p.taxel_cells.len())
+        .sum::<usize>();
+    let mut r = tactile_core::TaxelResponse::identity("seed-9", taxels, [8000.0, 8000.0, 16000.0]);
+    // Taxel 0 of the first patch (index_tip, sensor_pos 1): gain 2 on x, z leaking into y.
+    r.taxels[0] = [[2.0, 0.0, 0.0], [0.0, 1.0, -0.5], [0.0, 0.0, 1.0]];
+    let mut d = driver_with(DriverConfig {
+        calibration: CalibrationConfig::new(CalibrationMode::Tare),
+        response: Some(Arc::new(r.clone())),
+        ..DriverConfig::default()
+    });
+    assert_eq!(d.calibration().response_hand(), Some("seed-9"));
+    d.on_joint_state(0, &good_joints()).unwrap();
+    for k in 0..4u64 {
+        assert!(d.on_tactile(k * MS, &full_stream()).is_err());
+    }
+    d.on_tactile(4 * MS, &full_stream()).unwrap();
+    let mut s = stream(1..=15);
+    s.sensors[0].taxels[0].x += 100;
+    s.sensors[0].taxels[0].y += 30;
+    s.sensors[0].taxels[0].z += 400;
+    s.sensors[1].taxels[3].z += 200;
+    let f = d.on_tactile(5 * MS, &s.encode_cdr(Endian::Little)).unwrap();
+    let p0 = l.patch_for_sensor_pos(1).unwrap();
+    let at = |p, k, a| f.data[l.taxel_index(p, k, a)] * 65535.0;
+    assert!((at(p0, 0, 0) - 200.0).abs() < 1e-2);
+    assert!((at(p0, 0, 1) - (30.0 - 200.0)).abs() < 1e-2);
+    assert!((at(p0, 0, 2) - 400.0).abs() < 1e-2);
+    // The identity elsewhere.
+    let p1 = l.patch_for_sensor_pos(2).unwrap();
+    assert!((at(p1, 3, 2) - 200.0).abs() < 1e-2);
+    assert_eq!(f.data.iter().take(864).filter(|v| **v != 0.0).count(), 4);
+
+    // Refused in raw mode, and with the wrong number of taxels.
+    let preset = l.preset(tactile_layout::DEFAULT_PRESET).unwrap().clone();
+    let e = Driver::new(
+        l.clone(),
+        &preset,
+        DriverConfig {
+            response: Some(Arc::new(r.clone())),
+            ..DriverConfig::default()
+        },
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("taxel response") && e.contains("raw"), "{e}");
+    r.taxels.pop();
+    let e = Driver::new(
+        l.clone(),
+        &preset,
+        DriverConfig {
+            calibration: CalibrationConfig::new(CalibrationMode::Tare),
+            response: Some(Arc::new(r)),
+            ..DriverConfig::default()
+        },
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("239 taxel matrices"), "{e}");
+}
+
+#[test]
 fn the_drift_tracker_follows_the_offset_only_without_contact() {
     let mut c = CalibrationConfig::new(CalibrationMode::Tare);
     c.drift_time_constant_s = Some(1.0);

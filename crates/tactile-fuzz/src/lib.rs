@@ -267,7 +267,7 @@ pub fn cdr_messages(data: &[u8]) {
 /// `[kind, stamp step, len lo, len hi, bytes...]` (kind even: SensStream, odd: JointState;
 /// the stamp advances by `step` ms, or goes back when `step >= 200`). The policy's bits choose
 /// the missing-patch and unknown-joint policies, the preset, the tare calibration, its drift
-/// tracker and a tare request after every message.
+/// tracker, a tare request after every message and a taxel response.
 pub fn driver(data: &[u8]) {
     let Some((&policy, mut rest)) = data.split_first() else {
         return;
@@ -302,6 +302,17 @@ pub fn driver(data: &[u8]) {
                 tactile_driver::CalibrationMode::Tare
             })
         },
+        // Bit 6, with the tare: a taxel response, its matrices far from the identity.
+        response: (policy & 72 == 72).then(|| {
+            let taxels = layout().patches().iter().map(|p| p.taxel_cells.len()).sum();
+            let mut r =
+                tactile_core::TaxelResponse::identity("fuzz", taxels, [8000.0, 8000.0, 16000.0]);
+            for (t, m) in r.taxels.iter_mut().enumerate() {
+                m[0][2] = -0.1 * (t % 3) as f32;
+                m[1][1] = 1.0 + 0.01 * t as f32;
+            }
+            std::sync::Arc::new(r)
+        }),
         ..DriverConfig::default()
     };
     let Ok(mut driver) = Driver::new(layout().clone(), &preset, config) else {

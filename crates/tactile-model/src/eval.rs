@@ -374,6 +374,9 @@ pub fn evaluate(model: &Model, data: &Dataset, idx: &[usize], seed: u64) -> Resu
         .check_calibration(&data.provenance.calibration, "the dataset")?;
     model
         .info
+        .check_taxel_response(data.provenance.taxel_response.as_deref(), "the dataset")?;
+    model
+        .info
         .check_input(&data.provenance.input, "the dataset")?;
     if data.task != model.task() {
         return Err(ModelError::Dataset {

@@ -115,6 +115,8 @@ pub enum ModelError {
         model: String,
         given: String,
     },
+    #[error("taxel response missing: the model was trained on frames corrected by the taxel responses of {hands}, {what} gives uncorrected ones (give the hand's, --taxel-response or taxel_response)")]
+    TaxelResponse { what: String, hands: String },
     #[error("input mismatch: the model was trained on {model}, {what} gives {given}")]
     Input {
         what: String,

@@ -14,6 +14,7 @@
 //! | `normalisation` | JSON: taxel full scale, tare, joint rule |
 //! | `calibration` | JSON `CalibrationConfig` of the driver the training frames came through (mode `tare` or `raw`, window, thresholds); absent in files from before it was recorded, which were raw |
 //! | `input` | JSON `InputConfig`: what the model is given, when not the frame as it is (`grasp-relative`: the taxels' change since the grasp's reference frame, with its timing; `tactile_core::input`); absent for frame input |
+//! | `taxel_response` | the hands whose taxel response (`tactile_core::response`) the training frames were corrected with, from the dataset; absent when none was (the bundled models) |
 //! | `config` | JSON [`NetConfig`]: channels, FC1 width, outputs |
 //! | `dataset`, `seed`, `epochs`, `metrics` | provenance; `metrics` is JSON (test results) |
 //! | `transfer_from` | the recognition model whose conv layers were copied, if any |
@@ -55,6 +56,10 @@ pub struct ModelInfo {
     /// What the model is given: the frame, or its grasp-relative form
     /// ([`ModelInfo::check_input`]).
     pub input: InputConfig,
+    /// The hands whose taxel response corrected its training frames (from the dataset);
+    /// `None`: tared counts as they are. Such a model is refused frames without one
+    /// ([`ModelInfo::check_taxel_response`]).
+    pub taxel_response: Option<String>,
     pub config: NetConfig,
     /// The dataset file it was trained on.
     pub dataset: String,
@@ -83,6 +88,9 @@ impl ModelInfo {
         m.insert("calibration".into(), j(&self.calibration.recorded()));
         if self.input.mode != InputMode::Frame {
             m.insert("input".into(), j(&self.input.recorded()));
+        }
+        if let Some(r) = &self.taxel_response {
+            m.insert("taxel_response".into(), r.clone());
         }
         m.insert("config".into(), j(&self.config));
         m.insert("dataset".into(), self.dataset.clone());
@@ -168,6 +176,7 @@ impl ModelInfo {
                     InputConfig::from_recorded(text).map_err(|e| bad(format!("input: {e}")))?
                 }
             },
+            taxel_response: meta.get("taxel_response").cloned(),
             config,
             dataset: get("dataset")?,
             seed: num("seed")?,
@@ -203,6 +212,22 @@ impl ModelInfo {
             model: self.calibration.describe(),
             given: given.recorded().describe(),
         })
+    }
+}
+
+impl ModelInfo {
+    /// Refuses frames whose taxels were not corrected by a taxel response when the model's
+    /// training frames were (`given`: the hands of the response applied, if one is; `what`
+    /// names the frames). A model trained on uncorrected hands takes either: its training
+    /// hands' taxels scatter around the reference, which a response makes every hand.
+    pub fn check_taxel_response(&self, given: Option<&str>, what: &str) -> Result<()> {
+        match (&self.taxel_response, given) {
+            (Some(hands), None) => Err(ModelError::TaxelResponse {
+                what: what.to_string(),
+                hands: hands.clone(),
+            }),
+            _ => Ok(()),
+        }
     }
 }
 
@@ -428,6 +453,7 @@ impl Model {
             metrics: serde_json::Value::Null,
             transfer_from: None,
             confidence_temperature: None,
+            taxel_response: None,
         };
         Model::from_tensors(info, plan, tensors, device)
     }

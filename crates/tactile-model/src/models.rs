@@ -311,6 +311,22 @@ impl Models {
         self.calibration
     }
 
+    /// Refuses uncorrected frames (`response`: the hand of the taxel response the driver
+    /// applies, if any) for a model trained on corrected ones
+    /// ([`crate::ModelInfo::check_taxel_response`]).
+    pub fn check_taxel_response(&self, response: Option<&str>, what: &str) -> Result<()> {
+        for m in self.object.iter().chain(&self.properties) {
+            m.model
+                .info
+                .check_taxel_response(response, what)
+                .map_err(|source| ModelsError::Calibration {
+                    path: m.path.clone(),
+                    source,
+                })?;
+        }
+        Ok(())
+    }
+
     /// The properties model's grasp state, when it takes grasp-relative frames.
     pub fn grasp(&self) -> Option<&GraspReference> {
         self.grasp.as_ref()

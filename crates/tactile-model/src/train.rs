@@ -719,6 +719,7 @@ pub fn train(
         layout_hash: layout.hash().to_string(),
         normalisation: normalisation_json(layout),
         calibration: data.provenance.calibration.recorded(),
+        taxel_response: data.provenance.taxel_response.clone(),
         input: data.provenance.input.recorded(),
         config,
         dataset: spec.dataset_name.clone(),

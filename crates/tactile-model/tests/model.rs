@@ -97,6 +97,7 @@ fn synthetic(layout: &Layout, task: Task, n: usize, classes: usize, seed: u64) -
             synthetic: true,
             calibration: Default::default(),
             input: Default::default(),
+            taxel_response: None,
         },
     }
 }
@@ -803,4 +804,57 @@ fn confidence_temperatures_keep_every_decision() {
         panic!("an object model was given temperatures");
     };
     assert!(err.to_string().contains("per property"), "{err}");
+}
+
+/// A model trained on frames corrected by a taxel response records their hands, and is
+/// refused uncorrected frames; a model trained on uncorrected hands takes either.
+#[test]
+fn a_taxel_response_is_recorded_and_required_where_trained_with() {
+    let layout = layout();
+    let mut model = Model::new_random(
+        &layout,
+        NetConfig::new(Arch::IV, 5),
+        Task::Object,
+        labels(5),
+        3,
+        &Device::Cpu,
+    )
+    .unwrap();
+    assert!(model.info.check_taxel_response(None, "the driver").is_ok());
+    assert!(model
+        .info
+        .check_taxel_response(Some("seed-4"), "the driver")
+        .is_ok());
+    model.info.taxel_response = Some("seed-1, seed-7".into());
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("corrected.safetensors");
+    model.save(&path).unwrap();
+    let back = Model::load(&path, &layout).unwrap();
+    assert_eq!(back.info.taxel_response.as_deref(), Some("seed-1, seed-7"));
+    let bytes = std::fs::read(&path).unwrap();
+    let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
+    assert_eq!(
+        header.metadata().as_ref().unwrap()["taxel_response"],
+        "seed-1, seed-7"
+    );
+    let e = back
+        .info
+        .check_taxel_response(None, "the dataset")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("seed-1, seed-7") && e.contains("the dataset") && !e.contains('\n'),
+        "{e}"
+    );
+    assert!(back
+        .info
+        .check_taxel_response(Some("seed-4"), "the driver")
+        .is_ok());
+    // Evaluation on a dataset built without one is refused.
+    let data = synthetic(&layout, Task::Object, 3, 5, 1);
+    let idx: Vec<usize> = (0..data.len()).collect();
+    let e = tactile_model::evaluate(&back, &data, &idx, 1)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("taxel response missing"), "{e}");
 }

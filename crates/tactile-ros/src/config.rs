@@ -82,6 +82,9 @@ pub struct NodeConfig {
     pub object_model: Option<PathBuf>,
     /// Properties model file; `None`: `models/*properties*.safetensors` if there is one.
     pub properties_model: Option<PathBuf>,
+    /// The hand's taxel response file (`tactile fit-response`), applied after the tare;
+    /// `None`: tared counts as they are.
+    pub taxel_response: Option<PathBuf>,
     /// Weights of both models as trained (`f32`) or rounded to `bf16`.
     pub weights: Weights,
     /// Tactile input topic; empty: the preset's.
@@ -143,6 +146,7 @@ impl Default for NodeConfig {
             preset: tactile_layout::DEFAULT_PRESET.into(),
             object_model: None,
             properties_model: None,
+            taxel_response: None,
             weights: Weights::default(),
             tactile_topic: String::new(),
             joint_topic: String::new(),
@@ -231,6 +235,7 @@ impl NodeConfig {
             "preset" => self.preset = v.into(),
             "object_model" => self.object_model = opt_path(v),
             "properties_model" => self.properties_model = opt_path(v),
+            "taxel_response" => self.taxel_response = opt_path(v),
             "tactile_topic" => self.tactile_topic = v.into(),
             "joint_topic" => self.joint_topic = v.into(),
             "max_joint_age_ms" => self.max_joint_age_ms = v.parse().map_err(|_| bad())?,
@@ -324,6 +329,7 @@ impl NodeConfig {
             ("preset", s(&self.preset)),
             ("object_model", p(&self.object_model)),
             ("properties_model", p(&self.properties_model)),
+            ("taxel_response", p(&self.taxel_response)),
             ("weights", s(self.weights.as_str())),
             ("tactile_topic", s(&self.tactile_topic)),
             ("joint_topic", s(&self.joint_topic)),
@@ -455,6 +461,11 @@ pub fn parameter_descriptor(name: &str) -> Option<Descriptor> {
             range: Range::None,
             constraints: "a model file of the same task and layout; cannot be emptied at run time",
         },
+        "taxel_response" => fixed(
+            "the hand's taxel response file (tactile fit-response: each taxel's sensitivity and crosstalk, measured with known loads), applied after the tare; empty: none",
+            Range::None,
+            "",
+        ),
         "weights" => fixed("weights of the forward pass", Range::None, "f32 or bf16"),
         "tactile_topic" => fixed("XELA SensStream input topic (empty: the preset's)", Range::None, ""),
         "joint_topic" => fixed("JointState input topic (empty: the preset's)", Range::None, ""),

@@ -47,6 +47,8 @@ pub struct ModelReload {
     layout: Arc<Layout>,
     /// The calibration of the models the node started with, which the driver uses.
     calibration: tactile_driver::CalibrationConfig,
+    /// The hand whose taxel response the running driver applies, if any.
+    response_hand: Option<String>,
     /// Held while a file is loaded, so that two reloads never interleave.
     loading: Mutex<()>,
     /// Loaded and checked, waiting for the next frame boundary.
@@ -80,12 +82,18 @@ fn ids(models: &Models) -> (String, String) {
 
 impl ModelReload {
     /// For a node that started with `models` (loaded from `config` for `layout`).
-    pub fn new(config: &NodeConfig, layout: Arc<Layout>, models: &Models) -> Arc<ModelReload> {
+    pub fn new(
+        config: &NodeConfig,
+        layout: Arc<Layout>,
+        models: &Models,
+        response_hand: Option<String>,
+    ) -> Arc<ModelReload> {
         let (object_id, properties_id) = ids(models);
         Arc::new(ModelReload {
             config: config.clone(),
             layout,
             calibration: models.calibration(),
+            response_hand,
             loading: Mutex::new(()),
             pending: Mutex::new(None),
             status: Mutex::new(ReloadStatus {
@@ -185,6 +193,9 @@ impl ModelReload {
                 self.calibration.recorded().describe()
             ));
         }
+        models
+            .check_taxel_response(self.response_hand.as_deref(), "the running driver")
+            .map_err(|e| e.to_string())?;
         let zeros = vec![0.0f32; self.layout.len()];
         let (obj, props) = models
             .predict(&zeros)

@@ -144,6 +144,13 @@ impl Tare {
                     .drift_time_constant_s
                     .map_or_else(|| "off".to_string(), |t| t.to_string()),
             ),
+            (
+                "calibration_taxel_response",
+                driver
+                    .calibration()
+                    .response_hand()
+                    .map_or_else(|| "none".to_string(), |h| format!("hand {h}")),
+            ),
         ];
         if let Some(status) = msg.status.first_mut() {
             status
@@ -277,6 +284,7 @@ pub(crate) mod tests {
         assert_eq!(value(&msg, "calibration_mode"), "tare");
         assert_eq!(value(&msg, "calibration_tared"), "false");
         assert_eq!(value(&msg, "calibration_tare_age_s"), "");
+        assert_eq!(value(&msg, "calibration_taxel_response"), "none");
         assert_eq!(value(&msg, "calibration_drift_tau_s"), "off");
         // Too few messages for a tare yet: refused, with the reason.
         feed(&layout, &mut d, &mut t, 0, false);

@@ -14,6 +14,7 @@
 pub mod drawn;
 pub mod hand;
 pub mod objects;
+pub mod rig;
 pub mod sensor;
 pub mod surface;
 pub mod trial;
@@ -513,7 +514,8 @@ impl<'a> Ctx<'a> {
             steps = steps.min(m);
         }
         let duration = steps as f32 / rate_hz;
-        let (mut writer, tactile, joints) = self.open_bag(out, subject, k)?;
+        let (mut writer, tactile, joints) =
+            self.open_bag(&out.join(bag_name(subject, k)), &subject.spec.name)?;
         // Per trial: a temperature offset and a drift rate per taxel axis.
         let drift = Drift {
             offsets: self.per_taxel_axis(&mut rng, [60.0, 60.0, 90.0]),
@@ -556,13 +558,9 @@ impl<'a> Ctx<'a> {
         Ok((n_tactile, joint_states.count))
     }
 
-    /// Creates the trial's bag, with its metadata, and its tactile and joint topics.
-    fn open_bag(
-        &self,
-        out: &Path,
-        subject: &Subject,
-        k: usize,
-    ) -> Result<(BagWriter, TopicId, TopicId)> {
+    /// Creates a trial's bag at `path`, with its metadata (`object`: what the hand holds),
+    /// and its tactile and joint topics.
+    fn open_bag(&self, path: &Path, object: &str) -> Result<(BagWriter, TopicId, TopicId)> {
         let opts = self.opts;
         let mut custom = BTreeMap::new();
         custom.insert("synthetic".to_string(), "true".to_string());
@@ -574,12 +572,11 @@ impl<'a> Ctx<'a> {
             ),
         );
         custom.insert("task".to_string(), opts.task.to_string());
-        custom.insert("object".to_string(), subject.spec.name.clone());
+        custom.insert("object".to_string(), object.to_string());
         custom.insert("seed".to_string(), opts.seed.to_string());
         custom.insert("hand_seed".to_string(), opts.hand_seed.to_string());
-        let path = out.join(bag_name(subject, k));
         let mut writer = BagWriter::create(
-            &path,
+            path,
             WriteOptions {
                 custom_data: custom,
                 ..WriteOptions::default()

@@ -114,3 +114,84 @@ fn drawn_objects_make_a_labelled_corpus_and_are_refused_where_they_do_not_apply(
     let e = simulate(empty.path(), &o, &|_| {}).unwrap_err();
     assert!(e.to_string().starts_with("drawn objects: "), "{e}");
 }
+
+/// The rig recording, fitted by the driver's fit, gives back each taxel's sensitivity and
+/// crosstalk: the correction times the taxel's true (sensitivity x crosstalk) matrix is the
+/// reference's diagonal, to within the response's curvature over the small loads and noise.
+#[test]
+fn a_rig_recording_fits_each_taxels_true_response() {
+    use tactile_dataset::frames::{Event, HandMessages, HandTopics};
+    use tactile_driver::response::{KnownLoad, ResponseFit};
+    let dir = tempfile::tempdir().unwrap();
+    let mut o = opts(Task::Properties);
+    o.hand_seed = 4;
+    let steps = rig::write_rig(dir.path(), &o).unwrap();
+    let csv = std::fs::read_to_string(dir.path().join("loads.csv")).unwrap();
+    assert_eq!(csv.lines().count(), steps.len() + 1);
+    assert!(csv.starts_with(rig::LOADS_HEADER));
+    let loads: Vec<KnownLoad> = steps
+        .iter()
+        .map(|s| KnownLoad {
+            start_ns: s.start_ns,
+            end_ns: s.end_ns,
+            force: s.force,
+        })
+        .collect();
+    let bag = Arc::new(tactile_bag::Bag::open(dir.path().join("rig")).unwrap());
+    let topics = HandTopics {
+        tactile: bag.topic_index(&o.preset.tactile_topic).unwrap(),
+        joints: bag.topic_index(&o.preset.joint_topic),
+    };
+    let mut driver = Driver::new(o.layout.clone(), &o.preset, DriverConfig::default()).unwrap();
+    let mut frame = tactile_driver::HandFrame::zeros(&o.layout);
+    let full_scale = o.layout.normalisation().taxel_full_scale as f32;
+    let map_len = o.layout.map_len();
+    let mut fit = ResponseFit::new(&o.layout, loads);
+    let mut frames = 0;
+    HandMessages::ahead(&bag, topics)
+        .unwrap()
+        .drive(&mut driver, &mut frame, |e| {
+            if let Event::Frame(f) = e {
+                frames += 1;
+                let raw: Vec<f32> = f.data[..map_len].iter().map(|v| v * full_scale).collect();
+                fit.add(f.stamp_ns, &raw);
+            }
+            std::ops::ControlFlow::<()>::Continue(())
+        })
+        .unwrap();
+    assert!(frames > 900, "{frames} frames");
+    let reference = [8_000.0f32, 8_000.0, 16_000.0];
+    let (response, summary) = fit.finish("seed-4", reference).unwrap();
+    assert!(summary.residual_relative < 0.02, "{summary:?}");
+    let truth: Vec<sensor::TaxelSensor> = rig::hand_sensors(&o).into_iter().flatten().collect();
+    assert_eq!(truth.len(), response.taxels.len());
+    let (mut worst_diag, mut worst_off) = (0.0f32, 0.0f32);
+    let mut raw_spread = 0.0f32;
+    for (corr, t) in response.taxels.iter().zip(&truth) {
+        for a in 0..3 {
+            raw_spread = raw_spread.max((t.sensitivity[a] / reference[a] - 1.0).abs());
+            for b in 0..3 {
+                // (corr * S C)[a][b]
+                let v: f32 = (0..3)
+                    .map(|k| corr[a][k] * t.sensitivity[k] * t.crosstalk[k][b])
+                    .sum();
+                let rel = v / reference[a];
+                if a == b {
+                    worst_diag = worst_diag.max((rel - 1.0).abs());
+                } else {
+                    worst_off = worst_off.max(rel.abs());
+                }
+            }
+        }
+    }
+    eprintln!(
+        "hand 4: sensitivities up to {:.1} % off the reference; corrected, {:.2} %, crosstalk {:.2} %",
+        100.0 * raw_spread,
+        100.0 * worst_diag,
+        100.0 * worst_off
+    );
+    // The hand's own sensitivities are off by tens of percent; corrected, a few.
+    assert!(raw_spread > 0.5, "{raw_spread}");
+    assert!(worst_diag < 0.05, "diagonal off by {worst_diag}");
+    assert!(worst_off < 0.02, "crosstalk left {worst_off}");
+}

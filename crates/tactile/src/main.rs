@@ -55,6 +55,10 @@ enum Command {
     Frames(cmd::frames::Args),
     /// Simulate labelled trials of a synthetic uSkin/Allegro hand into rosbag2 bags.
     Sim(cmd::sim::Args),
+    /// Simulate a known-load calibration recording of a synthetic hand (for fit-response).
+    SimRig(cmd::rig::SimRigArgs),
+    /// Fit a hand's taxel response (sensitivity and crosstalk per taxel) from known loads.
+    FitResponse(cmd::rig::FitResponseArgs),
     /// Build a dataset file from a folder of trial bags and trials.csv.
     Dataset(cmd::dataset::Args),
     /// Score simple baselines (nearest centroid, linear) on a dataset.
@@ -105,6 +109,8 @@ fn main() -> ExitCode {
         Command::Bag(c) => cmd::bag::run(c),
         Command::Frames(args) => cmd::frames::run(args),
         Command::Sim(args) => cmd::sim::run(args),
+        Command::SimRig(args) => cmd::rig::sim_rig(args),
+        Command::FitResponse(args) => cmd::rig::fit_response(args),
         Command::Dataset(args) => cmd::dataset::run(args),
         Command::Baselines(args) => cmd::dataset::baselines(args),
         Command::Arch(args) => cmd::model::arch(args),

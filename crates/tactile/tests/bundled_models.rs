@@ -225,14 +225,61 @@ fn bundled_properties_model_recognises_properties_of_fresh_trials_and_hands() {
             published >= per_frame + 1.5,
             "hand {hand}: published {published:.2} %, each frame from 0.2 s {per_frame:.2} %"
         );
+        // The hand's taxel response, measured with known loads (`tactile sim-rig`, then
+        // `tactile fit-response`) and applied after the tare, gives every taxel the reference
+        // sensitivity and no crosstalk: what hand 4's shortfall came from.
+        let rig = tmp.path().join(format!("rig-hand{hand}"));
+        let response = tmp.path().join(format!("rig-hand{hand}.json"));
+        run_ok(
+            common::tactile()
+                .arg("sim-rig")
+                .arg("--out")
+                .arg(&rig)
+                .args(["--hand-seed", &hand.to_string(), "--seed", "7"]),
+        );
+        run_ok(
+            common::tactile()
+                .arg("fit-response")
+                .arg(&rig)
+                .arg("--out")
+                .arg(&response),
+        );
+        let corrected = corpus_accuracy(&corpus, &["--taxel-response", response.to_str().unwrap()]);
+        eprintln!(
+            "bundled properties model as published, hand {hand}, with its taxel response: {corrected:.2} %"
+        );
+        assert!(
+            corrected >= PUBLISHED_TARGET,
+            "hand {hand}: with its taxel response {corrected:.2} %"
+        );
+        if hand == 4 {
+            assert!(
+                corrected >= published + CORRECTED_GAIN_HAND_4,
+                "hand 4: with its taxel response {corrected:.2} %, without {published:.2} %"
+            );
+        }
     }
 }
+
+/// What hand 4's taxel response adds at least to its published answers (docs/results.md:
+/// 6.0 and 4.0 points on two corpora of 135 trials, 5.85 on this corpus: 88.76 -> 94.61 %).
+const CORRECTED_GAIN_HAND_4: f64 = 3.0;
 
 /// Issue 15's target for fresh trials, met on the training hand by the published answers.
 const PUBLISHED_TARGET: f64 = 90.0;
 /// The published answers on hand 4, the hardest of the hands measured (docs/results.md: 90.12
 /// and 89.67 % on two corpora of 135 trials, 88.76 % on this corpus of 45).
 const PUBLISHED_OTHER_HAND: f64 = 87.5;
+
+/// Runs a `tactile` command that must succeed.
+fn run_ok(cmd: &mut std::process::Command) {
+    let out = cmd.output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
 
 /// `tactile eval --corpus DIR --json` with the bundled properties model: its nine-output
 /// accuracy over every frame it answers.

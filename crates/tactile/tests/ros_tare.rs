@@ -61,13 +61,33 @@ cat tare.json
 fn tare_service_answers_from_the_driver_and_diagnostics_show_it() {
     let dir = tempfile::tempdir().unwrap();
     let (obj, props) = tare_models(dir.path());
+    // A hand's taxel response, fitted from a simulated rig, applied after the tare.
+    let rig = dir.path().join("rig");
+    let response = dir.path().join("hand1.json");
+    for args in [
+        vec!["sim-rig".into(), "--out".into(), rig.display().to_string()],
+        vec![
+            "fit-response".into(),
+            rig.display().to_string(),
+            "--out".into(),
+            response.display().to_string(),
+        ],
+    ] {
+        let out = common::tactile().args(&args).output().unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
     // The node renamed: the service follows the node's name (~/tare).
     let (v, err) = run_tare_io(
         dir.path(),
         &format!(
-            "--object-model {} --properties-model {} --ros-args -r __node:=hand -p diagnostics_period_s:=0.25",
+            "--object-model {} --properties-model {} --ros-args -r __node:=hand -p diagnostics_period_s:=0.25 -p taxel_response:={}",
             obj.display(),
-            props.display()
+            props.display(),
+            response.display()
         ),
         "/hand",
     );
@@ -95,6 +115,7 @@ fn tare_service_answers_from_the_driver_and_diagnostics_show_it() {
     assert_eq!(val(d, "calibration_touching"), "false");
     assert_eq!(val(d, "calibration_below_tare"), "0");
     assert_eq!(val(d, "calibration_drift_tau_s"), "off");
+    assert_eq!(val(d, "calibration_taxel_response"), "hand seed-1");
     assert!(
         val(d, "calibration_last_tare").starts_with("taken at "),
         "{d}"

@@ -965,3 +965,143 @@ fn grasp_relative_samples_are_the_change_since_each_grasps_reference() {
         "{err}"
     );
 }
+
+/// `tactile sim-rig` and `tactile fit-response`: a hand's taxel response from known loads;
+/// `dataset --taxel-response` corrects the frames with it and records the hand; bad
+/// recordings and misplaced options are refused in one line.
+#[test]
+fn a_rig_recording_gives_the_taxel_response_the_driver_applies() {
+    let tmp = tempfile::tempdir().unwrap();
+    let rig = tmp.path().join("rig");
+    let r = rig.to_str().unwrap();
+    let err = run_ok(&["sim-rig", "--hand-seed", "4", "--out", r]);
+    assert!(
+        err.contains("6 loads") && err.contains("synthetic"),
+        "{err}"
+    );
+    let json = tmp.path().join("hand4.json");
+    let j = json.to_str().unwrap();
+    let err = run_ok(&["fit-response", r, "--out", j]);
+    assert!(err.contains("240 taxels of hand seed-4"), "{err}");
+    let response = tactile_core::TaxelResponse::load(&json).unwrap();
+    assert_eq!(response.hand, "seed-4");
+    assert_eq!(response.taxels.len(), 240);
+    // Far from the identity: the hand's sensitivities scatter by tens of percent.
+    let off = response
+        .taxels
+        .iter()
+        .map(|m| (m[0][0] - 1.0).abs())
+        .fold(0.0f32, f32::max);
+    assert!(off > 0.3, "{off}");
+    // Not written into the recording it reads.
+    let inside = rig.join("x.json");
+    let e = run_refused(&["fit-response", r, "--out", inside.to_str().unwrap()]);
+    assert!(e.contains("inside the input folder"), "{e}");
+
+    // A property corpus of hand 4, with and without the response: the same samples, the
+    // taxels corrected, the hand recorded.
+    let corpus = tmp.path().join("props");
+    sim(
+        &corpus,
+        "properties",
+        "plastic_apple",
+        "1",
+        &["--hand-seed", "4"],
+    );
+    let c = corpus.to_str().unwrap();
+    let plain = tmp.path().join("plain.safetensors");
+    let corrected = tmp.path().join("corrected.safetensors");
+    run_ok(&["dataset", c, "--out", plain.to_str().unwrap()]);
+    run_ok(&[
+        "dataset",
+        c,
+        "--out",
+        corrected.to_str().unwrap(),
+        "--taxel-response",
+        j,
+    ]);
+    let (p, q) = (
+        Dataset::load(&plain).unwrap(),
+        Dataset::load(&corrected).unwrap(),
+    );
+    assert_eq!(p.provenance.taxel_response, None);
+    assert_eq!(q.provenance.taxel_response.as_deref(), Some("seed-4"));
+    assert_eq!(p.len(), q.len());
+    assert_ne!(p.frames, q.frames);
+    // Merging corrected with uncorrected hands is refused.
+    let e = run_refused(&[
+        "dataset",
+        "--merge",
+        plain.to_str().unwrap(),
+        corrected.to_str().unwrap(),
+        "--out",
+        tmp.path().join("m.safetensors").to_str().unwrap(),
+    ]);
+    assert!(e.contains("taxel"), "{e}");
+    // Raw calibration cannot take one.
+    let e = run_refused(&[
+        "dataset",
+        c,
+        "--calibration",
+        "raw",
+        "--taxel-response",
+        j,
+        "--out",
+        tmp.path().join("raw.safetensors").to_str().unwrap(),
+    ]);
+    assert!(e.contains("tared counts"), "{e}");
+
+    // Bad recordings name the file and the line; a bad reference is refused.
+    let loads = rig.join("loads.csv");
+    let good = std::fs::read_to_string(&loads).unwrap();
+    std::fs::write(&loads, good.replacen(",0.1\n", ",heavy\n", 1)).unwrap();
+    let e = run_refused(&[
+        "fit-response",
+        r,
+        "--out",
+        tmp.path().join("b.json").to_str().unwrap(),
+    ]);
+    assert!(e.contains("loads.csv line 3") && e.contains("fz_n"), "{e}");
+    std::fs::write(&loads, good.replacen("step,", "stop,", 1)).unwrap();
+    let e = run_refused(&[
+        "fit-response",
+        r,
+        "--out",
+        tmp.path().join("b.json").to_str().unwrap(),
+    ]);
+    assert!(e.contains("header"), "{e}");
+    std::fs::write(&loads, &good).unwrap();
+    let e = run_refused(&[
+        "fit-response",
+        r,
+        "--reference",
+        "8000,0,16000",
+        "--out",
+        tmp.path().join("b.json").to_str().unwrap(),
+    ]);
+    assert!(e.contains("--reference"), "{e}");
+    // A file that is not a taxel response, and the option where it does not apply.
+    std::fs::write(tmp.path().join("not.json"), "{\"format\": 3}").unwrap();
+    let e = run_refused(&[
+        "dataset",
+        c,
+        "--taxel-response",
+        tmp.path().join("not.json").to_str().unwrap(),
+        "--out",
+        tmp.path().join("n.safetensors").to_str().unwrap(),
+    ]);
+    assert!(e.contains("not a taxel response file"), "{e}");
+    let e = run_refused(&[
+        "eval",
+        "--model",
+        common::repo_root()
+            .join("models/ms-cnn-iv-properties.safetensors")
+            .to_str()
+            .unwrap(),
+        "--data",
+        corrected.to_str().unwrap(),
+        "--taxel-response",
+        j,
+    ]);
+    assert!(e.contains("--corpus"), "{e}");
+}

@@ -125,8 +125,13 @@ impl Daemon {
         let layout = Arc::new(Layout::load(&config.layout)?);
         let preset = layout.preset(&config.preset)?.clone();
         let models = config.load_models(&layout)?;
-        let reload = ModelReload::new(&config, layout.clone(), &models);
         let driver = Driver::new(layout.clone(), &preset, driver_config(&config, &models)?)?;
+        let response_hand = driver.calibration().response_hand().map(str::to_string);
+        models.check_taxel_response(
+            response_hand.as_deref(),
+            "the driver (parameter taxel_response)",
+        )?;
+        let reload = ModelReload::new(&config, layout.clone(), &models, response_hand);
         let (sim_tx, sim_rx) = watch::channel(config.use_sim_time);
         let (drift_tx, drift_rx) =
             watch::channel(driver.config().calibration.drift_time_constant_s);
@@ -322,6 +327,17 @@ fn driver_config(config: &NodeConfig, models: &Models) -> Result<DriverConfig> {
             })?,
             ..models.calibration()
         },
+        response: config
+            .taxel_response
+            .as_deref()
+            .map(|path| {
+                tactile_core::TaxelResponse::load(path)
+                    .map(std::sync::Arc::new)
+                    .map_err(|e| {
+                        RosError::parameter("taxel_response", path.display(), e.to_string())
+                    })
+            })
+            .transpose()?,
         ..DriverConfig::default()
     })
 }

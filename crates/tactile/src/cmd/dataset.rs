@@ -18,7 +18,7 @@ pub struct Args {
     /// Merge dataset files (of one task, layout, calibration and sampling) into one: their
     /// samples in order, each trial named `<file stem>/<trial>`, every split drawn anew over
     /// the whole with --seed. Builds a corpus a folder at a time, its bags deleted as it goes.
-    #[arg(long, conflicts_with_all = ["samples_per_trial", "tactile_topic", "joint_topic", "calibration", "input", "answer_after"])]
+    #[arg(long, conflicts_with_all = ["samples_per_trial", "tactile_topic", "joint_topic", "calibration", "input", "answer_after", "taxel_response"])]
     merge: bool,
     /// The dataset file to write (safetensors).
     #[arg(long)]
@@ -57,6 +57,11 @@ pub struct Args {
     /// short-sampled trials generalises better than one of few long-sampled ones.
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
     samples_per_trial: Option<u32>,
+    /// The corpus hand's taxel response (`tactile fit-response`), applied after the tare
+    /// (`--calibration tare`); recorded in the dataset. One hand per build: build each hand's
+    /// corpus with its own, then --merge.
+    #[arg(long, value_name = "FILE")]
+    taxel_response: Option<PathBuf>,
     #[command(flatten)]
     layout: LayoutArgs,
 }
@@ -70,6 +75,18 @@ pub fn run(args: Args) -> Result<ExitCode> {
     opts.tactile_topic = args.tactile_topic;
     opts.joint_topic = args.joint_topic;
     opts.driver.calibration = tactile_driver::CalibrationConfig::new(args.calibration);
+    if let (Some(r), tactile_driver::CalibrationMode::Raw) =
+        (&args.taxel_response, args.calibration)
+    {
+        anyhow::bail!(
+            "--taxel-response {}: a taxel response corrects tared counts; give --calibration tare",
+            r.display()
+        );
+    }
+    opts.driver.response = super::rig::TaxelResponseArgs {
+        taxel_response: args.taxel_response.clone(),
+    }
+    .load()?;
     opts.input = tactile_core::InputConfig::new(args.input);
     if let Some(s) = args.answer_after {
         if args.input != tactile_core::InputMode::GraspRelative {

@@ -11,6 +11,7 @@ pub mod model;
 pub mod progress;
 pub mod record;
 pub mod replay;
+pub mod rig;
 pub mod run;
 pub mod sim;
 pub mod view;

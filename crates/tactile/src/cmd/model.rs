@@ -356,6 +356,9 @@ pub struct EvalArgs {
     plot: Option<PathBuf>,
     #[command(flatten)]
     answering: AnsweringArgs,
+    /// With --corpus: the corpus hand's taxel response (`tactile fit-response`).
+    #[command(flatten)]
+    response: super::rig::TaxelResponseArgs,
     /// Split to evaluate on (default: the held-out split of --protocol); `all`, every sample,
     /// for a fresh corpus none of which the model was trained on.
     #[arg(long)]
@@ -383,6 +386,12 @@ pub fn eval(args: EvalArgs) -> Result<ExitCode> {
     let Some(data_path) = &args.data else {
         return eval_corpus(&args);
     };
+    if let Some(r) = &args.response.taxel_response {
+        bail!(
+            "--taxel-response {}: a dataset's frames were corrected, or not, when it was built (tactile dataset --taxel-response); it applies to --corpus",
+            r.display()
+        );
+    }
     let (layout, _) = args.layout.load()?;
     let model = Model::load(&args.model, &layout)?;
     let data = Dataset::load(data_path)?;
@@ -479,6 +488,7 @@ fn eval_corpus(args: &EvalArgs) -> Result<ExitCode> {
     )?
     .with_answering(args.answering.answering(), &layout)?;
     let answer_after = models.answer_after_s();
+    let response = args.response.load()?;
     let bins_n = (CORPUS_LAST_BIN_S / CORPUS_BIN_S) as usize + 1;
     let mut bins: Vec<TimeBin> = (0..bins_n)
         .map(|i| TimeBin {
@@ -504,38 +514,45 @@ fn eval_corpus(args: &EvalArgs) -> Result<ExitCode> {
         let mut reference_ns: Option<u64> = None;
         let mut trial_outputs = (0u64, 0u64);
         let bag = dir.join(&trial.bag);
-        stream_bag(&bag, &layout, &preset, &mut models, |frame, p| {
-            match p.grasp {
-                Some(tactile_core::GraspPhase::Idle | tactile_core::GraspPhase::Settling) => {
-                    reference_ns = None
+        stream_bag(
+            &bag,
+            &layout,
+            &preset,
+            response.clone(),
+            &mut models,
+            |frame, p| {
+                match p.grasp {
+                    Some(tactile_core::GraspPhase::Idle | tactile_core::GraspPhase::Settling) => {
+                        reference_ns = None
+                    }
+                    Some(_) if reference_ns.is_none() => reference_ns = Some(frame.stamp_ns),
+                    _ => {}
                 }
-                Some(_) if reference_ns.is_none() => reference_ns = Some(frame.stamp_ns),
-                _ => {}
-            }
-            if p.properties.is_empty() || !frame.touching {
-                return Ok(());
-            }
-            let outputs_right = (0..9)
-                .filter(|&l| (p.properties[l] > 0.5) == (target[l] > 0.5))
-                .count() as u64;
-            if let Some(r) = reference_ns {
-                let t = frame.stamp_ns.saturating_sub(r) as f64 / 1e9;
-                let i = ((t / CORPUS_BIN_S) as usize).min(bins_n - 1);
-                let b = &mut bins[i];
-                b.frames += 1;
-                b.outputs_right += outputs_right;
-                if let Some(a) = tactile_model::properties::property_answer(&p.properties) {
-                    for (g, right) in b.answers_right.iter_mut().enumerate() {
-                        *right += u64::from(a.levels[g] == usize::from(levels[g]));
+                if p.properties.is_empty() || !frame.touching {
+                    return Ok(());
+                }
+                let outputs_right = (0..9)
+                    .filter(|&l| (p.properties[l] > 0.5) == (target[l] > 0.5))
+                    .count() as u64;
+                if let Some(r) = reference_ns {
+                    let t = frame.stamp_ns.saturating_sub(r) as f64 / 1e9;
+                    let i = ((t / CORPUS_BIN_S) as usize).min(bins_n - 1);
+                    let b = &mut bins[i];
+                    b.frames += 1;
+                    b.outputs_right += outputs_right;
+                    if let Some(a) = tactile_model::properties::property_answer(&p.properties) {
+                        for (g, right) in b.answers_right.iter_mut().enumerate() {
+                            *right += u64::from(a.levels[g] == usize::from(levels[g]));
+                        }
                     }
                 }
-            }
-            trial_outputs.0 += outputs_right;
-            trial_outputs.1 += 9;
-            probs.push(p.properties.clone());
-            targets.push(target);
-            Ok(())
-        })
+                trial_outputs.0 += outputs_right;
+                trial_outputs.1 += 9;
+                probs.push(p.properties.clone());
+                targets.push(target);
+                Ok(())
+            },
+        )
         .with_context(|| format!("{} line {}", dir.join("trials.csv").display(), trial.line))?;
         per_trial.push(trial_outputs);
         progress.update(done + 1, total);
@@ -555,6 +572,13 @@ fn eval_corpus(args: &EvalArgs) -> Result<ExitCode> {
             args.answering.estimate.describe()
         ),
         None => "every touching frame, its own outputs (a frame-input model)".to_string(),
+    };
+    let scored = match &response {
+        Some(r) => format!(
+            "{scored}; taxels corrected by the taxel response of hand {}",
+            r.hand
+        ),
+        None => scored,
     };
     let bins: Vec<&TimeBin> = bins.iter().filter(|b| b.frames > 0).collect();
     if let (Some(out), Some(path)) = (plot_out, &args.plot) {
@@ -774,6 +798,8 @@ pub struct InferArgs {
     #[command(flatten)]
     answering: AnsweringArgs,
     #[command(flatten)]
+    response: super::rig::TaxelResponseArgs,
+    #[command(flatten)]
     layout: LayoutArgs,
 }
 
@@ -817,9 +843,15 @@ pub fn infer(args: InferArgs) -> Result<ExitCode> {
         .as_ref()
         .map(|m| m.model.labels().to_vec())
         .unwrap_or_default();
-    let (frames, stats) = stream_bag(&args.bag, &layout, &preset, &mut models, |frame, p| {
-        write_prediction(&mut out, p, &object_labels, args.jsonl, frame)
-    })?;
+    let response = args.response.load()?;
+    let (frames, stats) = stream_bag(
+        &args.bag,
+        &layout,
+        &preset,
+        response,
+        &mut models,
+        |frame, p| write_prediction(&mut out, p, &object_labels, args.jsonl, frame),
+    )?;
     out.flush()?;
     eprint!("{}", super::frames::summary(&stats, None));
     eprintln!("infer: {frames} frames predicted");
@@ -833,6 +865,7 @@ fn stream_bag(
     bag_path: &Path,
     layout: &std::sync::Arc<tactile_layout::Layout>,
     preset: &tactile_layout::Preset,
+    response: Option<std::sync::Arc<tactile_core::TaxelResponse>>,
     models: &mut Models,
     mut each: impl FnMut(&HandFrame, &Predictions) -> Result<()>,
 ) -> Result<(u64, tactile_driver::DriverStats)> {
@@ -850,8 +883,13 @@ fn stream_bag(
     HandTopics { tactile, joints }
         .check_types(&bag)
         .with_context(|| format!("bag {}", bag_path.display()))?;
+    models.check_taxel_response(
+        response.as_ref().map(|r| r.hand.as_str()),
+        "the driver (no --taxel-response)",
+    )?;
     let driver_config = DriverConfig {
         calibration: models.calibration(),
+        response,
         ..DriverConfig::default()
     };
     let mut driver = Driver::new(layout.clone(), preset, driver_config)?;

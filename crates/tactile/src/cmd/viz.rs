@@ -50,6 +50,9 @@ pub struct SaliencyArgs {
     /// Output folder (created if absent): one PNG per frame.
     #[arg(long)]
     out: PathBuf,
+    /// With --bag: the bag's hand's taxel response (`tactile fit-response`).
+    #[command(flatten)]
+    response: super::rig::TaxelResponseArgs,
     #[command(flatten)]
     layout: LayoutArgs,
 }
@@ -95,6 +98,10 @@ fn load_data(path: &Path, model_path: &Path, model: &Model) -> Result<Dataset> {
     model
         .info
         .check_input(&data.provenance.input, &path.display().to_string())?;
+    model.info.check_taxel_response(
+        data.provenance.taxel_response.as_deref(),
+        &path.display().to_string(),
+    )?;
     if data.frame_len != model.frame_len() || data.layout_hash != model.info.layout_hash {
         bail!(
             "{}: made for layout {} ({} values a frame), the model for {} ({})",
@@ -131,6 +138,7 @@ fn bag_frames(
     layout: &Arc<Layout>,
     preset: &Preset,
     calibration: tactile_driver::CalibrationConfig,
+    response: Option<Arc<tactile_core::TaxelResponse>>,
     input: tactile_core::InputConfig,
     n: usize,
 ) -> Result<(Option<Vec<f32>>, Frames)> {
@@ -153,6 +161,7 @@ fn bag_frames(
             .with_context(|| format!("bag {}", bag_path.display()))?;
         let config = DriverConfig {
             calibration,
+            response: response.clone(),
             ..DriverConfig::default()
         };
         let mut driver = Driver::new(layout.clone(), preset, config)?;
@@ -239,11 +248,17 @@ pub fn saliency(args: SaliencyArgs) -> Result<ExitCode> {
             written += 1;
         }
     } else if let Some(bag_path) = &args.bag {
+        let response = args.response.load()?;
+        model.info.check_taxel_response(
+            response.as_ref().map(|r| r.hand.as_str()),
+            "the driver (no --taxel-response)",
+        )?;
         let (first, frames) = bag_frames(
             bag_path,
             &layout,
             &preset,
             model.info.calibration,
+            response,
             model.info.input,
             args.samples,
         )?;
