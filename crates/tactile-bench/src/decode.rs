@@ -85,6 +85,7 @@ pub fn decode_figures(
         "joint_messages": joints,
         "rounds": rounds.max(1),
         "calibration": config.calibration.mode.as_str(),
+        "taxel_response": config.response.as_ref().map(|r| r.hand.clone()),
         "frames_per_s_median": median(&mut from_file),
         "in_memory_frames_per_s_median": median(&mut in_memory),
         "in_memory_allocations_per_frame": allocs_per_frame,

@@ -21,12 +21,34 @@ fn allocations() -> u64 {
 
 #[test]
 fn frames_are_made_without_allocating_once_warm() {
+    frames_without_allocating(DriverConfig::default());
+}
+
+/// Tared, and each taxel multiplied by its response matrix.
+#[test]
+fn tared_and_response_corrected_frames_are_made_without_allocating() {
+    let layout = Layout::default_layout().unwrap();
+    let taxels = layout.patches().iter().map(|p| p.taxels()).sum();
+    let mut response =
+        tactile_core::TaxelResponse::identity("test", taxels, [8000.0, 8000.0, 16000.0]);
+    for m in &mut response.taxels {
+        m[0][2] = -0.1;
+        m[2][2] = 1.2;
+    }
+    frames_without_allocating(DriverConfig {
+        calibration: tactile_driver::CalibrationConfig::new(tactile_driver::CalibrationMode::Tare),
+        response: Some(Arc::new(response)),
+        ..DriverConfig::default()
+    });
+}
+
+fn frames_without_allocating(config: DriverConfig) {
     let layout = Arc::new(Layout::default_layout().unwrap());
     let preset = layout
         .preset(tactile_layout::DEFAULT_PRESET)
         .unwrap()
         .clone();
-    let mut driver = Driver::new(layout.clone(), &preset, DriverConfig::default()).unwrap();
+    let mut driver = Driver::new(layout.clone(), &preset, config).unwrap();
     // Ten different tactile messages (every patch, forces included, as xela_server_ros2
     // sends them) and joint states, encoded before counting.
     let tactile: Vec<Vec<u8>> = (0..10u16)
@@ -76,17 +98,16 @@ fn frames_are_made_without_allocating_once_warm() {
     let mut feed = |i: usize, frame: &mut HandFrame| {
         let t = 1_000_000_000 + i as u64 * 10_000_000;
         driver.on_joint_state(t, &joints[i % 10]).unwrap();
-        driver
-            .on_tactile_into(t + 1, &tactile[i % 10], frame)
-            .unwrap();
+        driver.on_tactile_into(t + 1, &tactile[i % 10], frame)
     };
+    // Warm, and tared where the calibration tares (its first quiet window).
     for i in 0..20 {
-        feed(i, &mut frame);
+        let _ = feed(i, &mut frame);
     }
     let before = allocations();
     for i in 20..1020 {
-        feed(i, &mut frame);
+        feed(i, &mut frame).unwrap();
     }
     assert_eq!(allocations() - before, 0, "allocations in 1 000 frames");
-    assert_eq!(driver.stats().frames, 1020);
+    assert!(driver.stats().frames >= 1000);
 }

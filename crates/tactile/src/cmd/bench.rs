@@ -72,6 +72,9 @@ struct DecodeArgs {
     /// bundled models' daemon runs: the quiet window, contact check and offset per frame).
     #[arg(long, default_value = "raw", value_parser = super::parse_calibration)]
     calibration: tactile_driver::CalibrationMode,
+    /// With `--calibration tare`: a taxel response applied after the tare.
+    #[command(flatten)]
+    response: super::rig::TaxelResponseArgs,
     #[command(flatten)]
     layout: LayoutArgs,
 }
@@ -310,6 +313,7 @@ fn decode_cmd(a: DecodeArgs) -> Result<()> {
     };
     let config = DriverConfig {
         calibration: tactile_driver::CalibrationConfig::new(a.calibration),
+        response: a.response.load()?,
         ..DriverConfig::default()
     };
     let r = decode::decode_figures(&bag, &layout, &preset, config, a.rounds)?;

@@ -43,6 +43,9 @@ pub struct Args {
     /// frames; frames before it are dropped as `uncalibrated`).
     #[arg(long, default_value = "raw", value_parser = super::parse_calibration)]
     calibration: tactile_driver::CalibrationMode,
+    /// With `--calibration tare`: the hand's taxel response, applied after the tare.
+    #[command(flatten)]
+    response: super::rig::TaxelResponseArgs,
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -108,6 +111,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
             UnknownJointsArg::Ignore => UnknownJointPolicy::Ignore,
         },
         calibration: tactile_driver::CalibrationConfig::new(args.calibration),
+        response: args.response.load()?,
         ..DriverConfig::default()
     };
     let mut driver = Driver::new(layout.clone(), &preset, config)?;
