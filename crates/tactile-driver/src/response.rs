@@ -239,6 +239,9 @@ impl ResponseFit {
             taxels.push(corr);
         }
         let pct = |v: &mut Vec<f64>| -> [f64; 3] {
+            if v.is_empty() {
+                return [0.0; 3];
+            }
             v.sort_by(|a, b| a.total_cmp(b));
             let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
             [at(0.5), at(0.05), at(0.95)]

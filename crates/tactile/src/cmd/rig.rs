@@ -68,7 +68,10 @@ pub fn sim_rig(args: SimRigArgs) -> Result<ExitCode> {
         tactile_sim::hand_name(args.hand_seed),
         args.out.display(),
         steps.len(),
-        steps.last().map_or(0, |s| s.end_ns - steps[0].start_ns) as f64 / 1e9
+        match (steps.first(), steps.last()) {
+            (Some(a), Some(b)) => b.end_ns.saturating_sub(a.start_ns) as f64 / 1e9,
+            _ => 0.0,
+        }
     );
     Ok(ExitCode::SUCCESS)
 }
