@@ -602,8 +602,11 @@ fn eval_corpus(args: &EvalArgs) -> Result<ExitCode> {
                     .collect(),
             });
         }
+        let corrected = response
+            .as_ref()
+            .map_or_else(String::new, |r| format!(", taxel response of {}", r.hand));
         let title = format!(
-            "{} on {}: {}",
+            "{} on {}{corrected}: {}",
             file_name(&args.model),
             file_name(dir),
             args.answering.estimate.describe()
