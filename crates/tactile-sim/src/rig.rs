@@ -5,14 +5,14 @@
 //! [`LOAD_S`] with [`REST_S`] of rest after it. The recording is one rosbag2 bag (`rig/`) of
 //! the same messages a trial has, through the hand's own taxels (baseline, sensitivity,
 //! crosstalk, saturation, drift and noise), and `loads.csv` beside it:
-//! `step,start_ns,end_ns,fx_n,fy_n,fz_n`, every step with its stamps (the tactile messages'
-//! stamps, as the driver sees them in a bag) and the force on each taxel in newtons, in the
+//! `step,start_ns,end_ns,fx_n,fy_n,fz_n`, every step with its time range (in the messages'
+//! clock; the bag logs each message 0.3-1.5 ms later) and the force on each taxel in newtons, in the
 //! taxel's frame (x, y shear, z normal); rest steps have zero force. `tactile fit-response`
 //! turns it into the hand's taxel response.
 //!
-//! The loads are small (at most 0.12 N a taxel, where the simulator's response is within
-//! about 3 % of linear), so the fit measures each taxel's sensitivity and crosstalk at the
-//! origin; the saturation is the same on every hand and stays in what a model learns.
+//! The loads are small (at most 0.1 N on an axis, where the simulator's response is within
+//! 3 % of linear), so the fit measures each taxel's sensitivity and crosstalk at the origin;
+//! the saturation is the same on every hand and stays in what a model learns.
 
 use std::io::Write;
 use std::path::Path;
