@@ -35,6 +35,30 @@ pub struct LayoutArgs {
     pub preset: String,
 }
 
+/// A bag of a hand's messages, opened, with the preset's tactile topic (which it must have)
+/// and joint topic (if it has one), their types checked against what the driver decodes.
+pub fn open_hand_bag(
+    path: &Path,
+    preset: &Preset,
+) -> Result<(tactile_bag::Bag, tactile_dataset::frames::HandTopics)> {
+    let bag = tactile_bag::Bag::open(path).with_context(|| format!("bag {}", path.display()))?;
+    let tactile = bag.topic_index(&preset.tactile_topic).with_context(|| {
+        format!(
+            "bag {} has no topic {}",
+            path.display(),
+            preset.tactile_topic
+        )
+    })?;
+    let topics = tactile_dataset::frames::HandTopics {
+        tactile,
+        joints: bag.topic_index(&preset.joint_topic),
+    };
+    topics
+        .check_types(&bag)
+        .with_context(|| format!("bag {}", path.display()))?;
+    Ok((bag, topics))
+}
+
 /// "a" or "an" before `word`.
 pub fn article(word: &str) -> &'static str {
     match word.chars().next() {

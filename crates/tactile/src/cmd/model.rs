@@ -7,7 +7,7 @@ use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
 use tactile_core::output::Output;
-use tactile_dataset::frames::{Event, HandMessages, HandTopics};
+use tactile_dataset::frames::{Event, HandMessages};
 use tactile_dataset::{Dataset, Protocol, Task, PROPERTY_LABELS};
 use tactile_driver::{Driver, DriverConfig, HandFrame};
 use tactile_model::confidence;
@@ -872,20 +872,8 @@ fn stream_bag(
     models: &mut Models,
     mut each: impl FnMut(&HandFrame, &Predictions) -> Result<()>,
 ) -> Result<(u64, tactile_driver::DriverStats)> {
-    let bag =
-        tactile_bag::Bag::open(bag_path).with_context(|| format!("bag {}", bag_path.display()))?;
+    let (bag, topics) = super::open_hand_bag(bag_path, preset)?;
     let bag = std::sync::Arc::new(bag);
-    let tactile = bag.topic_index(&preset.tactile_topic).with_context(|| {
-        format!(
-            "bag {} has no topic {}",
-            bag_path.display(),
-            preset.tactile_topic
-        )
-    })?;
-    let joints = bag.topic_index(&preset.joint_topic);
-    HandTopics { tactile, joints }
-        .check_types(&bag)
-        .with_context(|| format!("bag {}", bag_path.display()))?;
     models.check_taxel_response(
         response.as_ref().map(|r| r.hand.as_str()),
         "the driver (no --taxel-response)",
@@ -897,7 +885,7 @@ fn stream_bag(
     };
     let mut driver = Driver::new(layout.clone(), preset, driver_config)?;
     let mut frames = 0u64;
-    let messages = HandMessages::ahead(&bag, HandTopics { tactile, joints })?;
+    let messages = HandMessages::ahead(&bag, topics)?;
     let mut frame = HandFrame::zeros(layout);
     let mut predictions = Predictions::default();
     let stopped = messages.drive(&mut driver, &mut frame, |event| {

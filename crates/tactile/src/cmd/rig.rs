@@ -10,7 +10,7 @@ use std::sync::Arc;
 use anyhow::{bail, Context, Result};
 use tactile_core::output::Output;
 use tactile_core::TaxelResponse;
-use tactile_dataset::frames::{Event, HandMessages, HandTopics};
+use tactile_dataset::frames::{Event, HandMessages};
 use tactile_dataset::Task;
 use tactile_driver::response::{KnownLoad, ResponseFit};
 use tactile_driver::{Driver, DriverConfig, HandFrame};
@@ -158,9 +158,7 @@ pub fn fit_response(args: FitResponseArgs) -> Result<ExitCode> {
     };
     let out = Output::check(&args.out, &[args.dir.as_path()])?;
     let loads = read_loads(&args.dir.join("loads.csv"))?;
-    let bag_path = args.dir.join("rig");
-    let bag =
-        tactile_bag::Bag::open(&bag_path).with_context(|| format!("bag {}", bag_path.display()))?;
+    let (bag, topics) = super::open_hand_bag(&args.dir.join("rig"), &preset)?;
     let hand = match &args.hand {
         Some(h) => h.clone(),
         None => bag
@@ -169,17 +167,6 @@ pub fn fit_response(args: FitResponseArgs) -> Result<ExitCode> {
             .map_or_else(|| "unnamed".to_string(), |s| format!("seed-{s}")),
     };
     let bag = Arc::new(bag);
-    let tactile = bag.topic_index(&preset.tactile_topic).with_context(|| {
-        format!(
-            "bag {} has no topic {}",
-            bag_path.display(),
-            preset.tactile_topic
-        )
-    })?;
-    let joints = bag.topic_index(&preset.joint_topic);
-    HandTopics { tactile, joints }
-        .check_types(&bag)
-        .with_context(|| format!("bag {}", bag_path.display()))?;
     // Raw counts: the driver's raw normalisation, times the full scale.
     let mut driver = Driver::new(layout.clone(), &preset, DriverConfig::default())?;
     let full_scale = layout.normalisation().taxel_full_scale as f32;
@@ -187,7 +174,7 @@ pub fn fit_response(args: FitResponseArgs) -> Result<ExitCode> {
     let mut fit = ResponseFit::new(&layout, loads);
     let mut raw = vec![0f32; map_len];
     let mut frame = HandFrame::zeros(&layout);
-    let messages = HandMessages::ahead(&bag, HandTopics { tactile, joints })?;
+    let messages = HandMessages::ahead(&bag, topics)?;
     let stopped: Option<anyhow::Error> = messages.drive(&mut driver, &mut frame, |event| {
         if let Event::Frame(frame) = event {
             if frame.missing_patches.is_empty() {

@@ -8,7 +8,7 @@ use std::sync::Arc;
 
 use anyhow::{bail, Context, Result};
 use tactile_core::output::Output;
-use tactile_dataset::frames::{Event, HandMessages, HandTopics};
+use tactile_dataset::frames::{Event, HandMessages};
 use tactile_dataset::Dataset;
 use tactile_driver::{Driver, DriverConfig, HandFrame};
 use tactile_layout::{Layout, Preset};
@@ -143,22 +143,7 @@ fn bag_frames(
     n: usize,
 ) -> Result<(Option<Vec<f32>>, Frames)> {
     let pass = |keep: &dyn Fn(usize) -> bool| -> Result<(usize, Frames)> {
-        let bag = tactile_bag::Bag::open(bag_path)
-            .with_context(|| format!("bag {}", bag_path.display()))?;
-        let tactile = bag.topic_index(&preset.tactile_topic).with_context(|| {
-            format!(
-                "bag {} has no topic {}",
-                bag_path.display(),
-                preset.tactile_topic
-            )
-        })?;
-        let topics = HandTopics {
-            tactile,
-            joints: bag.topic_index(&preset.joint_topic),
-        };
-        topics
-            .check_types(&bag)
-            .with_context(|| format!("bag {}", bag_path.display()))?;
+        let (bag, topics) = super::open_hand_bag(bag_path, preset)?;
         let config = DriverConfig {
             calibration,
             response: response.clone(),
