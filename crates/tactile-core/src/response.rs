@@ -88,9 +88,9 @@ impl TaxelResponse {
         Ok(r)
     }
 
-    /// The file's text (pretty JSON, one matrix row a line would be long; plain is fine).
-    pub fn to_json(&self) -> String {
-        serde_json::to_string(self).unwrap_or_default()
+    /// The file's text (JSON).
+    pub fn to_json(&self) -> Result<String, serde_json::Error> {
+        serde_json::to_string(self)
     }
 
     /// Checks the format, the reference and every entry; `Err` holds the reason.
@@ -148,7 +148,7 @@ mod tests {
         let path = dir.path().join("r.json");
         let mut r = TaxelResponse::identity("seed-4", 3, [8000.0, 8000.0, 16000.0]);
         r.taxels[1][0][2] = -0.12;
-        std::fs::write(&path, r.to_json()).unwrap();
+        std::fs::write(&path, r.to_json().unwrap()).unwrap();
         assert_eq!(TaxelResponse::load(&path).unwrap(), r);
         assert!(r.check_taxels(3).is_ok());
         assert!(r

@@ -190,7 +190,7 @@ pub fn fit_response(args: FitResponseArgs) -> Result<ExitCode> {
         return Err(e);
     }
     let (response, summary) = fit.finish(&hand, reference)?;
-    out.write(response.to_json().as_bytes())?;
+    out.write(response.to_json()?.as_bytes())?;
     let s = summary.relative_sensitivity;
     eprintln!(
         "fit-response: {} taxels of hand {hand} from {} loads ({} frames); sensitivity / reference, median (5-95 %): x {:.3} ({:.3}-{:.3}), y {:.3} ({:.3}-{:.3}), z {:.3} ({:.3}-{:.3}); largest crosstalk {:.3}; residual {:.2} % of the response; wrote {}",
