@@ -140,3 +140,44 @@ impl<'a> HandMessages<'a> {
         Ok(None)
     }
 }
+
+/// A known-load recording's complete frames, as raw counts (the driver's raw normalisation
+/// times the layout's full scale), added to a taxel response fit over `loads`
+/// (`tactile fit-response`); with the frames the driver made.
+pub fn fit_response(
+    bag: &Arc<Bag>,
+    topics: HandTopics,
+    layout: &Arc<tactile_layout::Layout>,
+    preset: &tactile_layout::Preset,
+    loads: Vec<tactile_driver::response::KnownLoad>,
+) -> Result<(tactile_driver::response::ResponseFit, u64), crate::DatasetError> {
+    let mut driver = Driver::new(
+        layout.clone(),
+        preset,
+        tactile_driver::DriverConfig::default(),
+    )?;
+    let full_scale = layout.normalisation().taxel_full_scale as f32;
+    let map_len = layout.map_len();
+    let mut fit = tactile_driver::response::ResponseFit::new(layout, loads);
+    let mut raw = vec![0f32; map_len];
+    let mut frame = HandFrame::zeros(layout);
+    HandMessages::ahead(bag, topics)
+        .and_then(|m| {
+            m.drive(&mut driver, &mut frame, |event| {
+                if let Event::Frame(frame) = event {
+                    if frame.missing_patches.is_empty() {
+                        for (r, v) in raw.iter_mut().zip(&frame.data[..map_len]) {
+                            *r = v * full_scale;
+                        }
+                        fit.add(frame.stamp_ns, &raw);
+                    }
+                }
+                ControlFlow::<()>::Continue(())
+            })
+        })
+        .map_err(|source| crate::DatasetError::Bag {
+            bag: bag.path().to_path_buf(),
+            source,
+        })?;
+    Ok((fit, driver.stats().frames))
+}

@@ -35,6 +35,8 @@
 //! Nothing here allocates once built: the window, the offset and the scratch are sized for the
 //! layout at construction.
 
+use std::sync::Arc;
+
 use tactile_core::TaxelResponse;
 use tactile_layout::Layout;
 
@@ -112,10 +114,8 @@ pub struct Calibration {
     offset_map: Vec<f32>,
     /// Its `config` is the calibration's settings.
     status: CalibrationStatus,
-    /// Per taxel (the layout's order), the response matrix, when one is set.
-    response: Option<Vec<[[f32; 3]; 3]>>,
-    /// The hand the response was measured on.
-    response_hand: Option<String>,
+    /// The hand's taxel response (one matrix per taxel, the layout's order), when one is set.
+    response: Option<Arc<TaxelResponse>>,
 }
 
 impl Calibration {
@@ -149,13 +149,15 @@ impl Calibration {
                 ..CalibrationStatus::default()
             },
             response: None,
-            response_hand: None,
         }
     }
 
     /// Sets the hand's taxel response (see the module docs); refused, with the reason, outside
     /// tare mode or when it does not hold one matrix per taxel of the layout.
-    pub fn set_response(&mut self, response: &TaxelResponse) -> std::result::Result<(), String> {
+    pub fn set_response(
+        &mut self,
+        response: Arc<TaxelResponse>,
+    ) -> std::result::Result<(), String> {
         if self.config().mode != CalibrationMode::Tare {
             return Err(format!(
                 "a taxel response corrects tared counts; the calibration is {} (use tare)",
@@ -164,14 +166,13 @@ impl Calibration {
         }
         response.validate()?;
         response.check_taxels(self.taxels())?;
-        self.response = Some(response.taxels.clone());
-        self.response_hand = Some(response.hand.clone());
+        self.response = Some(response);
         Ok(())
     }
 
     /// The hand whose taxel response is applied, if one is.
     pub fn response_hand(&self) -> Option<&str> {
-        self.response_hand.as_deref()
+        self.response.as_deref().map(|r| r.hand.as_str())
     }
 
     /// Taxels of the layout (values per channel).
@@ -284,7 +285,7 @@ impl Calibration {
         }
         if let Some(response) = &self.response {
             let n = self.taxels();
-            for (t, m) in response.iter().enumerate() {
+            for (t, m) in response.taxels.iter().enumerate() {
                 let patch = usize::from(self.names[t].0);
                 if !seen.get(patch).copied().unwrap_or(false) {
                     continue;

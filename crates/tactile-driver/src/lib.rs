@@ -176,7 +176,7 @@ impl Driver {
         let mut calibration = Calibration::new(&layout, config.calibration);
         if let Some(r) = &config.response {
             calibration
-                .set_response(r)
+                .set_response(r.clone())
                 .map_err(|reason| DriverError::Calibration { reason })?;
         }
         Ok(Driver {

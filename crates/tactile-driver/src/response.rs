@@ -41,9 +41,9 @@ pub enum FitError {
         end_ns: u64,
     },
     #[error(
-        "the loads do not span x, y and z (three independent forces are needed; they give {rank})"
+        "the loads do not span x, y and z (three independent forces are needed; {loads} load steps given)"
     )]
-    Degenerate { rank: usize },
+    Degenerate { loads: usize },
     #[error("{patch} taxel {taxel} does not respond to the loads (its response matrix is singular: {reason})")]
     DeadTaxel {
         patch: String,
@@ -82,13 +82,11 @@ pub struct FitSummary {
 impl ResponseFit {
     /// A fit for `layout` over `loads` (a 3-channel layout; the driver checks it).
     pub fn new(layout: &Layout, loads: Vec<KnownLoad>) -> ResponseFit {
-        let plane = layout.plane_len();
         let mut cells = Vec::new();
         let mut names = Vec::new();
-        for patch in layout.patches() {
-            for (k, &cell) in patch.taxel_cells.iter().enumerate() {
-                let c = cell as usize;
-                cells.push([c, plane + c, 2 * plane + c]);
+        for (p, patch) in layout.patches().iter().enumerate() {
+            for k in 0..patch.taxel_cells.len() {
+                cells.push([0, 1, 2].map(|a| layout.taxel_index(p, k, a)));
                 names.push((patch.name.clone(), k));
             }
         }
@@ -163,8 +161,9 @@ impl ResponseFit {
             }
         }
         let Some(fft_inv) = invert(&fft) else {
-            let rank = load_steps.len().min(2);
-            return Err(FitError::Degenerate { rank });
+            return Err(FitError::Degenerate {
+                loads: load_steps.len(),
+            });
         };
         let mut taxels = Vec::with_capacity(self.cells.len());
         let mut sens: [Vec<f64>; 3] = [Vec::new(), Vec::new(), Vec::new()];

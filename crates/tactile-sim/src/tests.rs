@@ -120,8 +120,7 @@ fn drawn_objects_make_a_labelled_corpus_and_are_refused_where_they_do_not_apply(
 /// reference's diagonal, to within the response's curvature over the small loads and noise.
 #[test]
 fn a_rig_recording_fits_each_taxels_true_response() {
-    use tactile_dataset::frames::{Event, HandMessages, HandTopics};
-    use tactile_driver::response::{KnownLoad, ResponseFit};
+    use tactile_driver::response::KnownLoad;
     let dir = tempfile::tempdir().unwrap();
     let mut o = opts(Task::Properties);
     o.hand_seed = 4;
@@ -138,27 +137,12 @@ fn a_rig_recording_fits_each_taxels_true_response() {
         })
         .collect();
     let bag = Arc::new(tactile_bag::Bag::open(dir.path().join("rig")).unwrap());
-    let topics = HandTopics {
+    let topics = tactile_dataset::frames::HandTopics {
         tactile: bag.topic_index(&o.preset.tactile_topic).unwrap(),
         joints: bag.topic_index(&o.preset.joint_topic),
     };
-    let mut driver = Driver::new(o.layout.clone(), &o.preset, DriverConfig::default()).unwrap();
-    let mut frame = tactile_driver::HandFrame::zeros(&o.layout);
-    let full_scale = o.layout.normalisation().taxel_full_scale as f32;
-    let map_len = o.layout.map_len();
-    let mut fit = ResponseFit::new(&o.layout, loads);
-    let mut frames = 0;
-    HandMessages::ahead(&bag, topics)
-        .unwrap()
-        .drive(&mut driver, &mut frame, |e| {
-            if let Event::Frame(f) = e {
-                frames += 1;
-                let raw: Vec<f32> = f.data[..map_len].iter().map(|v| v * full_scale).collect();
-                fit.add(f.stamp_ns, &raw);
-            }
-            std::ops::ControlFlow::<()>::Continue(())
-        })
-        .unwrap();
+    let (fit, frames) =
+        tactile_dataset::frames::fit_response(&bag, topics, &o.layout, &o.preset, loads).unwrap();
     assert!(frames > 900, "{frames} frames");
     let reference = [8_000.0f32, 8_000.0, 16_000.0];
     let (response, summary) = fit.finish("seed-4", reference).unwrap();

@@ -83,10 +83,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
             r.display()
         );
     }
-    opts.driver.response = super::rig::TaxelResponseArgs {
-        taxel_response: args.taxel_response.clone(),
-    }
-    .load()?;
+    opts.driver.response = super::rig::load_taxel_response(args.taxel_response.as_deref())?;
     opts.input = tactile_core::InputConfig::new(args.input);
     if let Some(s) = args.answer_after {
         if args.input != tactile_core::InputMode::GraspRelative {

@@ -2,7 +2,6 @@
 //! loads, and the `--taxel-response FILE` option of the commands that stream bags.
 
 use std::io::BufRead;
-use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -10,10 +9,8 @@ use std::sync::Arc;
 use anyhow::{bail, Context, Result};
 use tactile_core::output::Output;
 use tactile_core::TaxelResponse;
-use tactile_dataset::frames::{Event, HandMessages};
 use tactile_dataset::Task;
-use tactile_driver::response::{KnownLoad, ResponseFit};
-use tactile_driver::{Driver, DriverConfig, HandFrame};
+use tactile_driver::response::KnownLoad;
 use tactile_sim::SimOptions;
 
 use super::LayoutArgs;
@@ -33,11 +30,14 @@ pub struct TaxelResponseArgs {
 
 impl TaxelResponseArgs {
     pub fn load(&self) -> Result<Option<Arc<TaxelResponse>>> {
-        self.taxel_response
-            .as_deref()
-            .map(|p| Ok(Arc::new(TaxelResponse::load(p)?)))
-            .transpose()
+        load_taxel_response(self.taxel_response.as_deref())
     }
+}
+
+/// The taxel response file at `path`, if one is given.
+pub fn load_taxel_response(path: Option<&Path>) -> Result<Option<Arc<TaxelResponse>>> {
+    path.map(|p| Ok(Arc::new(TaxelResponse::load(p)?)))
+        .transpose()
 }
 
 /// Writes a known-load calibration recording of a simulated hand. The data is SYNTHETIC.
@@ -166,29 +166,8 @@ pub fn fit_response(args: FitResponseArgs) -> Result<ExitCode> {
             .get("hand_seed")
             .map_or_else(|| "unnamed".to_string(), |s| format!("seed-{s}")),
     };
-    let bag = Arc::new(bag);
-    // Raw counts: the driver's raw normalisation, times the full scale.
-    let mut driver = Driver::new(layout.clone(), &preset, DriverConfig::default())?;
-    let full_scale = layout.normalisation().taxel_full_scale as f32;
-    let map_len = layout.map_len();
-    let mut fit = ResponseFit::new(&layout, loads);
-    let mut raw = vec![0f32; map_len];
-    let mut frame = HandFrame::zeros(&layout);
-    let messages = HandMessages::ahead(&bag, topics)?;
-    let stopped: Option<anyhow::Error> = messages.drive(&mut driver, &mut frame, |event| {
-        if let Event::Frame(frame) = event {
-            if frame.missing_patches.is_empty() {
-                for (r, v) in raw.iter_mut().zip(&frame.data[..map_len]) {
-                    *r = v * full_scale;
-                }
-                fit.add(frame.stamp_ns, &raw);
-            }
-        }
-        ControlFlow::Continue(())
-    })?;
-    if let Some(e) = stopped {
-        return Err(e);
-    }
+    let (fit, _) =
+        tactile_dataset::frames::fit_response(&Arc::new(bag), topics, &layout, &preset, loads)?;
     let (response, summary) = fit.finish(&hand, reference)?;
     out.write(response.to_json()?.as_bytes())?;
     let s = summary.relative_sensitivity;
